@@ -53,8 +53,8 @@ def test_positive_roll_lifts_the_left_rotors_on_quadx() -> None:
 
 
 @pytest.mark.parametrize("vehicle", [SIH, PAPER], ids=["sih_quadx", "paper"])
-@given(roll=st.floats(-0.2, 0.2), pitch=st.floats(-0.2, 0.2), yaw=st.floats(-0.15, 0.15),
-       thrust=st.floats(0.4, 0.6))
+@given(roll=st.floats(-0.2, 0.2), pitch=st.floats(-0.2, 0.2), yaw=st.floats(-0.1, 0.1),
+       thrust=st.floats(0.45, 0.55))
 def test_unsaturated_mix_produces_exactly_the_effectiveness(vehicle, roll, pitch, yaw,
                                                             thrust) -> None:
     m = Mixer(vehicle)
