@@ -1,0 +1,133 @@
+"""Connection strings in pymavlink and MAVSDK syntax, parsed into one normalized form.
+
+Accepted (``HOST`` may be empty for "all interfaces" on a listening end):
+
+=======================  ==========================  ===================================
+pymavlink                MAVSDK                      meaning
+=======================  ==========================  ===================================
+``udpin:HOST:PORT``      ``udpin://HOST:PORT``       bind HOST:PORT, reply to the sender
+``udp:HOST:PORT``        ``udp://HOST:PORT``         same as udpin (both libraries' legacy)
+``udpout:HOST:PORT``     ``udpout://HOST:PORT``      send to HOST:PORT from an ephemeral port
+``tcp:HOST:PORT``        ``tcp://`` / ``tcpout://``  connect to a TCP server
+``tcpin:HOST:PORT``      ``tcpin://HOST:PORT``       accept one TCP client
+``/dev/ttyUSB0[,BAUD]``  ``serial:///dev/X[:BAUD]``  serial device (default 57600 baud)
+=======================  ==========================  ===================================
+
+:func:`parse_connection` raises :class:`~quadinv_mav.errors.LinkError` with the accepted forms
+on anything else. ``str(spec)`` is the normalized MAVSDK-style form;
+:meth:`ConnectionSpec.pymavlink` and :meth:`ConnectionSpec.mavsdk` give each library's string.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+from typing import Literal
+
+from quadinv_mav.errors import LinkError
+
+Kind = Literal["udpin", "udpout", "tcpout", "tcpin", "serial"]
+DEFAULT_BAUD = 57600
+
+_FORMS = (
+    "udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT, tcpin:HOST:PORT, /dev/ttyX,BAUD "
+    "(pymavlink) or udpin://HOST:PORT, udpout://HOST:PORT, tcpout://HOST:PORT, "
+    "tcpin://HOST:PORT, serial:///dev/ttyX:BAUD (MAVSDK)"
+)
+_ALIASES: dict[str, Kind] = {
+    "udp": "udpin", "udpin": "udpin", "udpout": "udpout",
+    "tcp": "tcpout", "tcpout": "tcpout", "tcpin": "tcpin",
+    "serial": "serial",
+}
+_SERIAL_RE = re.compile(r"^(?P<dev>(/dev/|COM)[^,:]+)(?:[,:](?P<baud>\d+))?$")
+
+
+@dataclass(frozen=True)
+class ConnectionSpec:
+    """A parsed connection: transport kind, host/port for sockets, device/baud for serial."""
+
+    kind: Kind
+    host: str = ""
+    port: int = 0
+    device: str = ""
+    baud: int = DEFAULT_BAUD
+
+    @property
+    def listens(self) -> bool:
+        return self.kind in ("udpin", "tcpin")
+
+    def bind_host(self) -> str:
+        return self.host or "0.0.0.0"
+
+    def mavsdk(self) -> str:
+        """MAVSDK 2.x/3.x syntax (``udpin://0.0.0.0:14540``)."""
+        if self.kind == "serial":
+            return f"serial://{self.device}:{self.baud}"
+        host = self.bind_host() if self.listens else self.host
+        return f"{self.kind}://{host}:{self.port}"
+
+    def pymavlink(self) -> str:
+        """pymavlink ``mavutil.mavlink_connection`` syntax (``udpin:0.0.0.0:14540``)."""
+        if self.kind == "serial":
+            return f"{self.device},{self.baud}"
+        kind = "tcp" if self.kind == "tcpout" else self.kind
+        host = self.bind_host() if self.listens else self.host
+        return f"{kind}:{host}:{self.port}"
+
+    def __str__(self) -> str:
+        return self.mavsdk()
+
+
+def _port(text: str, url: str) -> int:
+    if not text.isdigit() or not 0 < int(text) < 65536:
+        raise LinkError(f"connection {url!r}: port {text!r} is not a number in 1..65535")
+    return int(text)
+
+
+def _host_port(rest: str, url: str, kind: Kind) -> ConnectionSpec:
+    host, sep, port = rest.rpartition(":")
+    if not sep:
+        raise LinkError(f"connection {url!r}: expected HOST:PORT after {kind}")
+    host = host.strip("[]")
+    if not host and kind in ("udpout", "tcpout"):
+        raise LinkError(f"connection {url!r}: {kind} needs a host to send to")
+    return ConnectionSpec(kind, host=host, port=_port(port, url))
+
+
+def _serial(rest: str, url: str, baud_sep: str) -> ConnectionSpec:
+    dev, sep, baud = rest.rpartition(baud_sep)
+    if not sep or not baud.isdigit():
+        dev, baud = rest, ""
+    if not dev:
+        raise LinkError(f"connection {url!r}: no serial device")
+    b = int(baud) if baud else DEFAULT_BAUD
+    if not 50 <= b <= 20_000_000:
+        raise LinkError(f"connection {url!r}: baud {b} out of range 50..20000000")
+    return ConnectionSpec("serial", device=dev, baud=b)
+
+
+def parse_connection(url: str, *, baud: int | None = None) -> ConnectionSpec:
+    """Parse a pymavlink or MAVSDK connection string; ``baud`` overrides a serial rate."""
+    text = url.strip()
+    if not text:
+        raise LinkError(f"empty connection string; expected one of: {_FORMS}")
+    if "://" in text:
+        scheme, rest = text.split("://", 1)
+        kind = _ALIASES.get(scheme.lower())
+        if kind is None:
+            raise LinkError(
+                f"connection {url!r}: unknown scheme {scheme!r}; expected one of: {_FORMS}")
+        spec = _serial(rest, url, ":") if kind == "serial" else _host_port(rest, url, kind)
+    elif _SERIAL_RE.match(text):
+        spec = _serial(text, url, ",")
+    else:
+        scheme, sep, rest = text.partition(":")
+        kind = _ALIASES.get(scheme.lower())
+        if not sep or kind is None or kind == "serial":
+            raise LinkError(f"connection {url!r} not understood; expected one of: {_FORMS}")
+        spec = _host_port(rest, url, kind)
+    if baud is not None:
+        if spec.kind != "serial":
+            raise LinkError(f"connection {url!r}: a baud rate only applies to a serial device")
+        spec = ConnectionSpec("serial", device=spec.device, baud=baud)
+    return spec
