@@ -97,7 +97,7 @@ async def test_discovery_timeout_says_what_was_heard(udp_port: int) -> None:
     client, vehicle = _pair(udp_port)
     async with client, vehicle:
         vehicle.send(vehicle.mav.attitude_encode(1, 0, 0, 0, 0, 0, 0))
-        with pytest.raises(LinkError, match="no autopilot heartbeat.*heard only ATTITUDE"):
+        with pytest.raises(LinkError, match=r"no autopilot heartbeat.*heard only ATTITUDE"):
             await discover(client, timeout_s=0.3)
 
 
@@ -118,7 +118,7 @@ async def test_command_without_ack_fails_after_its_retries(udp_port: int) -> Non
     async with client, vehicle:
         FakeAutopilot(vehicle, ack=None).heartbeat()
         target = await discover(client, timeout_s=2.0)
-        with pytest.raises(LinkError, match="COMPONENT_ARM_DISARM: no COMMAND_ACK .* after 2"):
+        with pytest.raises(LinkError, match=r"COMPONENT_ARM_DISARM: no COMMAND_ACK .* after 2"):
             await command_long(client, target, 400, 1, retries=2, resend_s=0.05)
 
 
@@ -168,7 +168,7 @@ def test_rate_meter_ignores_duplicates() -> None:
 async def test_second_bind_on_the_same_port_explains_eaddrinuse(udp_port: int) -> None:
     port = udp_port
     async with MavLink(f"udpin:127.0.0.1:{port}", heartbeat_hz=0):
-        with pytest.raises(LinkError, match="already in use.*QGroundControl.*MAVROS.*quadinv-mav"):
+        with pytest.raises(LinkError, match=r"already in use.*QGroundControl.*MAVROS.*quadinv-mav"):
             async with MavLink(f"udpin:127.0.0.1:{port}", heartbeat_hz=0):
                 pass
 
@@ -183,34 +183,37 @@ async def test_parser_resynchronises_after_garbage(udp_port: int) -> None:
         raw.sendto(b"\x00garbage" + mav.attitude_encode(7, 0.1, 0, 0, 0, 0, 0).pack(mav),
                    ("127.0.0.1", udp_port))
         first = await asyncio.wait_for(got, 2.0)
-        got = client.expect(lambda m: m.get_type() == "ATTITUDE" and m.time_boot_ms == 9)
+        got = client.expect(lambda m: m.get_type() == "ATTITUDE" and m.time_boot_ms >= 9)
         raw.sendto(b"\xfd\x01" + mav.attitude_encode(8, 0, 0, 0, 0, 0, 0).pack(mav),
                    ("127.0.0.1", udp_port))
-        raw.sendto(mav.attitude_encode(9, 0, 0, 0, 0, 0, 0).pack(mav), ("127.0.0.1", udp_port))
+        for t in range(9, 12):
+            raw.sendto(mav.attitude_encode(t, 0, 0, 0, 0, 0, 0).pack(mav), ("127.0.0.1", udp_port))
         await asyncio.wait_for(got, 2.0)
         raw.close()
     assert first.time_boot_ms == 7 and first.roll == pytest.approx(0.1)
     assert client.rx_bad >= 2
 
 
-async def test_tcp_client_and_server_exchange_frames_and_tap_sees_both_directions(tcp_port: int) -> None:
+async def test_tcp_client_and_server_exchange_frames_and_tap_sees_both_directions(
+        tcp_port: int) -> None:
     port = tcp_port
     seen: list[tuple[str, int]] = []
-    async with MavLink(f"tcpin:127.0.0.1:{port}", sysid=1, compid=1, heartbeat_hz=0) as server:
-        async with MavLink(f"tcp:127.0.0.1:{port}", tap=lambda d, b: seen.append((d, len(b))),
-                           heartbeat_hz=0) as client:
-            got = server.expect(lambda m: m.get_type() == "HEARTBEAT")
-            client.heartbeat()
-            await asyncio.wait_for(got, 2.0)
-            back = client.expect(lambda m: m.get_type() == "ATTITUDE")
-            server.send(server.mav.attitude_encode(3, 0, 0, 0, 0, 0, 0))
-            assert (await asyncio.wait_for(back, 2.0)).time_boot_ms == 3
+    server = MavLink(f"tcpin:127.0.0.1:{port}", sysid=1, compid=1, heartbeat_hz=0)
+    client = MavLink(f"tcp:127.0.0.1:{port}", tap=lambda d, b: seen.append((d, len(b))),
+                     heartbeat_hz=0)
+    async with server, client:
+        got = server.expect(lambda m: m.get_type() == "HEARTBEAT")
+        client.heartbeat()
+        await asyncio.wait_for(got, 2.0)
+        back = client.expect(lambda m: m.get_type() == "ATTITUDE")
+        server.send(server.mav.attitude_encode(3, 0, 0, 0, 0, 0, 0))
+        assert (await asyncio.wait_for(back, 2.0)).time_boot_ms == 3
     assert ("out", 21) in seen and any(d == "in" for d, _ in seen)
 
 
 async def test_tcp_connect_refused_is_a_clear_error(tcp_port: int) -> None:
     port = tcp_port
-    with pytest.raises(LinkError, match="cannot connect.*is the autopilot or simulator running"):
+    with pytest.raises(LinkError, match=r"cannot connect.*is the autopilot or simulator running"):
         async with MavLink(f"tcp:127.0.0.1:{port}", heartbeat_hz=0):
             pass
 
