@@ -17,7 +17,7 @@ from pymavlink import mavutil
 
 from quadinv_mav.errors import QuadinvError
 from quadinv_mav.logs.tlog import LINK_OUTGOING, TlogWriter, default_tlog_path
-from quadinv_mav.mavlink.codec import Codec
+from quadinv_mav.mavlink.codec import Codec, frame_length
 
 T0_US = 1_765_000_000_000_000
 
@@ -84,7 +84,7 @@ def test_mavlogdump_prints_every_record(tmp_path):
 _KILLED_WRITER = """
 import sys
 from quadinv_mav.logs.tlog import TlogWriter
-from quadinv_mav.mavlink.codec import Codec
+from quadinv_mav.mavlink.codec import Codec, frame_length
 codec = Codec("common")
 with TlogWriter(sys.argv[1]) as log:
     i = 0
@@ -111,7 +111,11 @@ def test_a_killed_writer_leaves_only_complete_records(tmp_path):
     msgs = _read_pymavlink(path)
     assert msgs and all(m.get_type() == "SYSTEM_TIME" for m in msgs)
     assert [m.time_unix_usec for m in msgs] == list(range(len(msgs)))
-    assert sum(8 + 10 + len(bytes(m.get_payload())) + 2 for m in msgs) == len(data)
+    p = n = 0
+    while p < len(data):  # whole records end exactly at the end of the file
+        p += 8 + (frame_length(data, p + 8) or len(data))
+        n += 1
+    assert p == len(data) and n == len(msgs)
 
 
 def test_default_path_numbers_flights_per_day(tmp_path):
