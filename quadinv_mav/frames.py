@@ -85,6 +85,15 @@ def rotmat_to_quat(r: Mat3) -> Quat:
     return q if q[0] >= 0 else (-q[0], -q[1], -q[2], -q[3])
 
 
+def frd_to_ned(q_ned_frd: Quat, v_frd: Vec3) -> Vec3:
+    """A body FRD vector (e.g. ODOMETRY's body velocity) expressed in world NED."""
+    r = quat_to_rotmat(q_ned_frd)
+    x, y, z = v_frd
+    return (r[0][0] * x + r[0][1] * y + r[0][2] * z,
+            r[1][0] * x + r[1][1] * y + r[1][2] * z,
+            r[2][0] * x + r[2][1] * y + r[2][2] * z)
+
+
 # --- the paper's angles --------------------------------------------------------------------
 
 def paper_angles_to_rotmat_nwu_flu(phi: float, theta: float, psi: float) -> Mat3:

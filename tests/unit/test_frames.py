@@ -84,3 +84,16 @@ def test_quaternion_matrix_round_trip(phi, theta, psi):
     r = fr.paper_angles_to_rotmat_nwu_flu(phi, theta, psi)
     r2 = fr.quat_to_rotmat(fr.rotmat_to_quat(r))
     assert all(_close(r[i], r2[i], 1e-12) for i in range(3))
+
+
+@given(ang, ang, yaw, rate, rate, rate)
+def test_body_velocity_to_ned_matches_the_nwu_flu_rotation(r, p, y, a, b, c):
+    q = fr.euler_zyx_to_q_ned_frd(r, p, y)
+    v_ned = fr.frd_to_ned(q, (a, b, c))
+    # the same vector rotated in the controller's frames, then flipped back
+    r_nwu = fr.quat_to_rotmat(fr.q_ned_frd_to_nwu_flu(q))
+    v_flu = fr.frd_to_flu((a, b, c))
+    v_nwu = [sum(r_nwu[i][j] * v_flu[j] for j in range(3)) for i in range(3)]
+    assert _close(v_ned, fr.nwu_to_ned((v_nwu[0], v_nwu[1], v_nwu[2])))
+    assert math.isclose(math.dist(v_ned, (0, 0, 0)), math.dist((a, b, c), (0, 0, 0)),
+                        abs_tol=1e-9)
