@@ -1,0 +1,263 @@
+"""One broker connection that survives broker outages: the base of every MQTT part here.
+
+:class:`MqttLink` runs a reconnect loop (jittered exponential backoff) around one reused
+``aiomqtt.Client`` (MQTT 5, persistent session): on each connect it (re)subscribes, publishes
+its retained ``online`` status, and runs three named tasks: receive (hands each message to the
+owner's callback), telemetry (drains :class:`LatestSlots` at their rates, QoS 0) and outbox
+(QoS 1 messages, removed only once the broker acknowledged them, so they survive an outage).
+The owner never waits on the broker: ``put_latest`` and ``enqueue`` return at once.
+
+Sessions: the first connection of a link starts clean (a previous process's queued commands
+must not reach this flight); later reconnects resume the session, so commands sent to a
+persistent broker while the link was away are delivered when it is back.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import time
+from collections import deque
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import aiomqtt
+from paho.mqtt.packettypes import PacketTypes
+from paho.mqtt.properties import Properties
+
+from quadinv_mav.errors import QuadinvError
+from quadinv_mav.mqtt.backoff import Backoff
+from quadinv_mav.mqtt.jsonio import encode_json
+from quadinv_mav.mqtt.settings import BrokerSettings
+from quadinv_mav.mqtt.slots import LatestSlots
+
+log = logging.getLogger(__name__)
+
+PUBLISH_TIMEOUT_S = 5.0
+
+
+class MqttConnectError(QuadinvError):
+    """The broker cannot be reached (or refuses us) when a link is first opened."""
+
+
+@dataclass(frozen=True)
+class Retained:
+    """A retained QoS 1 message: the online status, and the will (offline status)."""
+
+    topic: str
+    payload: bytes
+
+
+@dataclass
+class _Outgoing:
+    topic: str
+    payload: bytes
+    retain: bool
+    done: asyncio.Event = field(default_factory=asyncio.Event)
+
+
+@dataclass
+class LinkStats:
+    connects: int = 0
+    disconnects: int = 0
+    published: int = 0
+    publish_errors: int = 0
+    encode_errors: int = 0
+    received: int = 0
+    last_error: str = ""
+
+
+class MqttLink:
+    """A self-healing broker connection with latest-value telemetry and a reliable outbox.
+
+    ``latest`` maps a topic to ``(rate_hz, retain)``; ``subscriptions`` are QoS 1 topic
+    filters whose messages go to ``on_message`` (called in the event loop, must not block).
+    """
+
+    def __init__(
+        self,
+        broker: BrokerSettings,
+        *,
+        client_id: str,
+        latest: Mapping[str, tuple[float, bool]] | None = None,
+        subscriptions: Sequence[str] = (),
+        on_message: Callable[[aiomqtt.Message], None] | None = None,
+        online: Retained | None = None,
+        will: Retained | None = None,
+        stamp: Callable[[Mapping[str, Any]], Mapping[str, Any]] | None = None,
+        keepalive_s: int = 10,
+        session_expiry_s: int = 600,
+        backoff: Backoff | None = None,
+    ) -> None:
+        latest = dict(latest or {})
+        self.broker = broker
+        self.client_id = client_id
+        self._slots = LatestSlots({t: hz for t, (hz, _) in latest.items()},
+                                  {t: r for t, (_, r) in latest.items()})
+        self._subscriptions = tuple(subscriptions)
+        self._on_message = on_message
+        self._online = online
+        self._will = will
+        self._stamp = stamp
+        self._keepalive_s = keepalive_s
+        self._session_expiry_s = session_expiry_s
+        self._backoff = backoff or Backoff()
+        self._outbox: deque[_Outgoing] = deque()
+        self._outbox_wake = asyncio.Event()
+        self.connected = asyncio.Event()
+        self.stats = LinkStats()
+        self._client: aiomqtt.Client | None = None
+
+    # --- the owner's side: never blocks ---------------------------------------------------
+
+    def put_latest(self, topic: str, payload: Mapping[str, Any]) -> None:
+        """Offer the newest value for a telemetry topic (sent at that topic's rate)."""
+        self._slots.put(topic, payload)
+
+    def enqueue(self, topic: str, payload: bytes, *, retain: bool = False) -> asyncio.Event:
+        """Queue a QoS 1 message; the returned event is set once the broker acknowledged it."""
+        item = _Outgoing(topic, payload, retain)
+        self._outbox.append(item)
+        self._outbox_wake.set()
+        return item.done
+
+    @property
+    def slot_counts(self) -> dict[str, dict[str, int]]:
+        return self._slots.counts()
+
+    # --- the connection loop --------------------------------------------------------------
+
+    def _make_client(self, *, clean_start: bool, session_expiry_s: int) -> aiomqtt.Client:
+        props = Properties(PacketTypes.CONNECT)
+        props.SessionExpiryInterval = session_expiry_s
+        b = self.broker
+        will = None
+        if self._will is not None and session_expiry_s > 0:
+            will = aiomqtt.Will(self._will.topic, self._will.payload, qos=1, retain=True)
+        return aiomqtt.Client(
+            b.host, b.port, username=b.username, password=b.password,
+            identifier=self.client_id, protocol=aiomqtt.ProtocolVersion.V5,
+            clean_start=clean_start, properties=props, will=will,
+            tls_context=b.tls.context() if b.tls else None,
+            keepalive=self._keepalive_s, timeout=PUBLISH_TIMEOUT_S,
+            logger=logging.getLogger(f"{__name__}.paho"),
+        )
+
+    async def run(self) -> None:
+        """Connect, serve, reconnect after any broker failure; returns only when cancelled."""
+        # One client for the whole life of the link, always resuming its session: its
+        # incoming queue (messages the broker already delivered) survives a reconnect.
+        # Stale sessions of an earlier process are cleared once by a throwaway clean connect.
+        client = self._make_client(clean_start=False, session_expiry_s=self._session_expiry_s)
+        session_cleared = False
+        while True:
+            try:
+                if not session_cleared:
+                    async with self._make_client(clean_start=True, session_expiry_s=0):
+                        pass
+                    session_cleared = True
+                async with client:
+                    await self._serve(client)
+            except* (aiomqtt.MqttError, OSError) as group:
+                first = group.exceptions[0]
+                self.stats.last_error = str(first) or type(first).__name__
+            except* Exception as group:  # a bug here must not take the flight down
+                self.stats.last_error = f"internal error: {group.exceptions[0]!r}"
+                log.error("mqtt: link failed, restarting it", exc_info=group.exceptions[0])
+            if self.connected.is_set():
+                self.connected.clear()
+                self.stats.disconnects += 1
+                log.warning("mqtt %s: connection lost (%s); reconnecting",
+                            self.broker.describe(), self.stats.last_error)
+            delay = self._backoff.next_delay_s()
+            log.info("mqtt %s: not connected (%s); retry in %.2f s",
+                     self.broker.describe(), self.stats.last_error, delay)
+            await self._backoff.sleep(delay)
+
+    async def _serve(self, client: aiomqtt.Client) -> None:
+        self._client = client
+        for topic in self._subscriptions:
+            await client.subscribe(topic, qos=1)
+        if self._online is not None:
+            await client.publish(self._online.topic, self._online.payload, qos=1, retain=True)
+        self._backoff.reset()
+        self.stats.connects += 1
+        self.connected.set()
+        log.info("mqtt %s: connected as %s", self.broker.describe(), self.client_id)
+        try:
+            async with asyncio.TaskGroup() as tg:
+                tg.create_task(self._receive(client), name="mqtt-receive")
+                tg.create_task(self._drain_latest(client), name="mqtt-telemetry")
+                tg.create_task(self._drain_outbox(client), name="mqtt-outbox")
+        finally:
+            self._client = None
+
+    async def _receive(self, client: aiomqtt.Client) -> None:
+        async for message in client.messages:
+            self.stats.received += 1
+            if self._on_message is not None:
+                try:
+                    self._on_message(message)
+                except Exception:
+                    log.exception("mqtt: message handler failed on %s", message.topic)
+
+    async def _drain_latest(self, client: aiomqtt.Client) -> None:
+        slots = self._slots
+        while True:
+            for topic, value, retain in slots.take_due(time.monotonic()):
+                if self._stamp is not None:
+                    value = self._stamp(value)
+                try:
+                    data = encode_json(value)
+                except (TypeError, ValueError) as exc:
+                    self.stats.encode_errors += 1
+                    log.warning("mqtt: dropping %s payload that is not JSON: %s", topic, exc)
+                    continue
+                await client.publish(topic, data, qos=0, retain=retain)
+                self.stats.published += 1
+            # Sleep until the next waiting value is due, or until a slot gets a new value.
+            slots.wake.clear()
+            delay = slots.delay_s(time.monotonic())
+            if delay is None:
+                await slots.wake.wait()
+            elif delay > 0.0:
+                with contextlib.suppress(TimeoutError):
+                    async with asyncio.timeout(delay):
+                        await slots.wake.wait()
+
+    async def _drain_outbox(self, client: aiomqtt.Client) -> None:
+        while True:
+            while self._outbox:
+                item = self._outbox[0]
+                await client.publish(item.topic, item.payload, qos=1, retain=item.retain,
+                                     timeout=PUBLISH_TIMEOUT_S)
+                self._outbox.popleft()
+                self.stats.published += 1
+                item.done.set()
+            self._outbox_wake.clear()
+            await self._outbox_wake.wait()
+
+    async def wait_connected(self, timeout_s: float) -> None:
+        """Wait for the first connection; MqttConnectError with the broker's reason if none."""
+        try:
+            async with asyncio.timeout(timeout_s):
+                await self.connected.wait()
+        except TimeoutError:
+            raise MqttConnectError(
+                f"cannot connect to MQTT broker {self.broker.describe()} within {timeout_s:g} s"
+                f" ({self.stats.last_error or 'no answer'})"
+            ) from None
+
+    async def say_goodbye(self, retained: Retained | None, timeout_s: float = 2.0) -> None:
+        """Publish a final retained status (the will is not sent on a clean disconnect)."""
+        client = self._client
+        if client is None or retained is None or not self.connected.is_set():
+            return
+        try:
+            await client.publish(retained.topic, retained.payload, qos=1, retain=True,
+                                 timeout=timeout_s)
+        except (aiomqtt.MqttError, OSError) as exc:
+            log.info("mqtt: could not publish final status: %s", exc)
+

@@ -1,0 +1,109 @@
+"""Broker connection settings: `mqtt://` / `mqtts://` URLs, credentials, TLS, topic names.
+
+``mqtt://[user[:password]@]host[:port]`` (default port 1883) or ``mqtts://...`` (TLS, default
+port 8883). Explicit keyword options override what the URL says. Vehicle ids and prefixes are
+validated so that they are one literal MQTT topic level each (no ``/``, ``+``, ``#``).
+"""
+
+from __future__ import annotations
+
+import re
+import ssl
+from dataclasses import dataclass
+from urllib.parse import unquote, urlsplit
+
+from quadinv_mav.config.spec import ConfigError
+
+_LEVEL_RE = re.compile(r"^[A-Za-z0-9_.\-]{1,64}$")
+
+
+def check_topic_level(field: str, value: str) -> str:
+    """Return ``value`` if it is a safe, literal topic level; else ConfigError naming ``field``."""
+    if not isinstance(value, str) or not _LEVEL_RE.match(value):
+        raise ConfigError(
+            f"{field}: {value!r} must be 1-64 characters of letters, digits, '_', '.', '-' "
+            "(no '/', '+', '#' or spaces)"
+        )
+    return value
+
+
+def check_prefix(value: str) -> str:
+    """A topic prefix: one or more literal levels separated by '/'."""
+    if not isinstance(value, str) or not value:
+        raise ConfigError(f"prefix: {value!r} must be a non-empty topic prefix")
+    for level in value.split("/"):
+        check_topic_level("prefix", level)
+    return value
+
+
+@dataclass(frozen=True)
+class TlsOptions:
+    """TLS for the broker connection; ``ca_file=None`` uses the system trust store."""
+
+    ca_file: str | None = None
+    cert_file: str | None = None
+    key_file: str | None = None
+    insecure: bool = False
+    """Skip certificate and host-name verification (test brokers with self-signed certs)."""
+
+    def context(self) -> ssl.SSLContext:
+        try:
+            ctx = ssl.create_default_context(cafile=self.ca_file)
+            if self.cert_file is not None:
+                ctx.load_cert_chain(self.cert_file, self.key_file)
+        except (OSError, ssl.SSLError) as exc:
+            raise ConfigError(f"mqtt tls: cannot load certificates: {exc}") from None
+        if self.insecure:
+            ctx.check_hostname = False
+            ctx.verify_mode = ssl.CERT_NONE
+        return ctx
+
+
+@dataclass(frozen=True)
+class BrokerSettings:
+    host: str
+    port: int
+    username: str | None = None
+    password: str | None = None
+    tls: TlsOptions | None = None
+
+    def describe(self) -> str:
+        """``mqtt://host:port`` without credentials (for logs and errors)."""
+        return f"{'mqtts' if self.tls else 'mqtt'}://{self.host}:{self.port}"
+
+
+def parse_broker_url(
+    url: str,
+    *,
+    username: str | None = None,
+    password: str | None = None,
+    tls: TlsOptions | None = None,
+) -> BrokerSettings:
+    """Parse a broker URL; ``tls`` given with an ``mqtt://`` URL turns TLS on as well."""
+    if not isinstance(url, str) or "://" not in url:
+        raise ConfigError(f"mqtt url: {url!r} is not mqtt://HOST[:PORT] or mqtts://HOST[:PORT]")
+    parts = urlsplit(url)
+    scheme = parts.scheme.lower()
+    if scheme not in ("mqtt", "mqtts", "tcp", "ssl"):
+        raise ConfigError(f"mqtt url: scheme {parts.scheme!r} is not mqtt or mqtts ({url!r})")
+    if parts.path not in ("", "/") or parts.query or parts.fragment:
+        raise ConfigError(f"mqtt url: {url!r} must not have a path, query or fragment")
+    host = parts.hostname
+    if not host:
+        raise ConfigError(f"mqtt url: {url!r} has no host")
+    try:
+        port = parts.port
+    except ValueError:
+        raise ConfigError(f"mqtt url: {url!r} has an invalid port") from None
+    use_tls = scheme in ("mqtts", "ssl") or tls is not None
+    if port is None:
+        port = 8883 if use_tls else 1883
+    if port == 0:
+        raise ConfigError(f"mqtt url: port must be 1-65535, got 0 ({url!r})")
+    url_user = unquote(parts.username) if parts.username else None
+    url_pw = unquote(parts.password) if parts.password else None
+    user = username if username is not None else url_user
+    pw = password if password is not None else url_pw
+    if pw is not None and user is None:
+        raise ConfigError("mqtt password: given without a username")
+    return BrokerSettings(host, port, user, pw, (tls or TlsOptions()) if use_tls else None)

@@ -1,0 +1,175 @@
+"""Test kit: a real mosquitto broker (free port, generated config, persistence on),
+a small commander that really validates (geofence, speed limit) and records what it
+applied, and helpers to send a command and wait for its ack.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import getpass
+import json
+import math
+import os
+import shutil
+import socket
+import subprocess
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import aiomqtt
+
+from quadinv_mav.offboard.interfaces import (
+    AbortCommand,
+    Command,
+    CommandResult,
+    GotoCommand,
+    HoldCommand,
+    LandCommand,
+    MissionCommand,
+)
+
+MOSQUITTO = shutil.which("mosquitto") or "/usr/sbin/mosquitto"
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+class Broker:
+    """A mosquitto process we start, stop and restart on the same port and data directory."""
+
+    def __init__(self, workdir: Path) -> None:
+        self.workdir = workdir
+        self.port = free_port()
+        self.proc: subprocess.Popen[bytes] | None = None
+        self.conf = workdir / "mosquitto.conf"
+        self.log = workdir / "mosquitto.log"
+        (workdir / "data").mkdir(exist_ok=True)
+        self.conf.write_text(
+            f"listener {self.port} 127.0.0.1\n"
+            "allow_anonymous true\n"
+            # As root, mosquitto would drop to user "mosquitto", who cannot write in tmp_path.
+            + (f"user {getpass.getuser()}\n" if os.geteuid() == 0 else "")
+            + "persistence true\n"
+            f"persistence_location {workdir / 'data'}/\n"
+            f"log_dest file {self.log}\n"
+            "log_type all\n"
+        )
+
+    @property
+    def url(self) -> str:
+        return f"mqtt://127.0.0.1:{self.port}"
+
+    def start(self) -> None:
+        assert self.proc is None
+        self.proc = subprocess.Popen([MOSQUITTO, "-c", str(self.conf)],
+                                     stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+        deadline = time.monotonic() + 10.0
+        while True:
+            if self.proc.poll() is not None:
+                err = self.proc.stderr.read().decode() if self.proc.stderr else ""
+                raise RuntimeError(f"mosquitto exited: {err} {self._log_tail()}")
+            try:
+                with socket.create_connection(("127.0.0.1", self.port), timeout=0.2):
+                    return
+            except OSError:
+                if time.monotonic() > deadline:
+                    raise RuntimeError(f"mosquitto not listening: {self._log_tail()}") from None
+                time.sleep(0.02)
+
+    def stop(self) -> None:
+        if self.proc is None:
+            return
+        self.proc.terminate()  # SIGTERM: mosquitto saves its persistence file
+        try:
+            self.proc.wait(10)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            self.proc.wait(5)
+        if self.proc.stderr:
+            self.proc.stderr.close()
+        self.proc = None
+
+    def _log_tail(self) -> str:
+        try:
+            return self.log.read_text()[-2000:]
+        except OSError:
+            return ""
+
+
+@dataclass
+class FencedCommander:
+    """A commander with a real geofence and speed limit; records every applied command."""
+
+    vehicle_id: str = "sys1"
+    fence_half_width_m: float = 50.0
+    max_altitude_m: float = 40.0
+    max_speed_m_s: float = 8.0
+    applied: list[Command] = field(default_factory=list)
+    submitted: int = 0
+
+    def _inside(self, p: tuple[float, float, float]) -> bool:
+        return (abs(p[0]) <= self.fence_half_width_m and abs(p[1]) <= self.fence_half_width_m
+                and -self.max_altitude_m <= p[2] <= 0.0)
+
+    async def submit(self, command: Command) -> CommandResult:
+        self.submitted += 1
+        await asyncio.sleep(0)  # a real flight hands over to its loop
+        if isinstance(command, GotoCommand):
+            if not all(math.isfinite(v) for v in command.position_ned_m):
+                return CommandResult(False, "position_ned_m: not finite")
+            if not self._inside(command.position_ned_m):
+                return CommandResult(False, f"position_ned_m {command.position_ned_m} is "
+                                            "outside the geofence")
+            if command.speed_m_s is not None and command.speed_m_s > self.max_speed_m_s:
+                return CommandResult(False, f"speed_m_s {command.speed_m_s} > limit "
+                                            f"{self.max_speed_m_s}")
+        elif isinstance(command, MissionCommand):
+            for i, seg in enumerate(command.mission["segment"]):
+                p = seg.get("to_position_ned_m")
+                if p is not None and not self._inside(tuple(p)):
+                    return CommandResult(False, f"mission.segment[{i}] leaves the geofence")
+        elif not isinstance(command, HoldCommand | LandCommand | AbortCommand):
+            return CommandResult(False, f"unknown command {command!r}")
+        self.applied.append(command)
+        return CommandResult(True)
+
+
+class AckWaiter:
+    """Subscribes to acks (and anything else) and lets a test wait for specific messages."""
+
+    def __init__(self, client: aiomqtt.Client) -> None:
+        self.client = client
+        self.messages: list[tuple[str, Any, bool]] = []
+        self._new = asyncio.Event()
+
+    async def pump(self) -> None:
+        async for m in self.client.messages:
+            try:
+                body = json.loads(m.payload) if isinstance(m.payload, bytes | str) else None
+            except ValueError:
+                body = m.payload
+            self.messages.append((str(m.topic), body, bool(m.retain)))
+            self._new.set()
+
+    async def wait_for(self, pred: Any, timeout_s: float = 10.0) -> tuple[str, Any, bool]:
+        async with asyncio.timeout(timeout_s):
+            while True:
+                for msg in self.messages:
+                    if pred(msg):
+                        return msg
+                self._new.clear()
+                await self._new.wait()
+
+    def acks(self, topic: str) -> list[dict[str, Any]]:
+        return [b for t, b, _ in self.messages if t == topic]
+
+    async def ack_for(self, topic: str, cid: Any, timeout_s: float = 10.0) -> dict[str, Any]:
+        msg = await self.wait_for(
+            lambda m: m[0] == topic and isinstance(m[1], dict) and m[1].get("id") == cid,
+            timeout_s)
+        return msg[1]  # type: ignore[no-any-return]
