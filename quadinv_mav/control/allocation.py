@@ -1,0 +1,132 @@
+"""Rotor allocation of the paper's eq 10 for any 4-rotor layout, Omega, and force projection.
+
+Inputs are ``(u, tau_phi, tau_theta, tau_psi)``: collective thrust (N) and the paper's torques
+(N m). At level attitude these are the body FRD torques ``(-tau_x, tau_y, tau_z)``:
+
+    u = sum f_i,  tau_phi = sum y_i f_i,  tau_theta = sum x_i f_i,  tau_psi = c sum s_i f_i
+
+with rotor positions ``(x_i, y_i)`` in body FRD (``VehicleParams.rotor_positions_frd_m``) and
+spin ``s_i = +1`` for a rotor turning CCW seen from above (the same convention as
+``quadinv_mav.config.mixer``). For ``plus`` this is exactly eq 10. The rotor speed sum of eq 16
+is ``Omega = -sum s_i w_i`` (``w2 + w4 - w1 - w3`` for plus) with ``f_i = k w_i^2``.
+"""
+
+from __future__ import annotations
+
+import math
+
+from quadinv_mav.config.spec import ConfigError
+from quadinv_mav.config.vehicle import VehicleParams
+
+Vec4 = tuple[float, float, float, float]
+
+
+def rotor_spins(layout: str) -> Vec4:
+    """+1 for rotors spinning CCW seen from above (reaction torque +yaw), PX4 motor order."""
+    return (1.0, 1.0, -1.0, -1.0) if layout == "x" else (1.0, -1.0, 1.0, -1.0)
+
+
+def _invert4(m: list[list[float]]) -> list[list[float]]:
+    n = 4
+    a = [row[:] + [1.0 if i == j else 0.0 for j in range(n)] for i, row in enumerate(m)]
+    for col in range(n):
+        piv = max(range(col, n), key=lambda r: abs(a[r][col]))
+        if abs(a[piv][col]) < 1e-12:
+            raise ConfigError("vehicle.layout: rotor geometry gives a singular allocation")
+        a[col], a[piv] = a[piv], a[col]
+        p = a[col][col]
+        a[col] = [v / p for v in a[col]]
+        for r in range(n):
+            if r != col and a[r][col] != 0.0:
+                f = a[r][col]
+                a[r] = [v - f * w for v, w in zip(a[r], a[col], strict=True)]
+    return [row[n:] for row in a]
+
+
+class Allocation:
+    """Eq 10 and its inverse for one vehicle; rotor bounds ``[f_min_n, f_max_n]``."""
+
+    def __init__(self, vehicle: VehicleParams, rotor_min_fraction: float = 0.0) -> None:
+        pos = vehicle.rotor_positions_frd_m()
+        c = vehicle.yaw_moment_coeff_m
+        self.spins = rotor_spins(vehicle.layout)
+        a = [
+            [1.0, 1.0, 1.0, 1.0],
+            [y for (_, y) in pos],
+            [x for (x, _) in pos],
+            [c * s for s in self.spins],
+        ]
+        self.matrix: tuple[Vec4, ...] = tuple((r[0], r[1], r[2], r[3]) for r in a)
+        inv = _invert4(a)
+        # inverse[i] = row of rotor i: f_i = inverse[i] . (u, tau_phi, tau_theta, tau_psi)
+        self.inverse: tuple[Vec4, ...] = tuple(
+            tuple(0.0 if abs(v) < 1e-12 else v for v in row) for row in inv  # type: ignore[misc]
+        )
+        self.k = vehicle.thrust_coeff_n_s2
+        self.f_max_n = vehicle.motor_max_thrust_n
+        self.f_min_n = rotor_min_fraction * vehicle.motor_max_thrust_n
+
+    def rotor_forces(self, u: float, tau_phi: float, tau_theta: float, tau_psi: float) -> Vec4:
+        """Rotor thrusts f_1..f_4 in N (unbounded) for a wrench."""
+        m = self.inverse
+        return tuple(  # type: ignore[return-value]
+            r[0] * u + r[1] * tau_phi + r[2] * tau_theta + r[3] * tau_psi for r in m
+        )
+
+    def wrench(self, f: Vec4) -> Vec4:
+        """(u N, tau_phi, tau_theta, tau_psi N m) of rotor thrusts f_i in N."""
+        a = self.matrix
+        return tuple(  # type: ignore[return-value]
+            r[0] * f[0] + r[1] * f[1] + r[2] * f[2] + r[3] * f[3] for r in a
+        )
+
+    def omega(self, f: Vec4) -> float:
+        """Omega = -sum s_i w_i (rad/s) with w_i = sqrt(max(f_i, 0) / k)."""
+        k = self.k
+        s = self.spins
+        return -sum(s[i] * math.sqrt(f[i] / k) if f[i] > 0.0 else 0.0 for i in range(4))
+
+    def project(self, u: float, tau_phi: float, tau_theta: float,
+                tau_psi: float) -> tuple[Vec4, bool, bool]:
+        """Rotor thrusts within bounds, keeping attitude authority first.
+
+        Roll/pitch torque is kept whole if the rotor range allows it (else scaled down, yaw
+        dropped); then yaw is scaled down until the spread fits; the collective moves last.
+        Returns ``(f, thrust_changed, torque_changed)``.
+        """
+        lo, hi = self.f_min_n, self.f_max_n
+        span = hi - lo
+        m = self.inverse
+        rp = [r[1] * tau_phi + r[2] * tau_theta for r in m]
+        yw = [r[3] * tau_psi for r in m]
+        torque_changed = False
+        spread = max(rp) - min(rp)
+        if spread > span:
+            k = span / spread
+            rp = [v * k for v in rp]
+            yw = [0.0] * 4
+            torque_changed = True
+        else:
+            t = [a + b for a, b in zip(rp, yw, strict=True)]
+            if max(t) - min(t) > span:
+                k_lo, k_hi = 0.0, 1.0
+                for _ in range(30):  # spread(rp + k yw) is convex in k: bisection
+                    k = 0.5 * (k_lo + k_hi)
+                    t = [a + k * b for a, b in zip(rp, yw, strict=True)]
+                    if max(t) - min(t) > span:
+                        k_hi = k
+                    else:
+                        k_lo = k
+                yw = [v * k_lo for v in yw]
+                torque_changed = True
+        t = [a + b for a, b in zip(rp, yw, strict=True)]
+        c = u * 0.25
+        c_lo, c_hi = lo - min(t), hi - max(t)
+        c_new = c_hi if c > c_hi else (c_lo if c < c_lo else c)
+        f = (c_new + t[0], c_new + t[1], c_new + t[2], c_new + t[3])
+        return f, c_new != c, torque_changed
+
+    def clip(self, f: Vec4) -> Vec4:
+        """Each rotor clipped to its bounds (what a rotor can physically do)."""
+        lo, hi = self.f_min_n, self.f_max_n
+        return tuple(lo if v < lo else (hi if v > hi else v) for v in f)  # type: ignore[return-value]

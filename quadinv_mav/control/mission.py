@@ -1,0 +1,194 @@
+"""Missions (`configs/missions/*.toml`, schema in docs/ARCHITECTURE.md) and their trajectories.
+
+Positions are PX4 local NED (m), yaw in degrees clockwise from north (= the paper's psi);
+:meth:`Mission.trajectory` turns them into a NWU ``Trajectory`` (control/trajectory.py).
+``mission_from_mapping`` validates a mapping (from TOML or JSON) fully and raises ConfigError
+naming the field (``mission.segment[2].speed_m_s: ...``).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from quadinv_mav import frames
+from quadinv_mav.config.spec import ConfigError, load_dataclass, param, read_toml
+from quadinv_mav.control.trajectory import Piece, Trajectory, unwrap_to
+from quadinv_mav.control.types import Vec3
+
+MAX_SEGMENTS = 1000
+POS_LIMIT_M = 1e5
+DISTURBANCES = ("none", "paper_case3")
+
+
+@dataclass(frozen=True)
+class MissionHeader:
+    name: str = param("Mission name")
+    description: str = param("What the mission does", default="")
+    start_position_ned_m: tuple[float, float, float] | None = param(
+        "Start position, PX4 local NED (default: where the vehicle is)", unit="m",
+        default=None, min=-POS_LIMIT_M, max=POS_LIMIT_M)
+    start_yaw_deg: float | None = param("Start yaw, clockwise from north (default: current)",
+                                        unit="deg", default=None, min=-360.0, max=360.0)
+    disturbance: str | None = param("Emulator-applied input disturbance", default=None,
+                                    choices=DISTURBANCES)
+    ground_z_ned_m: float = param("Ground level for land segments, PX4 local NED z", unit="m",
+                                  default=0.0, min=-POS_LIMIT_M, max=POS_LIMIT_M)
+
+
+@dataclass(frozen=True)
+class MoveSegment:
+    to_position_ned_m: tuple[float, float, float] = param(
+        "Segment end position, PX4 local NED", unit="m", min=-POS_LIMIT_M, max=POS_LIMIT_M)
+    duration_s: float | None = param("Segment duration", unit="s", default=None,
+                                     min=0.0, min_exclusive=True, max=86400.0)
+    speed_m_s: float | None = param("Mean speed along the segment", unit="m/s", default=None,
+                                    min=0.0, min_exclusive=True, max=100.0)
+    yaw_deg: float | None = param("Yaw at the end of the segment (default: unchanged)",
+                                  unit="deg", default=None, min=-360.0, max=360.0)
+
+    def __post_init__(self) -> None:
+        if (self.duration_s is None) == (self.speed_m_s is None):
+            raise ConfigError("duration_s: give exactly one of duration_s or speed_m_s")
+
+
+@dataclass(frozen=True)
+class HoverSegment:
+    hover_s: float = param("Hover time", unit="s", min=0.0, min_exclusive=True, max=86400.0)
+    yaw_deg: float | None = param("Yaw during the hover (turned to in min-jerk)", unit="deg",
+                                  default=None, min=-360.0, max=360.0)
+
+
+@dataclass(frozen=True)
+class LandSegment:
+    land: bool = param("Descend to the ground at the current horizontal position")
+    speed_m_s: float = param("Mean descent speed", unit="m/s", default=0.5, min=0.05, max=5.0)
+
+    def __post_init__(self) -> None:
+        if not self.land:
+            raise ConfigError("land: must be true (omit the segment otherwise)")
+
+
+Segment = MoveSegment | HoverSegment | LandSegment
+
+
+@dataclass(frozen=True)
+class Mission:
+    header: MissionHeader
+    segments: tuple[Segment, ...]
+
+    @property
+    def name(self) -> str:
+        return self.header.name
+
+    @property
+    def disturbance(self) -> str | None:
+        return self.header.disturbance
+
+    def trajectory(self, current_position_ned_m: Vec3 | None = None,
+                   current_yaw_rad: float | None = None) -> Trajectory:
+        """The mission as a NWU trajectory starting at t = 0.
+
+        Start = ``start_position_ned_m`` if given, else ``current_position_ned_m`` (one of
+        them is required); the same for yaw (default 0).
+        """
+        h = self.header
+        start = h.start_position_ned_m
+        if start is None:
+            start = current_position_ned_m
+        if start is None:
+            raise ConfigError("mission.start_position_ned_m: not given and no current position")
+        if len(start) != 3 or not all(math.isfinite(v) for v in start):
+            raise ConfigError(f"current_position_ned_m: expected 3 finite values, got {start!r}")
+        if h.start_yaw_deg is not None:
+            psi = math.radians(h.start_yaw_deg)
+        else:
+            psi = current_yaw_rad if current_yaw_rad is not None else 0.0
+        pos = frames.ned_to_nwu((float(start[0]), float(start[1]), float(start[2])))
+        t = 0.0
+        pieces: list[Piece] = []
+        for i, seg in enumerate(self.segments):
+            if isinstance(seg, MoveSegment):
+                target = frames.ned_to_nwu(seg.to_position_ned_m)
+                psi1 = psi if seg.yaw_deg is None else unwrap_to(psi, math.radians(seg.yaw_deg))
+                if seg.duration_s is not None:
+                    dur = seg.duration_s
+                else:
+                    assert seg.speed_m_s is not None
+                    dur = math.dist(pos, target) / seg.speed_m_s
+                    if dur <= 0.0:
+                        dur = max(abs(psi1 - psi) / 0.5, 0.1)  # pure yaw turn at ~0.5 rad/s
+                pieces.append(Piece(f"move{i}", t, dur, pos, target, psi, psi1))
+            elif isinstance(seg, HoverSegment):
+                psi1 = psi if seg.yaw_deg is None else unwrap_to(psi, math.radians(seg.yaw_deg))
+                target = pos
+                pieces.append(Piece(f"hover{i}", t, seg.hover_s, pos, pos, psi, psi1))
+            else:
+                ground_z_nwu = -h.ground_z_ned_m
+                target = (pos[0], pos[1], ground_z_nwu)
+                dur = max(abs(pos[2] - ground_z_nwu) / seg.speed_m_s, 0.5)
+                psi1 = psi
+                pieces.append(Piece(f"land{i}", t, dur, pos, target, psi, psi1))
+            t += pieces[-1].duration_s
+            pos, psi = target, psi1
+        return Trajectory(pieces)
+
+
+def _segment(path: str, seg: Any) -> Segment:
+    if not isinstance(seg, Mapping):
+        raise ConfigError(f"{path}: expected a table, got {type(seg).__name__}")
+    kinds = [k for k in ("to_position_ned_m", "hover_s", "land") if k in seg]
+    if len(kinds) != 1:
+        raise ConfigError(f"{path}: a segment needs exactly one of to_position_ned_m, hover_s "
+                          f"or land (got {', '.join(kinds) or 'none'})")
+    if kinds[0] == "to_position_ned_m":
+        return load_dataclass(MoveSegment, seg, path=path)
+    if kinds[0] == "hover_s":
+        return load_dataclass(HoverSegment, seg, path=path)
+    return load_dataclass(LandSegment, seg, path=path)
+
+
+def mission_from_mapping(data: Mapping[str, Any]) -> Mission:
+    """Validate a mission mapping: ``{"mission": {...}}`` (TOML layout) or the table itself."""
+    if not isinstance(data, Mapping):
+        raise ConfigError(f"mission: expected a table, got {type(data).__name__}")
+    table = data.get("mission", data) if "mission" in data else data
+    if not isinstance(table, Mapping):
+        raise ConfigError(f"mission: expected a table, got {type(table).__name__}")
+    header = load_dataclass(MissionHeader, {k: v for k, v in table.items() if k != "segment"},
+                            path="mission")
+    segs = table.get("segment")
+    if not isinstance(segs, list | tuple) or not segs:
+        raise ConfigError("mission.segment: expected a non-empty list of segments")
+    if len(segs) > MAX_SEGMENTS:
+        raise ConfigError(f"mission.segment: {len(segs)} segments > {MAX_SEGMENTS}")
+    segments = tuple(_segment(f"mission.segment[{i}]", s) for i, s in enumerate(segs))
+    if header.start_position_ned_m is not None:
+        mission = Mission(header, segments)
+        mission.trajectory()  # zero-length moves with speed etc. are caught here
+        return mission
+    return Mission(header, segments)
+
+
+def load_mission(path: str | Path) -> Mission:
+    """Load and validate a mission TOML file."""
+    data = read_toml(path)
+    if "mission" not in data:
+        raise ConfigError(f"{path}: missing table [mission]")
+    try:
+        return mission_from_mapping(data)
+    except ConfigError as exc:
+        raise ConfigError(f"{path}: {exc}") from None
+
+
+def mission_path(name_or_path: str | Path) -> Path:
+    """Resolve ``hover`` / ``paper_case1`` to ``configs/missions/<name>.toml``."""
+    from quadinv_mav.config.vehicle import CONFIG_DIR
+
+    p = Path(name_or_path)
+    if p.suffix == ".toml" or p.exists():
+        return p
+    return CONFIG_DIR / "missions" / f"{name_or_path}.toml"
