@@ -30,7 +30,8 @@ log = logging.getLogger(__name__)
 
 Listener = Callable[[Any], None]
 Tap = Callable[[str, bytes], None]
-"""``tap(direction, frame_bytes)`` with direction ``"in"`` or ``"out"`` (tlog recording)."""
+"""``tap(direction, frame)`` with direction ``"in"`` or ``"out"``: one whole MAVLink frame per
+call (tlog recording); received bytes that do not parse are not tapped."""
 
 
 class LinkClock(Protocol):
@@ -101,8 +102,6 @@ class MavLink:
             self._listeners.remove(listener)
 
     def _on_bytes(self, data: bytes) -> None:
-        for tap in self.taps:
-            tap("in", data)
         self.last_rx_mono = time.monotonic()
         msgs = self.mav.parse_buffer(data)
         if not msgs:
@@ -117,6 +116,10 @@ class MavLink:
             return
         if msg.get_srcSystem() == self.sysid and msg.get_srcComponent() == self.compid:
             return
+        if self.taps:
+            frame = bytes(msg.get_msgbuf())
+            for tap in self.taps:
+                tap("in", frame)
         self.rx_count[mtype] = self.rx_count.get(mtype, 0) + 1
         if mtype == "HEARTBEAT":
             self.heartbeats[(msg.get_srcSystem(), msg.get_srcComponent())] = msg

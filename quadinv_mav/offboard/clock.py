@@ -1,0 +1,105 @@
+"""The flight's injected clock: wall time against a real vehicle, simulated time in lockstep.
+
+Both clocks offer ``now() -> s``, ``sleep(s)`` and ``wait_tick(timeout_s) -> bool``, the pacing
+of the control loop:
+
+* :class:`WallClock`: ``time.monotonic()``; a tick is the arrival of the pacing telemetry
+  message (``trigger()``, called by the telemetry tracker), so a setpoint follows fresh state
+  by microseconds; without one the tick comes at the deadline (``False``).
+* :class:`LockstepClock`: the emulator's simulated time, from the ``time_boot_ms`` of each
+  SYSTEM_TIME tick acknowledgement (docs/ARCHITECTURE.md); a tick is the next acknowledgement,
+  ``timeout_s`` is a wall-time guard.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import time
+from typing import Any
+
+
+class WallClock:
+    lockstep = False
+
+    def __init__(self) -> None:
+        self._t0 = time.monotonic()
+        self._event = asyncio.Event()
+
+    def now(self) -> float:
+        return time.monotonic() - self._t0
+
+    def trigger(self) -> None:
+        self._event.set()
+
+    def on_message(self, msg: Any) -> None:
+        """Wall time ignores message times."""
+
+    async def sleep(self, seconds: float, wall_timeout_s: float | None = None) -> None:
+        await asyncio.sleep(seconds)
+
+    async def wait_tick(self, timeout_s: float) -> bool:
+        if not self._event.is_set():
+            try:
+                async with asyncio.timeout(max(timeout_s, 0.0)):
+                    await self._event.wait()
+            except TimeoutError:
+                return False
+        self._event.clear()
+        return True
+
+
+class LockstepClock:
+    lockstep = True
+
+    def __init__(self) -> None:
+        self._t_s = 0.0
+        self._event = asyncio.Event()
+        self._sleepers: list[tuple[float, asyncio.Event]] = []
+        self.acks = 0
+
+    def now(self) -> float:
+        return self._t_s
+
+    def trigger(self) -> None:
+        """Telemetry does not pace the loop in lockstep."""
+
+    def on_message(self, msg: Any) -> None:
+        if msg.get_type() != "SYSTEM_TIME":
+            return
+        self._t_s = msg.time_boot_ms * 1e-3
+        self.acks += 1
+        self._event.set()
+        if self._sleepers:
+            due = [s for s in self._sleepers if s[0] <= self._t_s]
+            for s in due:
+                s[1].set()
+                self._sleepers.remove(s)
+
+    async def sleep(self, seconds: float, wall_timeout_s: float | None = None) -> None:
+        """Until ``seconds`` of simulated time passed, or ``wall_timeout_s`` (default: as long)
+        of wall time, whichever comes first (the heartbeat must go out even while simulated
+        time stands still)."""
+        ev = asyncio.Event()
+        entry = (self._t_s + seconds, ev)
+        self._sleepers.append(entry)
+        try:
+            async with asyncio.timeout(seconds if wall_timeout_s is None else wall_timeout_s):
+                await ev.wait()
+        except TimeoutError:
+            pass
+        finally:
+            if entry in self._sleepers:
+                self._sleepers.remove(entry)
+
+    async def wait_tick(self, timeout_s: float) -> bool:
+        if not self._event.is_set():
+            try:
+                async with asyncio.timeout(timeout_s):
+                    await self._event.wait()
+            except TimeoutError:
+                return False
+        self._event.clear()
+        return True
+
+
+Clock = WallClock | LockstepClock

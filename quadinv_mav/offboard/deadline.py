@@ -1,0 +1,85 @@
+"""Deadline monitor of the setpoint stream: missed periods, period jitter, latency.
+
+``record_send(t_clock, t_wall, latency_s)`` is called for every setpoint sent. A gap between
+two sends longer than ``deadline_factor`` periods on the flight's clock counts as
+``gap / period - 1`` missed periods (rounded down, at least one). Period jitter
+``|wall interval - period|`` and the telemetry-to-setpoint latency are measured on the wall
+clock (in lockstep the wall figures describe the client's speed, not simulated time).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class DeadlineStats:
+    sent: int
+    missed_deadlines: int
+    rate_hz: float
+    """Setpoints per second of flight clock."""
+    jitter_p50_ms: float
+    jitter_p99_ms: float
+    latency_p50_us: float
+    latency_p99_us: float
+    watchdog_sends: int
+
+
+class DeadlineMonitor:
+    def __init__(self, period_s: float, deadline_factor: float, capacity: int = 1 << 20) -> None:
+        self.period_s = period_s
+        self.deadline_s = period_s * deadline_factor
+        self.capacity = capacity
+        self.t_first: float | None = None
+        self.t_last: float | None = None
+        self.wall_last: float | None = None
+        self.sent = 0
+        self.missed = 0
+        self.watchdog_sends = 0
+        self._intervals: list[float] = []
+        self._latency: list[float] = []
+
+    def record_send(self, t_clock: float, t_wall: float, latency_s: float | None = None,
+                    *, pace: bool = True) -> None:
+        """One setpoint out; ``pace=False`` for extra sends that are not loop periods."""
+        self.sent += 1
+        if not pace:
+            return
+        if self.t_last is not None:
+            gap = t_clock - self.t_last
+            if gap > self.deadline_s:
+                self.missed += max(1, math.floor(gap / self.period_s) - 1)
+        if self.wall_last is not None and len(self._intervals) < self.capacity:
+            self._intervals.append(t_wall - self.wall_last)
+        if latency_s is not None and len(self._latency) < self.capacity:
+            self._latency.append(latency_s)
+        if self.t_first is None:
+            self.t_first = t_clock
+        self.t_last = t_clock
+        self.wall_last = t_wall
+
+    def overdue(self, t_clock: float) -> bool:
+        return self.t_last is not None and t_clock - self.t_last > self.deadline_s
+
+    def stats(self) -> DeadlineStats:
+        span = (self.t_last or 0.0) - (self.t_first or 0.0)
+        n_paced = len(self._intervals) + (1 if self.t_first is not None else 0)
+        rate = (n_paced - 1) / span if span > 0 and n_paced > 1 else 0.0
+        if self._intervals:
+            jit = np.abs(np.asarray(self._intervals) - self.period_s) * 1e3
+            j50, j99 = float(np.percentile(jit, 50)), float(np.percentile(jit, 99))
+        else:
+            j50 = j99 = 0.0
+        if self._latency:
+            lat = np.asarray(self._latency) * 1e6
+            l50, l99 = float(np.percentile(lat, 50)), float(np.percentile(lat, 99))
+        else:
+            l50 = l99 = 0.0
+        return DeadlineStats(self.sent, self.missed, rate, j50, j99, l50, l99,
+                             self.watchdog_sends)
+
+    def wall_intervals_s(self) -> list[float]:
+        return list(self._intervals)

@@ -1,0 +1,537 @@
+"""One offboard flight over MAVLink: the PX4 sequence, the control loop, safety, the result.
+
+``Flight(link, config, clock)`` runs inside an open :class:`~quadinv_mav.mavlink.link.MavLink`.
+``await flight.run()`` does, with every loop a named task of one ``asyncio.TaskGroup``:
+
+1. discover the autopilot, read AUTOPILOT_VERSION (refuse ``actuators`` on PX4 >= 1.14);
+2. start the **control loop** (it streams from here on, never stopping until the end) with idle
+   setpoints (zero rates, zero thrust), request LOCAL_POSITION_NED and ATTITUDE_QUATERNION at
+   the loop rate (SET_MESSAGE_INTERVAL) and measure the achieved rates while pre-streaming for
+   ``prestream_s`` (> 1 s, PX4's rule);
+3. DO_SET_MODE(offboard), check the ACK (refusal -> :class:`FlightError`), arm;
+4. fly the mission: each tick takes the newest state, the reference, runs the controller and
+   maps its output (rates or actuators); the safety supervisor turns stale telemetry into a
+   hold (PX4 Hold) and then a landing, and geofence, altitude or tilt violations into a landing;
+5. at the end of the mission, on ``request_land()`` (Ctrl-C, MQTT) or on an error: AUTO.LAND
+   while the controller keeps flying a descent in case the mode change is not taken, wait for
+   landed and disarmed (disarm ourselves if PX4 does not), then stop the stream.
+
+A **watchdog** task sends a hold setpoint when the control loop has not sent one within its
+deadline (a stalled step never silently stops the stream) and the deadline monitor counts the
+missed periods. The clock is injected: wall time, or the emulator's simulated time in lockstep.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import math
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+from quadinv_mav import frames
+from quadinv_mav.config.vehicle import VehicleParams
+from quadinv_mav.control.controller import DynamicInversionController
+from quadinv_mav.control.gains import Gains
+from quadinv_mav.control.limits import Limits
+from quadinv_mav.control.mission import Mission, mission_from_mapping
+from quadinv_mav.control.trajectory import Trajectory, goto_trajectory
+from quadinv_mav.control.types import ControlOutput
+from quadinv_mav.errors import FlightError, QuadinvError
+from quadinv_mav.mavlink.dialect import mavlink2
+from quadinv_mav.mavlink.discovery import Target, discover
+from quadinv_mav.mavlink.intervals import StreamRate, set_message_intervals
+from quadinv_mav.mavlink.link import MavLink
+from quadinv_mav.offboard import px4
+from quadinv_mav.offboard.clock import LockstepClock, WallClock
+from quadinv_mav.offboard.deadline import DeadlineMonitor
+from quadinv_mav.offboard.interfaces import (
+    AbortCommand,
+    Command,
+    CommandResult,
+    GotoCommand,
+    HoldCommand,
+    LandCommand,
+    MissionCommand,
+    TelemetrySink,
+)
+from quadinv_mav.offboard.output import Setpoint, finite_output, make_mapper
+from quadinv_mav.offboard.params import OffboardParams
+from quadinv_mav.offboard.record import FlightRecord
+from quadinv_mav.offboard.safety import SafetySupervisor
+from quadinv_mav.offboard.telemetry import TelemetryTracker
+
+log = logging.getLogger(__name__)
+
+Vec3 = tuple[float, float, float]
+Progress = Callable[[Mapping[str, Any]], None]
+
+PHASES = ("connect", "prestream", "arming", "mission", "hold", "landing", "done")
+
+
+@dataclass(frozen=True)
+class FlightConfig:
+    vehicle: VehicleParams
+    gains: Gains
+    mission: Mission
+    limits: Limits = field(default_factory=Limits)
+    params: OffboardParams = field(default_factory=OffboardParams)
+    output: str = "rates"
+    target_sysid: int | None = None
+    discover_timeout_s: float = 10.0
+
+
+@dataclass
+class FlightResult:
+    """The summary of a flight (``to_json`` gives the ``fly --json`` object)."""
+
+    mission: str
+    output: str
+    lockstep: bool
+    rms_pos_err_m: Vec3
+    max_pos_err_m: Vec3
+    loop_rate_hz: float
+    missed_deadlines: int
+    landed: bool
+    disarmed: bool
+    mission_completed: bool
+    failsafe: str
+    duration_s: float
+    jitter_p50_ms: float
+    jitter_p99_ms: float
+    latency_p50_us: float
+    latency_p99_us: float
+    watchdog_sends: int
+    setpoints_sent: int
+    telemetry_rates_hz: dict[str, float]
+    autopilot_version: str
+
+    def to_json(self) -> dict[str, Any]:
+        d = dict(self.__dict__)
+        d["rms_pos_err_m"] = [round(v, 6) for v in self.rms_pos_err_m]
+        d["max_pos_err_m"] = [round(v, 6) for v in self.max_pos_err_m]
+        for k in ("loop_rate_hz", "duration_s", "jitter_p50_ms", "jitter_p99_ms",
+                  "latency_p50_us", "latency_p99_us"):
+            d[k] = round(float(d[k]), 4)
+        return d
+
+
+class Flight:
+    """The flight (module docstring); also the :class:`VehicleCommander` of remote adapters."""
+
+    def __init__(self, link: MavLink, config: FlightConfig, clock: WallClock | LockstepClock,
+                 *, sinks: tuple[TelemetrySink, ...] = (), progress: Progress | None = None,
+                 vehicle_id: str | None = None) -> None:
+        self.link = link
+        self.cfg = config
+        self.p = config.params
+        self.clock = clock
+        self.sinks = sinks
+        self.progress = progress
+        self._vehicle_id = vehicle_id
+        self.period_s = 1.0 / self.p.rate_hz
+        self.mapper = make_mapper(config.output, config.vehicle, self.p)
+        self.tracker = TelemetryTracker(clock.now, config.target_sysid, on_pacing=clock.trigger)
+        self.monitor = DeadlineMonitor(self.period_s, self.p.deadline_factor)
+        self.record = FlightRecord()
+        self.phase = "connect"
+        self.target: Target | None = None
+        self.version: tuple[int, int, int] | None = None
+        self.rates: list[StreamRate] = []
+        self.failsafe = ""
+        self.mission_completed = False
+        self._controller: DynamicInversionController | None = None
+        self._traj: Trajectory | None = None
+        self._traj_t0 = 0.0
+        self._traj_is_mission = False
+        self._safety: SafetySupervisor | None = None
+        self._land_event = asyncio.Event()
+        self._hold_requested = False
+        self._stop = False
+        self._last_sp: Setpoint = self.mapper.hold(0.0)
+        self._last_send_wall = 0.0
+        self._next_control_t = -math.inf
+        self._t_start = 0.0
+        self._last_progress_wall = 0.0
+        self._last_publish_wall = 0.0
+        self._idle = self.mapper.hold(0.0)
+        self._hover = self.mapper.hold(self.mapper.thrust.hover_norm)
+        self._tasks: list[asyncio.Task[Any]] = []
+        link.add_listener(self.tracker)
+        link.add_listener(clock.on_message)
+
+    # --- VehicleCommander --------------------------------------------------------------------
+    @property
+    def vehicle_id(self) -> str:
+        if self._vehicle_id:
+            return self._vehicle_id
+        return f"sys{self.target.sysid if self.target else self.link.sysid}"
+
+    async def submit(self, command: Command) -> CommandResult:
+        """Validate a remote command fully, then apply it atomically (or reject, unchanged)."""
+        if isinstance(command, LandCommand | AbortCommand):
+            if self.phase in ("connect", "done"):
+                return CommandResult(False, f"nothing to land: phase {self.phase}")
+            self.request_land("remote " + ("abort" if isinstance(command, AbortCommand)
+                                           else "land"))
+            return CommandResult(True)
+        if self.phase != "mission" or not self.tracker.has_state:
+            return CommandResult(False, f"not flying a mission (phase {self.phase})")
+        here = self.tracker.pos_ned_m
+        assert here is not None
+        psi = self.tracker.state().eta_rad[2]
+        try:
+            if isinstance(command, HoldCommand):
+                traj = goto_trajectory(here, here, duration_s=1.0, start_yaw_rad=psi)
+            elif isinstance(command, GotoCommand):
+                if command.speed_m_s is None and command.duration_s is None:
+                    speed: float | None = 1.0
+                else:
+                    speed = command.speed_m_s
+                yaw = None if command.yaw_deg is None else math.radians(command.yaw_deg)
+                traj = goto_trajectory(here, command.position_ned_m, speed_m_s=speed,
+                                       duration_s=command.duration_s, start_yaw_rad=psi,
+                                       yaw_rad=yaw)
+            elif isinstance(command, MissionCommand):
+                traj = mission_from_mapping(command.mission).trajectory(here, psi)
+            else:
+                return CommandResult(False, f"unknown command {type(command).__name__}")
+        except QuadinvError as exc:
+            return CommandResult(False, str(exc))
+        reason = self._outside_fence(traj)
+        if reason:
+            return CommandResult(False, reason)
+        self._set_trajectory(traj, mission=False)
+        return CommandResult(True)
+
+    def _outside_fence(self, traj: Trajectory) -> str:
+        assert self._safety is not None
+        home = self._safety.home
+        n = max(2, int(traj.duration_s * 10))
+        for i in range(n + 1):
+            p = frames.nwu_to_ned(traj.reference_at(traj.duration_s * i / n).pos_nwu_m)
+            if math.hypot(p[0] - home[0], p[1] - home[1]) > self.p.geofence_radius_m:
+                return f"outside the geofence ({self.p.geofence_radius_m:g} m from the start)"
+            if home[2] - p[2] > self.p.max_altitude_m:
+                return f"above the altitude limit ({self.p.max_altitude_m:g} m)"
+        return ""
+
+    # --- public control ----------------------------------------------------------------------
+    def request_land(self, reason: str) -> None:
+        """End the mission now and land (idempotent; first reason wins)."""
+        if not self._land_event.is_set():
+            log.warning("landing: %s", reason)
+            if not self.failsafe and reason != "mission complete":
+                self.failsafe = reason
+            self._land_event.set()
+
+    # --- run ---------------------------------------------------------------------------------
+    async def run(self) -> FlightResult:
+        cfg = self.cfg
+        self.target = await discover(self.link, sysid=cfg.target_sysid,
+                                     timeout_s=cfg.discover_timeout_s)
+        self.tracker.target_sysid = self.target.sysid
+        log.info("target %d/%d autopilot %d", self.target.sysid, self.target.compid,
+                 self.target.autopilot)
+        self.version = await px4.request_autopilot_version(self.link, self.target)
+        if self.version is None and self.tracker.autopilot_version is not None:
+            self.version = self.tracker.autopilot_version
+        if cfg.output == "actuators":
+            px4.check_actuator_output_supported(self.target, self.version)
+        self._t_start = self.clock.now()
+        try:
+            async with asyncio.TaskGroup() as tg:
+                self._tasks = [
+                    tg.create_task(self._control_loop(), name="control loop"),
+                    tg.create_task(self._watchdog(), name="setpoint watchdog"),
+                ]
+                try:
+                    await self._sequence()
+                finally:
+                    self._stop = True
+        except* FlightError as eg:
+            raise eg.exceptions[0] from None
+        except* QuadinvError as eg:
+            raise eg.exceptions[0] from None
+        return self._result()
+
+    async def _sequence(self) -> None:
+        assert self.target is not None
+        link, target, p = self.link, self.target, self.p
+        self.phase = "prestream"
+        t0 = self.clock.now()
+        self.rates = await set_message_intervals(
+            link, target, {"LOCAL_POSITION_NED": p.rate_hz, "ATTITUDE_QUATERNION": p.rate_hz},
+            measure_s=max(0.5, p.prestream_s * 0.5))
+        for r in self.rates:
+            log.info("stream %s: requested %.0f Hz (%s), achieved %.1f Hz", r.name,
+                     r.requested_hz, r.result, r.achieved_hz)
+        await self._wait_state(5.0)
+        await self._clock_sleep_until(t0 + p.prestream_s)
+        if self._land_event.is_set():
+            raise FlightError(f"flight aborted before takeoff: {self.failsafe}")
+        self.phase = "arming"
+        await px4.set_mode(link, target, "offboard", self.tracker)
+        await px4.arm(link, target, self.tracker)
+        try:
+            await self._fly_mission()
+        finally:
+            await self._land_and_disarm()
+
+    async def _wait_state(self, timeout_s: float) -> None:
+        try:
+            async with asyncio.timeout(timeout_s):
+                await self.tracker.state_ready.wait()
+        except TimeoutError:
+            raise FlightError(
+                f"no position/attitude telemetry within {timeout_s:g} s (got "
+                f"{', '.join(sorted(self.tracker.counts)) or 'nothing'}); the controller needs "
+                "LOCAL_POSITION_NED or ODOMETRY and ATTITUDE_QUATERNION") from None
+
+    async def _clock_sleep_until(self, t: float) -> None:
+        """Sleep on the flight clock until ``t``; a landing request ends it early."""
+        dt = t - self.clock.now()
+        if dt <= 0 or self._land_event.is_set():
+            return
+        sleeper = asyncio.ensure_future(self.clock.sleep(dt, wall_timeout_s=max(30.0, 3 * dt)))
+        lander = asyncio.ensure_future(self._land_event.wait())
+        try:
+            await asyncio.wait({sleeper, lander}, return_when=asyncio.FIRST_COMPLETED)
+        finally:
+            sleeper.cancel()
+            lander.cancel()
+
+    async def _fly_mission(self) -> None:
+        assert self.tracker.pos_ned_m is not None
+        here = self.tracker.pos_ned_m
+        psi = self.tracker.state().eta_rad[2]
+        self._safety = SafetySupervisor(self.p, here)
+        traj = self.cfg.mission.trajectory(here, psi)
+        self._controller = DynamicInversionController(self.cfg.vehicle, self.cfg.gains,
+                                                      self.cfg.limits)
+        self._set_trajectory(traj, mission=True)
+        self.phase = "mission"
+        while not self._land_event.is_set():
+            cur = self._traj
+            assert cur is not None
+            if self._traj_is_mission and self.clock.now() - self._traj_t0 >= cur.duration_s:
+                self.mission_completed = True
+                self.request_land("mission complete")
+                break
+            try:
+                async with asyncio.timeout(0.05):
+                    await self._land_event.wait()
+            except TimeoutError:
+                pass
+
+    def _set_trajectory(self, traj: Trajectory, *, mission: bool) -> None:
+        self._traj = traj
+        self._traj_t0 = self.clock.now()
+        self._traj_is_mission = mission
+
+    async def _land_and_disarm(self) -> None:
+        assert self.target is not None
+        if not self.tracker.armed and self.phase != "mission":
+            return
+        self.phase = "landing"
+        here = self.tracker.pos_ned_m
+        if here is not None and self._controller is not None:
+            psi = self.tracker.state().eta_rad[2]
+            ground = (here[0], here[1], self.cfg.mission.header.ground_z_ned_m)
+            if ground[2] > here[2] + 0.05:
+                self._set_trajectory(goto_trajectory(here, ground, speed_m_s=0.7,
+                                                     start_yaw_rad=psi), mission=False)
+        deadline = self.clock.now() + self.p.land_timeout_s
+        try:
+            await px4.set_mode(self.link, self.target, "land", self.tracker)
+        except QuadinvError as exc:
+            log.warning("AUTO.LAND not taken (%s): descending in offboard", exc)
+        t_ground: float | None = None
+        while self.clock.now() < deadline:
+            if not self.tracker.armed and self.tracker.heartbeat_seen:
+                break
+            if self.tracker.on_ground:
+                t_ground = t_ground if t_ground is not None else self.clock.now()
+                if self.clock.now() - t_ground > 3.0:
+                    try:
+                        await px4.disarm(self.link, self.target)
+                    except QuadinvError as exc:
+                        log.warning("disarm: %s", exc)
+                    t_ground = self.clock.now()
+            await self.clock.sleep(0.02, wall_timeout_s=1.0)
+        else:
+            log.error("not disarmed %.0f s after landing started", self.p.land_timeout_s)
+        # a little more stream so the final state (disarmed, landed) comes back in lockstep
+        await self.clock.sleep(0.2, wall_timeout_s=2.0)
+        self.phase = "done"
+
+    # --- the control loop --------------------------------------------------------------------
+    async def _control_loop(self) -> None:
+        clock, period = self.clock, self.period_s
+        lockstep = clock.lockstep
+        tick_timeout = self.p.tick_timeout_s if lockstep else 1.25 * period
+        while not self._stop:
+            t = clock.now()
+            if t >= self._next_control_t - 1e-9:
+                self._next_control_t = (t + period if self._next_control_t == -math.inf
+                                        or t - self._next_control_t > period
+                                        else self._next_control_t + period)
+                sp = self._step(t)
+                self._send(sp, t, pace=True)
+            else:
+                self._send(self._last_sp, t, pace=False)  # lockstep: hold between control steps
+            if lockstep:
+                if not await clock.wait_tick(tick_timeout):
+                    log.debug("no tick acknowledgement within %.2f s: re-sending", tick_timeout)
+            else:
+                elapsed = time.monotonic() - self._last_send_wall
+                if elapsed < 0.5 * period:
+                    await asyncio.sleep(0.5 * period - elapsed)
+                    elapsed = time.monotonic() - self._last_send_wall
+                await clock.wait_tick(tick_timeout - elapsed)
+
+    async def _watchdog(self) -> None:
+        deadline = self.p.deadline_factor * self.period_s
+        while not self._stop:
+            await asyncio.sleep(deadline)
+            if self._stop or self._last_send_wall == 0.0:
+                continue
+            late = time.monotonic() - self._last_send_wall
+            if late > max(deadline, 0.005) * 2 and not self.clock.lockstep:
+                sp = self._hover if self.phase in ("mission", "hold", "landing") else self._idle
+                self._send(sp, self.clock.now(), pace=False)
+                self.monitor.watchdog_sends += 1
+                if self.monitor.watchdog_sends == 1:
+                    log.warning("control loop late by %.1f ms: watchdog sent a hold setpoint",
+                                late * 1e3)
+
+    def _send(self, sp: Setpoint, t: float, *, pace: bool) -> None:
+        tgt = self.target
+        assert tgt is not None
+        mav = self.link.mav
+        t_ms = int(t * 1000) & 0xFFFFFFFF
+        if self.mapper.mode == "rates":
+            w = sp.omega_cmd_frd_rad_s
+            msg = mav.set_attitude_target_encode(t_ms, tgt.sysid, tgt.compid, 0x80,
+                                                 (1.0, 0.0, 0.0, 0.0), w[0], w[1], w[2],
+                                                 sp.thrust_norm)
+        else:
+            c = sp.controls
+            msg = mav.set_actuator_control_target_encode(
+                int(t * 1e6), 0, tgt.sysid, tgt.compid,
+                (c[0], c[1], c[2], c[3], 0.0, 0.0, 0.0, 0.0))
+        self.link.send(msg)
+        now_wall = time.monotonic()
+        latency = now_wall - self.tracker.t_pacing_mono if pace and not self.clock.lockstep \
+            and self.tracker.t_pacing_mono else None
+        self.monitor.record_send(t, now_wall, latency, pace=pace)
+        self._last_sp = sp
+        self._last_send_wall = now_wall
+
+    def _step(self, t: float) -> Setpoint:
+        """One control period: the setpoint for the phase (never raises)."""
+        phase = self.phase
+        if phase in ("connect", "prestream", "arming"):
+            return self._idle
+        if phase == "done":
+            return self._idle
+        tr = self.tracker
+        safety = self._safety
+        assert safety is not None
+        verdict = safety.check(t, tr.age_s(t), tr.pos_ned_m, tr.tilt_rad())
+        if verdict.action == "hold":
+            if not self._hold_requested:
+                self._hold_requested = True
+                self.failsafe = self.failsafe or verdict.reason
+                log.warning("hold: %s", verdict.reason)
+                self._spawn(self._request_mode("hold"), "px4 hold")
+            return self._hover
+        if verdict.action == "land":
+            self.request_land(verdict.reason)
+            if verdict.reason.startswith("telemetry"):
+                return self._hover
+        if self._hold_requested and verdict.action == "ok":
+            self._hold_requested = False  # telemetry is back; PX4 holds until we land
+        traj, ctl = self._traj, self._controller
+        if traj is None or ctl is None:
+            return self._hover
+        state = tr.state()
+        t_traj = t - self._traj_t0
+        ref = traj.reference_at(t_traj)
+        try:
+            out: ControlOutput = ctl.update(t, state, ref)
+        except QuadinvError as exc:
+            self.request_land(f"controller refused its input: {exc}")
+            return self._hover
+        if not finite_output(out):
+            self.request_land("controller output not finite")
+            return self._hover
+        sp = self.mapper.map(out, state.eta_rad, tr.omega_frd_rad_s)
+        pos_ned = tr.pos_ned_m
+        assert pos_ned is not None
+        ref_ned = frames.nwu_to_ned(ref.pos_nwu_m)
+        in_mission = self._traj_is_mission and phase == "mission" and t_traj <= traj.duration_s
+        self.record.add(t - self._t_start, ref_ned, pos_ned, sp, out, in_mission)
+        self._report(t, traj.phase_at(t_traj), pos_ned, ref_ned, sp)
+        return sp
+
+    def _spawn(self, coro: Any, name: str) -> None:
+        task = asyncio.get_running_loop().create_task(coro, name=name)
+        self._tasks.append(task)
+
+    async def _request_mode(self, mode: str) -> None:
+        assert self.target is not None
+        try:
+            await px4.set_mode(self.link, self.target, mode, self.tracker)
+        except QuadinvError as exc:
+            log.warning("%s", exc)
+
+    def _report(self, t: float, seg: str, pos: Vec3, ref: Vec3, sp: Setpoint) -> None:
+        now = time.monotonic()
+        if self.progress is not None and now - self._last_progress_wall >= 0.5:
+            self._last_progress_wall = now
+            self.progress({"t_s": t - self._t_start, "phase": self.phase, "segment": seg,
+                           "pos_ned_m": pos, "err_m": math.dist(pos, ref),
+                           "thrust_norm": sp.thrust_norm})
+        if self.sinks and now - self._last_publish_wall >= 0.1:
+            self._last_publish_wall = now
+            st = {"t_s": round(t - self._t_start, 3), "phase": self.phase, "segment": seg,
+                  "pos_ned_m": list(pos), "ref_ned_m": list(ref),
+                  "armed": self.tracker.armed}
+            ctl = {"thrust_n": sp.thrust_n, "thrust_norm": sp.thrust_norm,
+                   "omega_cmd_frd_rad_s": list(sp.omega_cmd_frd_rad_s),
+                   "torque_frd_nm": list(sp.torque_frd_nm)}
+            s = self.monitor.stats()
+            stats = {"missed_deadlines": s.missed_deadlines, "sent": s.sent,
+                     "loop_rate_hz": round(s.rate_hz, 2)}
+            for sink in self.sinks:
+                try:
+                    sink.publish("state", st)
+                    sink.publish("control", ctl)
+                    sink.publish("stats", stats)
+                except Exception:  # a sink must never break the loop
+                    log.exception("telemetry sink failed")
+
+    # --- result ------------------------------------------------------------------------------
+    def _result(self) -> FlightResult:
+        s = self.monitor.stats()
+        rms, mx = self.record.errors()
+        ver = ".".join(map(str, self.version)) if self.version else "unknown"
+        return FlightResult(
+            mission=self.cfg.mission.name, output=self.cfg.output, lockstep=self.clock.lockstep,
+            rms_pos_err_m=rms, max_pos_err_m=mx, loop_rate_hz=s.rate_hz,
+            missed_deadlines=s.missed_deadlines, landed=self.tracker.on_ground,
+            disarmed=not self.tracker.armed, mission_completed=self.mission_completed,
+            failsafe=self.failsafe, duration_s=self.clock.now() - self._t_start,
+            jitter_p50_ms=s.jitter_p50_ms, jitter_p99_ms=s.jitter_p99_ms,
+            latency_p50_us=s.latency_p50_us, latency_p99_us=s.latency_p99_us,
+            watchdog_sends=s.watchdog_sends, setpoints_sent=s.sent,
+            telemetry_rates_hz={r.name: round(r.achieved_hz, 2) for r in self.rates},
+            autopilot_version=ver)
+
+
+def landed_state_name(v: int) -> str:
+    e = mavlink2.enums["MAV_LANDED_STATE"].get(v)
+    return e.name.removeprefix("MAV_LANDED_STATE_") if e else str(v)

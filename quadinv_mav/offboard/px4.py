@@ -1,0 +1,86 @@
+"""PX4 commands of the offboard sequence: modes (DO_SET_MODE), arming, version, with clear errors.
+
+Modes: custom_mode main/sub as PX4 (OFFBOARD 6/0, AUTO.LOITER "Hold" 4/3, AUTO.LAND 4/6).
+"""
+
+from __future__ import annotations
+
+import logging
+from typing import Any
+
+from quadinv_mav.errors import FlightError
+from quadinv_mav.mavlink.commands import command_long, result_name
+from quadinv_mav.mavlink.dialect import mavlink2
+from quadinv_mav.mavlink.discovery import Target
+from quadinv_mav.mavlink.link import MavLink
+from quadinv_mav.offboard.telemetry import TelemetryTracker, px4_version
+
+log = logging.getLogger(__name__)
+
+MODES: dict[str, tuple[int, int]] = {
+    "offboard": (6, 0), "hold": (4, 3), "land": (4, 6), "rtl": (4, 5), "position": (3, 0),
+}
+_CUSTOM = mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+
+
+def _said(tracker: TelemetryTracker | None) -> str:
+    if tracker is None or not tracker.statustext:
+        return ""
+    return f"; the autopilot said: {' / '.join(tracker.statustext[-3:])}"
+
+
+async def set_mode(link: MavLink, target: Target, mode: str,
+                   tracker: TelemetryTracker | None = None) -> Any:
+    """DO_SET_MODE to a PX4 mode; :class:`FlightError` unless ACCEPTED."""
+    main, sub = MODES[mode]
+    ack = await command_long(link, target, mavlink2.MAV_CMD_DO_SET_MODE, _CUSTOM, main, sub)
+    if ack.result != mavlink2.MAV_RESULT_ACCEPTED:
+        hint = ""
+        if mode == "offboard":
+            hint = (" (PX4 needs a setpoint stream for more than 1 s before offboard, "
+                    "and a valid local position)")
+        raise FlightError(f"switch to {mode} refused: {result_name(ack.result)}{hint}"
+                          f"{_said(tracker)}")
+    return ack
+
+
+async def arm(link: MavLink, target: Target, tracker: TelemetryTracker | None = None) -> None:
+    ack = await command_long(link, target, mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    if ack.result != mavlink2.MAV_RESULT_ACCEPTED:
+        raise FlightError(f"arming refused: {result_name(ack.result)}{_said(tracker)}")
+
+
+async def disarm(link: MavLink, target: Target) -> bool:
+    ack = await command_long(link, target, mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, 0)
+    return bool(ack.result == mavlink2.MAV_RESULT_ACCEPTED)
+
+
+async def request_autopilot_version(link: MavLink, target: Target,
+                                    timeout_s: float = 2.0) -> tuple[int, int, int] | None:
+    """(major, minor, patch) from AUTOPILOT_VERSION, or None when it does not come."""
+    fut = link.expect(lambda m: m.get_type() == "AUTOPILOT_VERSION"
+                      and m.get_srcSystem() == target.sysid)
+    try:
+        await command_long(link, target, mavlink2.MAV_CMD_REQUEST_MESSAGE,
+                           mavlink2.MAVLINK_MSG_ID_AUTOPILOT_VERSION, retries=2)
+    except Exception as exc:  # an old autopilot without REQUEST_MESSAGE
+        log.info("REQUEST_MESSAGE(AUTOPILOT_VERSION): %s", exc)
+    import asyncio
+    try:
+        async with asyncio.timeout(timeout_s):
+            msg = await fut
+    except TimeoutError:
+        return None
+    finally:
+        fut.cancel()
+    return px4_version(msg.flight_sw_version)
+
+
+def check_actuator_output_supported(target: Target, version: tuple[int, int, int] | None) -> None:
+    """SET_ACTUATOR_CONTROL_TARGET has no effect on PX4 >= 1.14: refuse with a clear message."""
+    if target.is_px4 and version is not None and version[:2] >= (1, 14):
+        v = ".".join(map(str, version))
+        raise FlightError(
+            f"--output actuators is not possible on PX4 {v}: since 1.14 PX4 ignores "
+            "SET_ACTUATOR_CONTROL_TARGET (direct actuator control moved to the ROS 2 bridge). "
+            "Use --output rates, or PX4 <= 1.13 / the bundled emulator.")

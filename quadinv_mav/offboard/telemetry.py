@@ -1,0 +1,196 @@
+"""PX4 telemetry -> the controller's :class:`~quadinv_mav.control.types.State`, with staleness.
+
+Sources (newest wins per quantity): position and velocity from LOCAL_POSITION_NED or ODOMETRY;
+attitude from ATTITUDE_QUATERNION, ODOMETRY or ATTITUDE; body rates from the same message, or
+HIGHRES_IMU's gyro. ODOMETRY velocities in a body child frame are rotated to NED. Every
+conversion from NED/FRD to NWU/FLU and the paper's angles goes through ``quadinv_mav.frames``.
+Receive times are on the flight's clock (simulated time in lockstep).
+
+The tracker also follows the target's HEARTBEAT (armed, PX4 main/sub mode), EXTENDED_SYS_STATE
+(landed state), AUTOPILOT_VERSION and STATUSTEXT.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import math
+import time
+from collections.abc import Callable
+from typing import Any
+
+from quadinv_mav import frames
+from quadinv_mav.control.types import State
+from quadinv_mav.mavlink.dialect import mavlink2
+
+log = logging.getLogger(__name__)
+
+Vec3 = tuple[float, float, float]
+Quat = tuple[float, float, float, float]
+
+PX4_MAIN_OFFBOARD = 6
+PX4_MAIN_AUTO = 4
+PX4_SUB_LOITER = 3
+PX4_SUB_LAND = 6
+_BODY_FRAMES = {mavlink2.MAV_FRAME_BODY_FRD, mavlink2.MAV_FRAME_BODY_NED}
+_ATTITUDE_MSGS = {"ATTITUDE_QUATERNION", "ODOMETRY", "ATTITUDE"}
+
+
+def px4_version(flight_sw_version: int) -> tuple[int, int, int]:
+    """(major, minor, patch) of AUTOPILOT_VERSION.flight_sw_version (PX4 packs 0xMMmmpptt)."""
+    v = int(flight_sw_version)
+    return ((v >> 24) & 0xFF, (v >> 16) & 0xFF, (v >> 8) & 0xFF)
+
+
+class TelemetryTracker:
+    """A link listener keeping the newest vehicle state and status of one target system."""
+
+    def __init__(self, now: Callable[[], float], target_sysid: int | None = None,
+                 on_pacing: Callable[[], None] | None = None,
+                 pacing: str = "ATTITUDE_QUATERNION") -> None:
+        self._now = now
+        self.target_sysid = target_sysid
+        self.on_pacing = on_pacing
+        self.pacing = pacing
+        self.pos_ned_m: Vec3 | None = None
+        self.vel_ned_m_s: Vec3 = (0.0, 0.0, 0.0)
+        self.q_ned_frd: Quat | None = None
+        self.omega_frd_rad_s: Vec3 = (0.0, 0.0, 0.0)
+        self.t_pos_s = -math.inf
+        self.t_att_s = -math.inf
+        self.t_pacing_mono = 0.0
+        """time.monotonic() at the newest pacing message (telemetry-to-setpoint latency)."""
+        self.armed = False
+        self.main_mode = 0
+        self.sub_mode = 0
+        self.heartbeat_seen = False
+        self.landed_state = mavlink2.MAV_LANDED_STATE_UNDEFINED
+        self.autopilot_version: tuple[int, int, int] | None = None
+        self.statustext: list[str] = []
+        self.counts: dict[str, int] = {}
+        self.state_ready = asyncio.Event()
+        """Set once both a position and an attitude arrived."""
+
+    # --- listener ----------------------------------------------------------------------------
+    def __call__(self, msg: Any) -> None:
+        if self.target_sysid is not None and msg.get_srcSystem() != self.target_sysid:
+            return
+        name = msg.get_type()
+        handler = _HANDLERS.get(name)
+        if handler is None:
+            return
+        self.counts[name] = self.counts.get(name, 0) + 1
+        handler(self, msg)
+        if not self.state_ready.is_set() and self.has_state:
+            self.state_ready.set()
+        if name == self.pacing:
+            self.t_pacing_mono = time.monotonic()
+            if self.on_pacing is not None:
+                self.on_pacing()
+
+    def _local_position(self, m: Any) -> None:
+        self.pos_ned_m = (m.x, m.y, m.z)
+        self.vel_ned_m_s = (m.vx, m.vy, m.vz)
+        self.t_pos_s = self._now()
+
+    def _attitude_quaternion(self, m: Any) -> None:
+        self._set_attitude((m.q1, m.q2, m.q3, m.q4), (m.rollspeed, m.pitchspeed, m.yawspeed))
+
+    def _attitude(self, m: Any) -> None:
+        if self.counts.get("ATTITUDE_QUATERNION") or self.counts.get("ODOMETRY"):
+            return  # euler only as a fallback source
+        self._set_attitude(frames.euler_zyx_to_q_ned_frd(m.roll, m.pitch, m.yaw),
+                           (m.rollspeed, m.pitchspeed, m.yawspeed))
+
+    def _set_attitude(self, q: Quat, omega_frd: Vec3) -> None:
+        try:
+            self.q_ned_frd = frames.quat_normalize(q)
+        except ValueError:
+            log.warning("ignoring attitude with a degenerate quaternion %r", q)
+            return
+        self.omega_frd_rad_s = omega_frd
+        self.t_att_s = self._now()
+
+    def _odometry(self, m: Any) -> None:
+        q = (m.q[0], m.q[1], m.q[2], m.q[3])
+        if m.frame_id not in (mavlink2.MAV_FRAME_LOCAL_NED, mavlink2.MAV_FRAME_LOCAL_FRD, 0):
+            return  # a vision/mocap odometry in another frame: not ours to fuse
+        self._set_attitude(q, (m.rollspeed, m.pitchspeed, m.yawspeed))
+        if self.q_ned_frd is None or not all(map(math.isfinite, (m.x, m.y, m.z))):
+            return
+        self.pos_ned_m = (m.x, m.y, m.z)
+        v = (m.vx, m.vy, m.vz)
+        body = m.child_frame_id in _BODY_FRAMES
+        self.vel_ned_m_s = frames.frd_to_ned(self.q_ned_frd, v) if body else v
+        self.t_pos_s = self._now()
+
+    def _highres_imu(self, m: Any) -> None:
+        if self.t_att_s == -math.inf:
+            return  # rates without an attitude are of no use
+        self.omega_frd_rad_s = (m.xgyro, m.ygyro, m.zgyro)
+
+    def _heartbeat(self, m: Any) -> None:
+        if m.autopilot == mavlink2.MAV_AUTOPILOT_INVALID:
+            return  # another client's heartbeat
+        self.heartbeat_seen = True
+        self.armed = bool(m.base_mode & mavlink2.MAV_MODE_FLAG_SAFETY_ARMED)
+        self.main_mode = (m.custom_mode >> 16) & 0xFF
+        self.sub_mode = (m.custom_mode >> 24) & 0xFF
+
+    def _extended_sys_state(self, m: Any) -> None:
+        self.landed_state = m.landed_state
+
+    def _autopilot_version(self, m: Any) -> None:
+        self.autopilot_version = px4_version(m.flight_sw_version)
+
+    def _statustext(self, m: Any) -> None:
+        text = m.text if isinstance(m.text, str) else bytes(m.text).decode(errors="replace")
+        self.statustext.append(text)
+        del self.statustext[:-20]
+        log.info("autopilot: %s", text)
+
+    # --- queries -----------------------------------------------------------------------------
+    @property
+    def has_state(self) -> bool:
+        return self.pos_ned_m is not None and self.q_ned_frd is not None
+
+    def age_s(self, now: float) -> float:
+        """Age of the older of position and attitude (inf before both arrived)."""
+        return now - min(self.t_pos_s, self.t_att_s)
+
+    @property
+    def in_offboard(self) -> bool:
+        return self.main_mode == PX4_MAIN_OFFBOARD
+
+    @property
+    def on_ground(self) -> bool:
+        return self.landed_state == mavlink2.MAV_LANDED_STATE_ON_GROUND
+
+    def state(self) -> State:
+        """The controller's state (NWU, paper angles); requires :attr:`has_state`."""
+        assert self.pos_ned_m is not None and self.q_ned_frd is not None
+        eta = frames.q_ned_frd_to_paper_angles(self.q_ned_frd)
+        eta_dot = frames.omega_frd_to_paper_rates(eta[0], eta[1], eta[2], self.omega_frd_rad_s)
+        return State(pos_nwu_m=frames.ned_to_nwu(self.pos_ned_m),
+                     vel_nwu_m_s=frames.ned_to_nwu(self.vel_ned_m_s),
+                     eta_rad=eta, eta_dot_rad_s=eta_dot)
+
+    def tilt_rad(self) -> float:
+        """Angle between body z and world z (0 level)."""
+        if self.q_ned_frd is None:
+            return 0.0
+        _w, x, y, _z = self.q_ned_frd
+        return math.acos(max(-1.0, min(1.0, 1.0 - 2.0 * (x * x + y * y))))
+
+
+_HANDLERS: dict[str, Callable[[TelemetryTracker, Any], None]] = {
+    "LOCAL_POSITION_NED": TelemetryTracker._local_position,
+    "ATTITUDE_QUATERNION": TelemetryTracker._attitude_quaternion,
+    "ATTITUDE": TelemetryTracker._attitude,
+    "ODOMETRY": TelemetryTracker._odometry,
+    "HIGHRES_IMU": TelemetryTracker._highres_imu,
+    "HEARTBEAT": TelemetryTracker._heartbeat,
+    "EXTENDED_SYS_STATE": TelemetryTracker._extended_sys_state,
+    "AUTOPILOT_VERSION": TelemetryTracker._autopilot_version,
+    "STATUSTEXT": TelemetryTracker._statustext,
+}
