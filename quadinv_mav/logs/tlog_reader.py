@@ -1,0 +1,307 @@
+"""Robust, fast .tlog reader: ``[8-byte big-endian UNIX us][MAVLink 1 or 2 frame]`` records.
+
+Each record is framed by its own header (MAVLink 1 and 2 mixed freely, one dialect for both,
+so pymavlink's v1-dialect trap and its over-read after a v2 frame do not apply), every frame's
+CRC is checked, and anything that is not a good record is skipped and accounted in
+``stats.skipped`` (bytes, record timestamps included) by reason:
+
+* ``garbage``: bytes where no record starts (resynchronised on the next good record),
+* ``zero_fill``: a skipped run of at least 64 bytes that is 90 % zeros (pre-allocated or
+  overwritten blocks),
+* ``bad_crc``: a frame whose CRC does not match (which msgids: ``stats.bad_crc_by_msgid``),
+* ``bad_header``: MAVLink 2 incompatibility flags other than signing,
+* ``unknown_msgid``: a well-framed record (the next record starts right after it) of a message
+  the dialect lacks, so the CRC cannot be checked (``stats.unknown``; e.g. 300
+  PROTOCOL_VERSION, which pymavlink 2.4.50 does not define),
+* ``truncated``: an incomplete record at the end of the file.
+
+Signed frames are read (CRC checked; the signature cannot be verified without the key) and
+counted in ``stats.signed``. Timestamps going backwards are reported (``stats.time_backwards``
+counts all of them, ``stats.time_jumps`` lists those over 1 s), as are forward gaps over
+``gap_s``; messages keep their recorded times. Bad input never raises: only an unreadable file
+is a :class:`LogFormatError`.
+"""
+
+from __future__ import annotations
+
+import struct
+from collections import Counter
+from collections.abc import Callable, Collection, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, NamedTuple
+
+from quadinv_mav.errors import LogFormatError
+from quadinv_mav.mavlink.codec import Codec, crc_x25
+
+T_MIN_US = 946_684_800_000_000
+"""2000-01-01: a plausible record timestamp is after this ..."""
+T_MAX_US = 4_102_444_800_000_000
+"""... and before 2100-01-01."""
+JUMP_REPORT_US = 1_000_000
+ZERO_RUN_MIN = 64
+
+_TS = struct.Struct(">Q")
+
+
+class TlogMessage(NamedTuple):
+    """One good record. ``values`` in the codec's field order, None if not decoded."""
+
+    t_us: int
+    """Recorded UNIX time in us (low 2 bits: link id, as pymavlink's ``_timestamp``)."""
+    msgid: int
+    sysid: int
+    compid: int
+    seq: int
+    values: tuple[Any, ...] | None
+    version: int
+    offset: int
+    """Byte offset of the record in the file."""
+
+    @property
+    def link_id(self) -> int:
+        return self.t_us & 3
+
+
+@dataclass
+class ReadStats:
+    """What a read found; filled in while iterating."""
+
+    bytes_total: int = 0
+    messages: int = 0
+    by_msgid: Counter[int] = field(default_factory=Counter)
+    skipped: Counter[str] = field(default_factory=Counter)
+    unknown: Counter[int] = field(default_factory=Counter)
+    bad_crc_by_msgid: Counter[int] = field(default_factory=Counter)
+    signed: int = 0
+    v1: int = 0
+    v2: int = 0
+    t_first_us: int | None = None
+    t_last_us: int | None = None
+    t_min_us: int | None = None
+    t_max_us: int | None = None
+    time_backwards: int = 0
+    time_jumps: list[tuple[int, int, int]] = field(default_factory=list)
+    """(offset, from_us, to_us) for backwards jumps over 1 s."""
+    gaps: list[tuple[int, int]] = field(default_factory=list)
+    """(from_us, to_us) of forward gaps over ``gap_s``."""
+
+    def skipped_bytes(self) -> int:
+        return sum(self.skipped.values())
+
+
+class TlogReader:
+    """Iterate the good records of a tlog; ``stats`` is complete once iteration ends.
+
+    ``decode``: ``"all"`` (every message the dialect knows), a collection of msgids, or None
+    (frames are CRC-checked and counted but not decoded). ``progress(done_bytes, total_bytes)``
+    is called about every 256 kB.
+    """
+
+    def __init__(self, source: str | Path | bytes, *, dialect: str = "all",
+                 codec: Codec | None = None, decode: str | Collection[int] | None = "all",
+                 gap_s: float = 2.0,
+                 progress: Callable[[int, int], None] | None = None) -> None:
+        if isinstance(source, bytes | bytearray | memoryview):
+            self.path: Path | None = None
+            self.data = bytes(source)
+        else:
+            self.path = Path(source)
+            try:
+                self.data = self.path.read_bytes()
+            except OSError as exc:
+                raise LogFormatError(f"cannot read tlog {self.path}: {exc}") from None
+        self.codec = codec or Codec(dialect)
+        self.decode = decode
+        self.gap_us = int(gap_s * 1e6)
+        self.progress = progress
+        self.stats = ReadStats(bytes_total=len(self.data))
+
+    # --- helpers -------------------------------------------------------------------------------
+
+    def _frame_ok(self, q: int) -> int:
+        """Length of the good record at ``q`` (plausible time, known msgid, CRC), else 0."""
+        data = self.data
+        n = len(data)
+        if n - q < 16:
+            return 0
+        t = _TS.unpack_from(data, q)[0]
+        if not T_MIN_US <= t <= T_MAX_US:
+            return 0
+        m = data[q + 8]
+        if m == 0xFD:
+            plen, inc = data[q + 9], data[q + 10]
+            if inc & 0xFE:
+                return 0
+            hdr = 10
+            msgid = data[q + 15] | data[q + 16] << 8 | data[q + 17] << 16
+            rec = 8 + 12 + plen + (13 if inc & 1 else 0)
+        elif m == 0xFE:
+            plen, hdr, msgid = data[q + 9], 6, data[q + 13]
+            rec = 8 + 8 + plen
+        else:
+            return 0
+        if q + rec > n:
+            return 0
+        xb = self.codec._extra_bytes.get(msgid)
+        if xb is None:
+            nxt = q + rec
+            return rec if nxt == n or (n - nxt >= 9 and data[nxt + 8] in (0xFD, 0xFE)) else 0
+        ce = q + 8 + hdr + plen
+        ok = crc_x25(xb, crc_x25(data[q + 9:ce])) == (data[ce] | data[ce + 1] << 8)
+        return rec if ok else 0
+
+    def _resync(self, p: int, reason: str) -> int:
+        """Skip from ``p`` to the next good record (or the end); account the bytes; return it."""
+        data = self.data
+        n = len(data)
+        q = p + 1
+        while True:
+            a = data.find(b"\xfd", q + 8)
+            b = data.find(b"\xfe", q + 8)
+            c = a if b < 0 or (0 <= a < b) else b
+            if c < 0:
+                q = n
+                break
+            q = c - 8
+            if self._frame_ok(q):
+                break
+            q += 1
+        run = data[p:q]
+        if len(run) >= ZERO_RUN_MIN and run.count(0) >= 0.9 * len(run):
+            reason = "zero_fill"
+        elif q == n and reason not in ("bad_crc", "bad_header"):
+            reason = "truncated" if n - p <= 8 + 280 else reason
+        self.stats.skipped[reason] += q - p
+        return q
+
+    def _table(self) -> dict[int, tuple[bytes, int, Any, Any]]:
+        """msgid -> (crc_extra byte, payload size, unpack_from, unpack); size -1 = no decode."""
+        codec = self.codec
+        if self.decode is None:
+            wanted: Collection[int] = ()
+        elif self.decode == "all":
+            wanted = codec.crc_extras.keys()
+        else:
+            wanted = self.decode  # type: ignore[assignment]
+        table: dict[int, tuple[bytes, int, Any, Any]] = {
+            msgid: (xb, -1, None, None) for msgid, xb in codec._extra_bytes.items()}
+        for msgid in wanted:
+            if codec.knows(msgid):
+                s = codec.spec(msgid)
+                table[msgid] = (codec._extra_bytes[msgid], s.size, s.unpack_from, s.unpack)
+        return table
+
+    # --- iteration -----------------------------------------------------------------------------
+
+    def __iter__(self) -> Iterator[TlogMessage]:
+        """The good records as :class:`TlogMessage`."""
+        return map(TlogMessage._make, self.records())
+
+    def records(self) -> Iterator[tuple[Any, ...]]:
+        """The good records as plain tuples in :class:`TlogMessage` field order (faster).
+
+        Each iteration starts from the beginning of the file and refills ``stats``.
+        """
+        data = self.data
+        n = len(data)
+        st = self.stats = ReadStats(bytes_total=n)
+        tget = self._table().get
+        by_msgid = st.by_msgid
+        ts_unpack = _TS.unpack_from
+        crc = crc_x25
+        gap_us = self.gap_us
+        progress = self.progress
+        next_progress = 1 << 18
+        last_t = -1
+        t_min = T_MAX_US
+        t_max = 0
+        v1 = signed = 0
+        p = 0
+        limit = n - 16
+        while p <= limit:
+            if progress is not None and p >= next_progress:
+                progress(p, n)
+                next_progress = p + (1 << 18)
+            m = data[p + 8]
+            if m == 0xFD:
+                plen = data[p + 9]
+                start = p + 18
+                end = start + plen + 2
+                inc = data[p + 10]
+                if inc:
+                    if inc & 0xFE:
+                        p = self._resync(p, "bad_header")
+                        continue
+                    end += 13
+                msgid = data[p + 15] | data[p + 16] << 8 | data[p + 17] << 16
+                h = p + 12
+                version = 2
+            elif m == 0xFE:
+                plen = data[p + 9]
+                start = p + 14
+                end = start + plen + 2
+                msgid = data[p + 13]
+                h = p + 10
+                version = 1
+                inc = 0
+            else:
+                p = self._resync(p, "garbage")
+                continue
+            if end > n:
+                p = self._resync(p, "truncated")
+                continue
+            e = tget(msgid)
+            ce = start + plen
+            if e is None:
+                if end == n or (n - end >= 9 and data[end + 8] in (0xFD, 0xFE)):
+                    st.unknown[msgid] += 1
+                    st.skipped["unknown_msgid"] += end - p
+                    p = end
+                else:
+                    p = self._resync(p, "garbage")
+                continue
+            if crc(e[0], crc(data[p + 9:ce])) != (data[ce] | data[ce + 1] << 8):
+                st.bad_crc_by_msgid[msgid] += 1
+                p = self._resync(p, "bad_crc")
+                continue
+            t = ts_unpack(data, p)[0]
+            if t < last_t:
+                st.time_backwards += 1
+                if last_t - t > JUMP_REPORT_US:
+                    st.time_jumps.append((p, last_t, t))
+                if t < t_min:
+                    t_min = t
+            elif t - last_t > gap_us:
+                if last_t < 0:
+                    st.t_first_us = t_min = t
+                else:
+                    st.gaps.append((last_t, t))
+            last_t = t
+            if t > t_max:
+                t_max = t
+            if version == 1:
+                v1 += 1
+            elif inc:
+                signed += 1
+            by_msgid[msgid] += 1
+            size = e[1]
+            if size == plen:
+                values = e[2](data, start)
+            elif size < 0:
+                values = None
+            elif plen > size:
+                values = e[2](data, start)
+            else:
+                values = e[3](data[start:ce] + bytes(size - plen))
+            yield (t, msgid, data[h + 1], data[h + 2], data[h], values, version, p)
+            p = end
+        if p < n:
+            st.skipped["truncated"] += n - p
+        st.messages = sum(by_msgid.values())
+        st.v1, st.signed = v1, signed
+        st.v2 = st.messages - v1
+        if last_t >= 0:
+            st.t_last_us, st.t_min_us, st.t_max_us = last_t, t_min, t_max
+        if progress is not None:
+            progress(n, n)

@@ -1,0 +1,204 @@
+"""The robust tlog reader: real logs against pymavlink, corrupt logs, fuzzing."""
+
+from __future__ import annotations
+
+import math
+import os
+import random
+from collections import Counter, defaultdict
+from pathlib import Path
+
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+os.environ.setdefault("MAVLINK20", "1")
+from pymavlink import mavutil
+
+from quadinv_mav.errors import LogFormatError
+from quadinv_mav.logs.messages import REPLAY_MESSAGES
+from quadinv_mav.logs.tlog import TlogWriter
+from quadinv_mav.logs.tlog_reader import TlogReader
+from quadinv_mav.mavlink.codec import Codec, frame_length
+
+T0 = 1_700_000_000_000_000
+
+# Where pymavlink 2.4.50 (MAVLINK20=1) and this reader differ on the shared logs, and why.
+DOCUMENTED_DIFFERENCES = {
+    # pymavlink returns BAD_DATA for frames that fail their CRC or cannot be framed; we skip them
+    # and account the bytes in stats.skipped instead.
+    "BAD_DATA": "skipped and accounted",
+    # msgid 300 (PROTOCOL_VERSION) is not in pymavlink's dialects: counted in stats.unknown.
+    "UNKNOWN_300": "unknown msgid",
+}
+# mavometer: after a v2 frame pymavlink over-reads one byte into an 11-byte v1 record and turns
+# a valid AUTOPILOT_VERSION into BAD_DATA; we frame each record by its own length.
+EXTRA_HERE = {"px4_quad_bench_2019-11-20_mavometer.tlog": {"AUTOPILOT_VERSION": 1}}
+
+
+def _pymavlink_messages(path: Path) -> list:
+    mlog = mavutil.mavlink_connection(str(path), robust_parsing=True)
+    out = []
+    while (m := mlog.recv_match(blocking=False)) is not None:
+        out.append(m)
+    return out
+
+
+def _record_bytes(data: bytes, reader: TlogReader) -> int:
+    return sum(8 + (frame_length(data, m.offset + 8) or 0) for m in reader)
+
+
+def _same(a, b) -> bool:
+    if isinstance(a, float) and isinstance(b, float):
+        return a == b or (math.isnan(a) and math.isnan(b))
+    if isinstance(a, list) and isinstance(b, list):
+        return len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b, strict=True))
+    return type(a) is type(b) and a == b
+
+
+def test_counts_per_type_agree_with_pymavlink_except_where_documented(tlog):
+    theirs = Counter(m.get_type() for m in _pymavlink_messages(tlog))
+    reader = TlogReader(tlog, decode=None)
+    list(reader.records())
+    mine = Counter({reader.codec.name(k): v for k, v in reader.stats.by_msgid.items()})
+    extra = EXTRA_HERE.get(tlog.name, {})
+    for name in set(theirs) | set(mine):
+        if name in DOCUMENTED_DIFFERENCES:
+            assert mine[name] == 0
+            continue
+        assert mine[name] == theirs[name] + extra.get(name, 0), name
+    assert theirs["UNKNOWN_300"] == reader.stats.unknown[300]
+
+
+def test_every_byte_is_a_good_record_or_skipped_with_a_reason(tlog):
+    reader = TlogReader(tlog)
+    good = _record_bytes(reader.data, reader)
+    assert good + reader.stats.skipped_bytes() == len(reader.data)
+    assert reader.stats.messages > 1000
+
+
+def test_decoded_values_are_identical_to_pymavlink_for_every_message(tlog):
+    reader = TlogReader(tlog, decode="all")
+    mine: dict[tuple, list] = defaultdict(list)
+    for m in reader:
+        mine[(m.t_us, reader.codec.name(m.msgid), m.sysid, m.compid, m.seq)].append(m.values)
+    compared = Counter()
+    for pm in _pymavlink_messages(tlog):
+        name = pm.get_type()
+        if name in DOCUMENTED_DIFFERENCES:
+            continue
+        key = (round(pm._timestamp * 1e6), name, pm.get_srcSystem(), pm.get_srcComponent(),
+               pm.get_seq())
+        candidates = mine.get(key)
+        assert candidates, key
+        values = tuple(getattr(pm, f) for f in pm.get_fieldnames())
+        assert any(all(_same(a, b) for a, b in zip(c, values, strict=True)) for c in candidates), (
+            name, values)
+        compared[name] += 1
+    replay_types = set(REPLAY_MESSAGES) & set(compared)
+    assert replay_types, "a log without any message the replay uses"
+
+
+def test_the_known_oddities_of_the_shared_logs_are_reported(shared_log):
+    zero = TlogReader(shared_log("ac411_quad_2021-12-02_132613_zeroblocks_mavlink-logs.tlog"))
+    list(zero.records())
+    assert zero.stats.skipped == {"zero_fill": 3842 + 889}
+    assert [round((a - b) / 1e6) for _, a, b in zero.stats.time_jumps] == [523, 488]
+    px4 = TlogReader(shared_log("px4_hexa_2022-06-02_drone_scripts.tlog"), decode=None)
+    list(px4.records())
+    assert px4.stats.bad_crc_by_msgid == {109: 475}  # SiK RADIO_STATUS with len 8
+    assert px4.stats.skipped["bad_crc"] == 475 * (8 + 10 + 8 + 2)
+    assert any(b - a > 600e6 for a, b in px4.stats.gaps)  # the 672 s logging gap
+    signed = TlogReader(shared_log("ac401_quad_2020-03-06_quadcopter-dyn.tlog"), decode=None)
+    list(signed.records())
+    assert signed.stats.signed == 1 and signed.stats.v2 == 1 and not signed.stats.skipped
+    mixed = TlogReader(shared_log("px4_quad_bench_2019-11-20_mavometer.tlog"), decode=None)
+    list(mixed.records())
+    assert (mixed.stats.v1, mixed.stats.v2) == (81, 2034)
+    assert mixed.stats.by_msgid[340] == 74  # UTM_GLOBAL_POSITION, v2-only, not UNKNOWN
+
+
+# --- synthetic corruption ---------------------------------------------------------------------
+
+def _clean_log(tmp_path: Path, n: int = 50) -> tuple[Path, list[bytes]]:
+    codec = Codec("common")
+    path = tmp_path / "clean.tlog"
+    frames = []
+    with TlogWriter(path) as log:
+        for i in range(n):
+            if i % 5 == 0:
+                f = codec.encode(0, (2, 12, 129, 6 << 16, 4, 3), seq=i, mavlink1=True)
+            else:
+                f = codec.encode(30, (i, 0.1, 0.2, 0.3, 0.0, 0.0, 0.0), seq=i)
+            frames.append(f)
+            log.write(f, T0 + i * 10_000)
+    return path, frames
+
+
+def test_mixed_v1_v2_with_every_kind_of_damage_is_read_and_accounted(tmp_path):
+    path, frames = _clean_log(tmp_path)
+    data = bytearray(path.read_bytes())
+    rec = [8 + len(f) for f in frames]
+    offs = [sum(rec[:i]) for i in range(len(rec))]
+    data[offs[3] + 8 + 12] ^= 0xFF  # bad CRC in record 3
+    signed_frame = bytearray(frames[7])
+    signed_frame[2] |= 1  # mark record 7 signed, then add a 13-byte signature after its CRC
+    codec = Codec("common")
+    body = bytes(signed_frame[:-2])
+    from quadinv_mav.mavlink.codec import crc_x25
+    crc = crc_x25(bytes([codec.crc_extras[30]]), crc_x25(body[1:]))
+    signed_rec = data[offs[7]:offs[7] + 8] + body + crc.to_bytes(2, "little") + bytes(range(13))
+    unknown = (T0 + 75_000).to_bytes(8, "big") + bytes(
+        [0xFD, 2, 0, 0, 0, 1, 1, 0x2C, 0x01, 0x00, 9, 9, 0x12, 0x34])
+    backwards = (T0 - 5_000_000).to_bytes(8, "big") + frames[8]
+    out = (bytes(data[:offs[7]]) + signed_rec + unknown + bytes(data[offs[8]:offs[20]])
+           + b"\x00" * 500 + b"garbage!" + backwards + bytes(data[offs[20]:]) + frames[0][:5])
+    reader = TlogReader(out, dialect="common")
+    msgs = list(reader)
+    s = reader.stats
+    assert s.bad_crc_by_msgid == {30: 1}
+    assert s.skipped == {"bad_crc": rec[3], "unknown_msgid": len(unknown),
+                         "zero_fill": 500 + 8, "truncated": 5}
+    assert s.unknown == {300: 1} and s.signed == 1
+    assert len(msgs) == 50 - 1 + 1 and s.v1 == 10
+    assert s.time_backwards == 1 and len(s.time_jumps) == 1 and len(s.gaps) == 1
+    assert s.t_min_us == T0 - 5_000_000
+    assert _record_bytes(out, reader) + s.skipped_bytes() == len(out)
+
+
+def test_an_unreadable_file_is_one_clear_error(tmp_path):
+    with pytest.raises(LogFormatError, match="cannot read tlog"):
+        TlogReader(tmp_path / "missing.tlog")
+
+
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.binary(max_size=3000))
+def test_random_bytes_never_crash_and_are_accounted(noise):
+    reader = TlogReader(noise, dialect="common")
+    n = _record_bytes(noise, reader)
+    assert n + reader.stats.skipped_bytes() == len(noise)
+
+
+@settings(max_examples=60, deadline=None,
+          suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
+@given(st.integers(0, 2**32 - 1), st.sampled_from(["flip", "zero", "cut", "insert", "dup"]))
+def test_mutated_real_log_never_crashes_and_keeps_most_messages(shared_log, seed, how):
+    data = bytearray(shared_log("px4_quad_bench_2019-11-20_mavometer.tlog").read_bytes())
+    rng = random.Random(seed)
+    for _ in range(5):
+        i = rng.randrange(len(data))
+        k = rng.randint(1, 300)
+        if how == "flip":
+            data[i] ^= 1 << rng.randrange(8)
+        elif how == "zero":
+            data[i:i + k] = bytes(len(data[i:i + k]))
+        elif how == "cut":
+            del data[i:i + k]
+        elif how == "insert":
+            data[i:i] = rng.randbytes(k)
+        else:
+            data[i:i] = data[i:i + k]
+    reader = TlogReader(bytes(data))
+    good = _record_bytes(bytes(data), reader)
+    assert good + reader.stats.skipped_bytes() == len(data)
+    assert reader.stats.messages >= 2115 - 5 * 12
