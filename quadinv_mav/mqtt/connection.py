@@ -74,6 +74,7 @@ class MqttLink:
 
     ``latest`` maps a topic to ``(rate_hz, retain)``; ``subscriptions`` are QoS 1 topic
     filters whose messages go to ``on_message`` (called in the event loop, must not block).
+    ``persistent=False`` (observers such as the monitor): no session kept across connects.
     """
 
     def __init__(
@@ -89,6 +90,7 @@ class MqttLink:
         stamp: Callable[[Mapping[str, Any]], Mapping[str, Any]] | None = None,
         keepalive_s: int = 10,
         session_expiry_s: int = 600,
+        persistent: bool = True,
         backoff: Backoff | None = None,
     ) -> None:
         latest = dict(latest or {})
@@ -102,7 +104,8 @@ class MqttLink:
         self._will = will
         self._stamp = stamp
         self._keepalive_s = keepalive_s
-        self._session_expiry_s = session_expiry_s
+        self._session_expiry_s = session_expiry_s if persistent else 0
+        self._persistent = persistent
         self._backoff = backoff or Backoff()
         self._outbox: deque[_Outgoing] = deque()
         self._outbox_wake = asyncio.Event()
@@ -134,7 +137,7 @@ class MqttLink:
         props.SessionExpiryInterval = session_expiry_s
         b = self.broker
         will = None
-        if self._will is not None and session_expiry_s > 0:
+        if self._will is not None and (session_expiry_s > 0 or not self._persistent):
             will = aiomqtt.Will(self._will.topic, self._will.payload, qos=1, retain=True)
         return aiomqtt.Client(
             b.host, b.port, username=b.username, password=b.password,
@@ -150,8 +153,9 @@ class MqttLink:
         # One client for the whole life of the link, always resuming its session: its
         # incoming queue (messages the broker already delivered) survives a reconnect.
         # Stale sessions of an earlier process are cleared once by a throwaway clean connect.
-        client = self._make_client(clean_start=False, session_expiry_s=self._session_expiry_s)
-        session_cleared = False
+        client = self._make_client(clean_start=not self._persistent,
+                                   session_expiry_s=self._session_expiry_s)
+        session_cleared = not self._persistent
         while True:
             try:
                 if not session_cleared:

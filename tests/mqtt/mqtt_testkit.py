@@ -6,6 +6,7 @@ applied, and helpers to send a command and wait for its ack.
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import getpass
 import json
 import math
@@ -14,6 +15,7 @@ import shutil
 import socket
 import subprocess
 import time
+from collections.abc import AsyncIterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -173,3 +175,19 @@ class AckWaiter:
             lambda m: m[0] == topic and isinstance(m[1], dict) and m[1].get("id") == cid,
             timeout_s)
         return msg[1]  # type: ignore[no-any-return]
+
+
+@contextlib.asynccontextmanager
+async def observer(broker: Broker, *topics: str) -> AsyncIterator[tuple[aiomqtt.Client, AckWaiter]]:
+    async with aiomqtt.Client("127.0.0.1", broker.port,
+                              protocol=aiomqtt.ProtocolVersion.V5) as client:
+        for t in topics:
+            await client.subscribe(t, qos=1)
+        waiter = AckWaiter(client)
+        task = asyncio.create_task(waiter.pump(), name="test-observer")
+        try:
+            yield client, waiter
+        finally:
+            task.cancel()
+            with contextlib.suppress(asyncio.CancelledError, aiomqtt.MqttError):
+                await task

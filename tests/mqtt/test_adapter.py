@@ -3,15 +3,13 @@
 from __future__ import annotations
 
 import asyncio
-import contextlib
 import json
 import math
 import time
-from collections.abc import AsyncIterator
 
 import aiomqtt
 import pytest
-from mqtt_testkit import AckWaiter, Broker, FencedCommander, free_port
+from mqtt_testkit import Broker, FencedCommander, free_port, observer
 
 from quadinv_mav.mqtt.adapter import MqttAdapter
 from quadinv_mav.mqtt.backoff import Backoff
@@ -22,22 +20,6 @@ pytestmark = [pytest.mark.io, pytest.mark.mqtt]
 
 CMD = "quadinv/sys1/cmd"
 ACK = "quadinv/sys1/ack"
-
-
-@contextlib.asynccontextmanager
-async def observer(broker: Broker, *topics: str) -> AsyncIterator[tuple[aiomqtt.Client, AckWaiter]]:
-    async with aiomqtt.Client("127.0.0.1", broker.port,
-                              protocol=aiomqtt.ProtocolVersion.V5) as client:
-        for t in topics:
-            await client.subscribe(t, qos=1)
-        waiter = AckWaiter(client)
-        task = asyncio.create_task(waiter.pump(), name="test-observer")
-        try:
-            yield client, waiter
-        finally:
-            task.cancel()
-            with contextlib.suppress(asyncio.CancelledError, aiomqtt.MqttError):
-                await task
 
 
 def fast_backoff() -> Backoff:

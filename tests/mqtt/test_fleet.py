@@ -1,0 +1,108 @@
+"""Several vehicles on one broker, the monitor CLI, ground truth, the last will."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import os
+import signal
+import sys
+import textwrap
+from pathlib import Path
+
+import pytest
+from mqtt_testkit import Broker, FencedCommander, observer
+
+from quadinv_mav.mqtt.adapter import MqttAdapter
+from quadinv_mav.mqtt.ground_truth import GroundTruthPublisher
+
+pytestmark = [pytest.mark.io, pytest.mark.mqtt]
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+async def run_cli(*argv: str, timeout_s: float = 30.0) -> tuple[int, str, str]:
+    proc = await asyncio.create_subprocess_exec(
+        sys.executable, "-m", "quadinv_mav.cli.main", *argv,
+        stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.PIPE, cwd=REPO)
+    async with asyncio.timeout(timeout_s):
+        out, err = await proc.communicate()
+    assert proc.returncode is not None
+    return proc.returncode, out.decode(), err.decode()
+
+
+async def test_monitor_shows_every_vehicle_with_its_state_and_status(broker: Broker) -> None:
+    a = FencedCommander(vehicle_id="sys1")
+    b = FencedCommander(vehicle_id="sys2")
+    async with MqttAdapter(broker.url, "sys1", a) as v1, MqttAdapter(broker.url, "sys2", b) as v2, \
+            GroundTruthPublisher(broker.url, "sys2", rate_hz=50.0) as truth:
+        v1.publish("state", {"mode": "OFFBOARD", "armed": True,
+                             "position_ned_m": [1.0, 2.0, -3.0]})
+        v1.publish("control", {"position_error_m": 0.25})
+        v1.publish("stats", {"loop_rate_hz": 249.5})
+        v2.publish("state", {"mode": "HOLD", "armed": False, "position_ned_m": [-4.0, 0.0, 0.0]})
+        truth.publish(t_s=1.5, position_ned_m=(-4.01, 0.0, 0.0), velocity_ned_m_s=(0.0, 0.0, 0.0),
+                      q_ned_frd=(1.0, 0.0, 0.0, 0.0), omega_frd_rad_s=(0.0, 0.0, 0.0))
+        # Wait until the broker holds each retained value.
+        async with observer(broker, "quadinv/+/+") as (_, obs):
+            for topic in ("sys1/state", "sys1/stats", "sys2/state", "sys2/ground_truth"):
+                await obs.wait_for(lambda m, t=topic: m[0] == f"quadinv/{t}")
+        rc, out, err = await run_cli("mqtt-monitor", "--mqtt", broker.url, "--once", "--json",
+                                     "--wait", "0.5")
+        assert rc == 0, err
+        rc_t, table, err_t = await run_cli("mqtt-monitor", "--mqtt", broker.url, "--count", "2",
+                                           "--wait", "0.3", "--interval", "0.1")
+    doc = json.loads(out)
+    rows = {r["vehicle_id"]: r for r in doc["vehicles"]}
+    assert sorted(rows) == ["sys1", "sys2"]
+    s1, s2 = rows["sys1"], rows["sys2"]
+    assert (s1["status"], s1["mode"], s1["armed"]) == ("online", "OFFBOARD", True)
+    assert s1["position_ned_m"] == [1.0, 2.0, -3.0]
+    assert 0.0 <= s1["state_age_s"] < 10.0
+    # control is not retained: the monitor sees its error only if it was live when sent
+    assert s1["loop_rate_hz"] == 249.5
+    assert (s2["status"], s2["mode"], s2["armed"]) == ("online", "HOLD", False)
+    assert s2["truth_position_ned_m"] == [-4.01, 0.0, 0.0]
+    assert rc_t == 0, err_t
+    assert table.count("vehicle") == 2 and "OFFBOARD" in table and "HOLD" in table
+    assert "(1.0, 2.0, -3.0)" in table
+
+
+async def test_monitor_reports_an_unreachable_broker_as_one_line() -> None:
+    from mqtt_testkit import free_port
+    rc, out, err = await run_cli("mqtt-monitor", "--mqtt", f"mqtt://127.0.0.1:{free_port()}",
+                                 "--once", "--connect-timeout", "0.5")
+    assert rc == 2 and out == ""
+    assert err.startswith("quadinv-mav mqtt-monitor: error: cannot connect to MQTT broker")
+    assert "Traceback" not in err
+
+
+async def test_a_vehicle_that_dies_is_marked_offline_by_its_last_will(broker: Broker) -> None:
+    script = textwrap.dedent(f"""
+        import asyncio, sys
+        sys.path.insert(0, {str(Path(__file__).parent)!r})
+        from mqtt_testkit import FencedCommander
+        from quadinv_mav.mqtt.adapter import MqttAdapter
+        async def main():
+            async with MqttAdapter({broker.url!r}, "doomed", FencedCommander(), keepalive_s=2):
+                print("ready", flush=True)
+                await asyncio.sleep(60)
+        asyncio.run(main())
+    """)
+    proc = await asyncio.create_subprocess_exec(sys.executable, "-c", script, cwd=REPO,
+                                                stdout=asyncio.subprocess.PIPE)
+    try:
+        assert proc.stdout is not None
+        async with asyncio.timeout(20):
+            assert (await proc.stdout.readline()).strip() == b"ready"
+        rc, out, _ = await run_cli("mqtt-monitor", "--mqtt", broker.url, "--once", "--json",
+                                   "--wait", "0.3")
+        assert json.loads(out)["vehicles"][0]["status"] == "online"
+    finally:
+        os.kill(proc.pid, signal.SIGKILL)  # no clean disconnect: the broker sends the will
+        await proc.wait()
+    rc, out, err = await run_cli("mqtt-monitor", "--mqtt", broker.url, "--once", "--json",
+                                 "--wait", "0.5")
+    assert rc == 0, err
+    assert [(r["vehicle_id"], r["status"]) for r in json.loads(out)["vehicles"]] == \
+        [("doomed", "offline")]
