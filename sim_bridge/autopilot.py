@@ -1,0 +1,315 @@
+"""The emulated autopilot core: commander + PX4-like control cascade + mixer + physics.
+
+No sockets and no clocks: :meth:`Autopilot.step` advances simulated time by one physics step
+(integer microseconds, so lockstep runs are bit-for-bit deterministic). Outer loops (mode
+logic, position and attitude control) run at ``outer_rate_hz`` (250 Hz, PX4's attitude rate),
+the rate loop, mixer and physics at the physics rate (1 kHz, PX4's gyro rate).
+"""
+
+from __future__ import annotations
+
+import math
+import random
+from dataclasses import dataclass
+
+from quadinv_mav.config.mixer import Mixer
+from quadinv_mav.config.vehicle import VehicleParams
+from quadinv_mav.frames import q_ned_frd_to_euler_zyx
+from sim_bridge.attitude_control import AttitudeGains, attitude_rate_setpoint, dcm_z
+from sim_bridge.commander import Commander
+from sim_bridge.modes import Mode
+from sim_bridge.params import ParamStore
+from sim_bridge.physics import RigidBody, TruthState
+from sim_bridge.position_control import PositionController, PositionGains
+from sim_bridge.rate_control import RateController, RateGains
+
+Vec3 = tuple[float, float, float]
+Quat = tuple[float, float, float, float]
+NAN = float("nan")
+_RATE_KEYS = ("MC_ROLLRATE", "MC_PITCHRATE", "MC_YAWRATE", "MC_RR_", "MC_PR_", "MC_YR_",
+              "IMU_DGYRO")
+_ATT_KEYS = ("MC_ROLL_P", "MC_PITCH_P", "MC_YAW_P", "MC_YAW_WEIGHT", "MC_ROLLRATE_MAX",
+             "MC_PITCHRATE_MAX", "MC_YAWRATE_MAX")
+
+
+@dataclass(frozen=True)
+class Setpoint:
+    """The newest offboard setpoint, in PX4 frames (NaN = not set)."""
+
+    kind: str
+    """"rates", "attitude", "position" or "actuator"."""
+    rates_frd: Vec3 = (NAN, NAN, NAN)
+    q_ned_frd: Quat = (1.0, 0.0, 0.0, 0.0)
+    thrust: float = NAN
+    position_ned: Vec3 = (NAN, NAN, NAN)
+    velocity_ned: Vec3 = (NAN, NAN, NAN)
+    accel_ned: Vec3 = (NAN, NAN, NAN)
+    yaw_rad: float = NAN
+    yaw_rate_rad_s: float = NAN
+    controls: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
+
+
+class Autopilot:
+    """One emulated vehicle. Mutable simulation state, stepped by the bridge."""
+
+    def __init__(self, vehicle: VehicleParams, params: ParamStore, physics_rate_hz: int = 1000,
+                 outer_rate_hz: int = 250, seed: int = 1) -> None:
+        if physics_rate_hz % outer_rate_hz:
+            raise ValueError("physics_rate_hz must be a multiple of outer_rate_hz")
+        self.vehicle = vehicle
+        self.params = params
+        self.mixer = Mixer(vehicle)
+        self.body = RigidBody(vehicle, self.mixer)
+        self.commander = Commander(params)
+        self.dt_us = 1_000_000 // physics_rate_hz
+        self.dt = self.dt_us * 1e-6
+        self.outer_div = physics_rate_hz // outer_rate_hz
+        self.time_us = 0
+        self._step_count = 0
+        self.rate_ctrl = RateController(RateGains.from_params(params))
+        self.att_gains = AttitudeGains.from_params(params)
+        self.pos_ctrl = PositionController(PositionGains.from_params(params, vehicle.gravity_m_s2))
+        self.setpoint: Setpoint | None = None
+        self.setpoint_accepted_actuator = True
+        # outputs of the cascade (for ATTITUDE_TARGET, SERVO_OUTPUT_RAW, tests)
+        self.rate_sp: Vec3 = (0.0, 0.0, 0.0)
+        self.q_sp: Quat = (1.0, 0.0, 0.0, 0.0)
+        self.thrust_sp = 0.0
+        self.torque_sp: Vec3 = (0.0, 0.0, 0.0)
+        self.motor_cmd: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
+        self._sat_pos = (False, False, False)
+        self._sat_neg = (False, False, False)
+        # mode targets
+        self._hold_pos: Vec3 = (0.0, 0.0, 0.0)
+        self._hold_yaw = 0.0
+        self._mode_seen: Mode | None = None
+        self._armed_seen = False
+        self._rtl_phase = 0
+        self._tko_z = 0.0
+        # environment
+        self.rng = random.Random(seed)
+        self.gust: list[float] = [0.0, 0.0, 0.0]
+        self.dist_case = 0
+        self.dist_t0_us = 0
+        params.on_change(self._param_changed)
+
+    # --- parameters ------------------------------------------------------------------------
+
+    def _param_changed(self, name: str, value: float) -> None:
+        if name.startswith(_RATE_KEYS):
+            self.rate_ctrl.gains = RateGains.from_params(self.params)
+        elif name in _ATT_KEYS:
+            self.att_gains = AttitudeGains.from_params(self.params)
+        elif name.startswith("MPC_"):
+            self.pos_ctrl.gains = PositionGains.from_params(self.params,
+                                                            self.vehicle.gravity_m_s2)
+        elif name == "SIM_DIST_CASE":
+            self.dist_case = int(value)
+            self.dist_t0_us = self.time_us
+        elif name == "SIM_FI_SEED":
+            self.rng.seed(int(value))
+
+    # --- state -----------------------------------------------------------------------------
+
+    @property
+    def time_s(self) -> float:
+        return self.time_us * 1e-6
+
+    def truth(self) -> TruthState:
+        return self.body.truth(self.time_s)
+
+    def yaw(self) -> float:
+        b = self.body
+        return math.atan2(2 * (b.qw * b.qz + b.qx * b.qy), 1 - 2 * (b.qy * b.qy + b.qz * b.qz))
+
+    def tilt(self) -> float:
+        b = self.body
+        return math.acos(max(-1.0, min(1.0, 1 - 2 * (b.qx * b.qx + b.qy * b.qy))))
+
+    # --- the loop --------------------------------------------------------------------------
+
+    def step(self) -> None:
+        """One physics step: outer loops (every outer_div steps), rate loop, mixer, physics."""
+        cmd = self.commander
+        if self._step_count % self.outer_div == 0:
+            self._outer(self.outer_div * self.dt)
+        self._step_count += 1
+        b = self.body
+        armed = cmd.armed
+        if armed:
+            sp = self.setpoint
+            if cmd.mode is Mode.OFFBOARD and sp is not None and sp.kind == "actuator" \
+                    and self.setpoint_accepted_actuator:
+                r, p, y, t = sp.controls
+                self.torque_sp = (r, p, y)
+                self.thrust_sp = t
+            else:
+                self.torque_sp = self.rate_ctrl.update(
+                    self.dt, (b.wx, b.wy, b.wz), self.rate_sp, self._sat_pos, self._sat_neg,
+                    cmd.landed)
+            tr, tp, ty = self.torque_sp
+            u = self.mixer.mix(tr, tp, ty, self.thrust_sp)
+            self._saturation(u)
+        else:
+            u = (0.0, 0.0, 0.0, 0.0)
+            self.rate_ctrl.reset()
+        self.motor_cmd = u
+        fx = fy = fz = 0.0
+        tx = ty = tz = 0.0
+        thr_extra = 0.0
+        if self.dist_case == 3:
+            s = math.sin(5.0 * (self.time_us - self.dist_t0_us) * 1e-6)
+            thr_extra = s if armed and not b.on_ground else 0.0
+            if armed and not b.on_ground:
+                tx = ty = tz = 0.01 * s
+        p = self.params
+        wind = (p["SIM_WIND_N"] + self.gust[0], p["SIM_WIND_E"] + self.gust[1],
+                p["SIM_WIND_D"] + self.gust[2])
+        b.step(self.dt, u, (fx, fy, fz), (tx, ty, tz), wind, thr_extra)
+        self.time_us += self.dt_us
+
+    def _saturation(self, u: tuple[float, float, float, float]) -> None:
+        """Axis saturation flags for the rate integrator (achieved vs requested torque)."""
+        mix = self.mixer
+        f = tuple(mix.rotor_thrust_n(x) for x in u)
+        w = mix.wrench_from_rotor_thrusts(f)  # type: ignore[arg-type]
+        got = mix.normalized_from_physical((w[0], w[1], w[2]), w[3])
+        req = self.torque_sp
+        self._sat_pos = tuple(got[i] < req[i] - 1e-4 for i in range(3))  # type: ignore[assignment]
+        self._sat_neg = tuple(got[i] > req[i] + 1e-4 for i in range(3))  # type: ignore[assignment]
+
+    def _outer(self, dt: float) -> None:
+        cmd = self.commander
+        b = self.body
+        p = self.params
+        mode = cmd.mode
+        pos = (b.px, b.py, b.pz)
+        if mode is not self._mode_seen or cmd.armed != self._armed_seen:
+            self._enter_mode(mode, pos)
+            self._mode_seen = mode
+            self._armed_seen = cmd.armed
+        self._update_gusts(dt)
+        if not cmd.armed:
+            self.thrust_sp = 0.0
+            self.rate_sp = (0.0, 0.0, 0.0)
+            return
+        q = (b.qw, b.qx, b.qy, b.qz)
+        vel = (b.vx, b.vy, b.vz)
+        acc = (b.ax, b.ay, b.az)
+        sp = self.setpoint
+        yaw_ff = 0.0
+        if mode is Mode.OFFBOARD and sp is not None:
+            if sp.kind == "rates":
+                self.rate_sp = tuple(0.0 if r != r else r for r in sp.rates_frd)  # type: ignore[assignment]
+                if sp.thrust == sp.thrust:
+                    self.thrust_sp = min(max(sp.thrust, 0.0), 1.0)
+                return
+            if sp.kind == "actuator":
+                return
+            if sp.kind == "attitude":
+                self.q_sp = sp.q_ned_frd
+                if sp.thrust == sp.thrust:
+                    self.thrust_sp = min(max(sp.thrust, 0.0), 1.0)
+                if sp.yaw_rate_rad_s == sp.yaw_rate_rad_s:
+                    yaw_ff = sp.yaw_rate_rad_s
+            else:  # position / velocity / acceleration
+                yaw = sp.yaw_rad if sp.yaw_rad == sp.yaw_rad else self._hold_yaw
+                if sp.yaw_rate_rad_s == sp.yaw_rate_rad_s:
+                    self._hold_yaw += sp.yaw_rate_rad_s * dt
+                    yaw = self._hold_yaw
+                    yaw_ff = sp.yaw_rate_rad_s
+                self.q_sp, self.thrust_sp = self.pos_ctrl.update(
+                    dt, pos, vel, acc, sp.position_ned, sp.velocity_ned, sp.accel_ned, yaw)
+        elif mode in (Mode.MANUAL, Mode.STABILIZED, Mode.ACRO):
+            # no sticks: level attitude, hover throttle
+            self.q_sp = (math.cos(self._hold_yaw / 2), 0.0, 0.0, math.sin(self._hold_yaw / 2))
+            self.thrust_sp = p["MPC_THR_HOVER"]
+        else:
+            pos_sp, vel_sp = self._auto_setpoint(mode, pos, dt)
+            if mode is Mode.ALTCTL:
+                pos_sp = (NAN, NAN, pos_sp[2])
+                vel_sp = (0.0, 0.0, vel_sp[2])
+            self.q_sp, self.thrust_sp = self.pos_ctrl.update(
+                dt, pos, vel, acc, pos_sp, vel_sp, (NAN, NAN, NAN), self._hold_yaw)
+            if cmd.landed and mode in (Mode.LAND,):
+                self.thrust_sp = 0.0
+        self.rate_sp = attitude_rate_setpoint(self.att_gains, q, self.q_sp, yaw_ff)
+
+    def _enter_mode(self, mode: Mode, pos: Vec3) -> None:
+        b = self.body
+        # PX4 brakes to a stop; holding the entry point plus the braking distance is close
+        stop = 0.35
+        self._hold_pos = (pos[0] + b.vx * stop, pos[1] + b.vy * stop, pos[2] + b.vz * stop)
+        if self.commander.landed:
+            self._hold_pos = (pos[0], pos[1], pos[2])
+        self._hold_yaw = self.yaw()
+        self._rtl_phase = 0
+        self._tko_z = pos[2]
+        if mode is not Mode.OFFBOARD or not self.commander.armed:
+            self.pos_ctrl.reset()
+        if self.commander.landed:
+            self.pos_ctrl.reset()
+            # start from hover thrust feed-forward: integrator zero
+        if mode is Mode.OFFBOARD:
+            self.pos_ctrl.reset()
+
+    def _auto_setpoint(self, mode: Mode, pos: Vec3, dt: float) -> tuple[Vec3, Vec3]:
+        """Position and velocity setpoints of the auto/assisted modes (NED)."""
+        p = self.params
+        hx, hy, hz = self._hold_pos
+        cmd = self.commander
+        if mode is Mode.TAKEOFF:
+            target = -p["MIS_TAKEOFF_ALT"]
+            v = p["MPC_TKO_SPEED"]
+            self._tko_z = max(target, self._tko_z - v * dt)
+            if abs(pos[2] - target) < 0.1 and self._tko_z == target:
+                cmd.set_mode(self.time_s, Mode.HOLD)
+                cmd.announce("Takeoff complete")
+            return (hx, hy, self._tko_z), (0.0, 0.0, -v if self._tko_z > target else 0.0)
+        if mode is Mode.LAND:
+            return (hx, hy, NAN), (0.0, 0.0, p["MPC_LAND_SPEED"])
+        if mode is Mode.RTL:
+            ret_z = -max(p["RTL_RETURN_ALT"], -pos[2])
+            if self._rtl_phase == 0:  # climb
+                if abs(pos[2] - ret_z) < 0.5 or pos[2] < ret_z:
+                    self._rtl_phase = 1
+                    self._hold_pos = (hx, hy, ret_z)
+                return (hx, hy, ret_z), (0.0, 0.0, 0.0)
+            if self._rtl_phase == 1:  # return at cruise speed
+                dx, dy = -hx, -hy
+                d = math.hypot(dx, dy)
+                step = p["MPC_XY_CRUISE"] * dt
+                if d <= step:
+                    self._hold_pos = (0.0, 0.0, hz)
+                    self._rtl_phase = 2
+                else:
+                    self._hold_pos = (hx + dx / d * step, hy + dy / d * step, hz)
+                vx = dx / d * p["MPC_XY_CRUISE"] if d > step else 0.0
+                vy = dy / d * p["MPC_XY_CRUISE"] if d > step else 0.0
+                return self._hold_pos, (vx, vy, 0.0)
+            return (0.0, 0.0, NAN), (0.0, 0.0, p["MPC_LAND_SPEED"])
+        # HOLD, POSCTL, ALTCTL
+        return (hx, hy, hz), (0.0, 0.0, 0.0)
+
+    def _update_gusts(self, dt: float) -> None:
+        std = self.params["SIM_GUST_STD"]
+        if std <= 0.0:
+            self.gust = [0.0, 0.0, 0.0]
+            return
+        tau = self.params["SIM_GUST_TAU"]
+        a = math.exp(-dt / tau)
+        s = std * math.sqrt(1 - a * a)
+        g = self.gust
+        for i in range(3):
+            g[i] = a * g[i] + s * self.rng.gauss(0.0, 1.0)
+
+    # --- helpers for telemetry -------------------------------------------------------------
+
+    def euler(self) -> Vec3:
+        b = self.body
+        return q_ned_frd_to_euler_zyx((b.qw, b.qx, b.qy, b.qz))
+
+    def body_z(self) -> Vec3:
+        b = self.body
+        return dcm_z((b.qw, b.qx, b.qy, b.qz))
+

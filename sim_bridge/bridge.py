@@ -1,0 +1,716 @@
+"""SimBridge: the emulated PX4 autopilot on MAVLink 2 / UDP, in lockstep or real time.
+
+``async with SimBridge(SimConfig(vehicle=...)) as sim:`` binds PX4 SITL's UDP layout for
+instance N (API link on 14580+N sending to 127.0.0.1:14540+N; GCS link on 18570+N sending to
+127.0.0.1:14550), answers whoever sends, and runs the clock (see docs/ARCHITECTURE.md,
+"The lockstep protocol", and sim_bridge/README.md).
+
+Inbound frames are split with the project codec (quadinv_mav/mavlink/codec.py); the hot
+setpoint messages are decoded with its precompiled structs, everything else goes through
+pymavlink's generated ``MAVLink.parse_buffer``. Outbound frames are encoded by the codec.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import math
+import os
+import struct
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+os.environ.setdefault("MAVLINK20", "1")
+
+from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
+
+from quadinv_mav.config.spec import ConfigError, read_toml  # noqa: E402
+from quadinv_mav.config.vehicle import VehicleParams, load_vehicle, vehicle_path  # noqa: E402
+from quadinv_mav.errors import LinkError  # noqa: E402
+from quadinv_mav.mavlink.codec import Codec, frame_length  # noqa: E402
+from sim_bridge.autopilot import Autopilot, Setpoint  # noqa: E402
+from sim_bridge.commander import SEV_CRITICAL, SEV_INFO, Event  # noqa: E402
+from sim_bridge.faults import FaultInjector  # noqa: E402
+from sim_bridge.modes import Mode  # noqa: E402
+from sim_bridge.params import ParamStore, decode_value  # noqa: E402
+from sim_bridge.physics import TruthState  # noqa: E402
+from sim_bridge.telemetry import API_RATES_HZ, GCS_RATES_HZ, STREAMABLE, TelemetryBuilder  # noqa: E402
+
+log = logging.getLogger(__name__)
+
+# MAV_RESULT
+ACCEPTED, TEMP_REJECTED, DENIED, UNSUPPORTED, FAILED = 0, 1, 2, 3, 4
+FORCE_MAGIC = 21196
+SETPOINT_IDS = frozenset((82, 84, 86, 139))
+_THRUST_BODY = struct.Struct("<3f")
+_CAPABILITIES = 1 | 4 | 8 | 16 | 64 | 128 | 256 | 1024 | 8192  # no FTP: clients use PARAM_*
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """How to run one emulated vehicle. Ports: None = PX4 SITL layout, 0 = a free port."""
+
+    vehicle: VehicleParams
+    instance: int = 0
+    lockstep: bool = True
+    speed: float = 1.0
+    """Real-time mode only: simulated seconds per wall second."""
+    lockstep_rate_hz: int = 250
+    physics_rate_hz: int = 1000
+    home: tuple[float, float, float] = (47.397742, 8.545594, 488.0)
+    """Home latitude, longitude (deg) and altitude AMSL (m): PX4 SITL's default (Zurich)."""
+    api_port: int | None = None
+    api_target: tuple[str, int] | None = None
+    gcs_port: int | None = None
+    gcs_target: tuple[str, int] | None = ("127.0.0.1", 14550)
+    gcs_link: bool = True
+    bind_host: str = "127.0.0.1"
+    px4_version: tuple[int, int, int] = (1, 14, 3)
+    px4_params: tuple[tuple[str, float], ...] = ()
+    """PX4 parameter overrides applied at boot (e.g. the vehicle file's [px4_params])."""
+    idle_grant_s: float = 0.02
+
+    def __post_init__(self) -> None:
+        if not 0 <= self.instance <= 200:
+            raise ConfigError(f"instance: {self.instance} must be in 0..200")
+        if not (self.speed > 0 and math.isfinite(self.speed)) or self.speed > 1000:
+            raise ConfigError(f"speed: {self.speed} must be in (0, 1000]")
+        if self.physics_rate_hz <= 0 or self.lockstep_rate_hz <= 0 \
+                or self.physics_rate_hz % self.lockstep_rate_hz:
+            raise ConfigError(f"physics_rate_hz: {self.physics_rate_hz} Hz must be a multiple of "
+                              f"lockstep_rate_hz {self.lockstep_rate_hz} Hz")
+        if 1_000_000 % self.physics_rate_hz:
+            raise ConfigError(f"physics_rate_hz: {self.physics_rate_hz} Hz must divide 1e6 us")
+        lat, lon, _ = self.home
+        if not (-90 <= lat <= 90 and -180 <= lon <= 180):
+            raise ConfigError(f"home: latitude/longitude {lat}, {lon} out of range")
+
+    @classmethod
+    def from_vehicle_file(cls, name_or_path: str | Path, **kwargs: Any) -> SimConfig:
+        """Config for ``configs/vehicles/<name>.toml`` (or a path), with its [px4_params]."""
+        path = vehicle_path(name_or_path)
+        vehicle = load_vehicle(path)
+        table = read_toml(path).get("px4_params", {})
+        if not isinstance(table, Mapping):
+            raise ConfigError(f"{path}: [px4_params] must be a table")
+        probe = ParamStore()
+        for k, v in table.items():
+            if k not in probe:
+                raise ConfigError(f"{path}: px4_params.{k}: unknown parameter")
+        extra = tuple(kwargs.pop("px4_params", ()))
+        return cls(vehicle=vehicle, px4_params=tuple(table.items()) + extra, **kwargs)
+
+
+class _Link(asyncio.DatagramProtocol):
+    """One UDP socket: remembers who talks to it and replies there."""
+
+    def __init__(self, bridge: SimBridge, name: str, target: tuple[str, int] | None,
+                 rates_hz: Mapping[int, float]) -> None:
+        self.bridge = bridge
+        self.name = name
+        self.target = target
+        self.peers: dict[Any, float] = {}
+        self.transport: asyncio.DatagramTransport | None = None
+        self.seq = 0
+        self.parser = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+        self.parser.robust_parsing = True
+        self.intervals_us: dict[int, int] = {}
+        self.next_due_us: dict[int, int] = {}
+        for mid, hz in rates_hz.items():
+            self.set_interval(mid, int(1e6 / hz), 0)
+        self.rx_frames = 0
+
+    def connection_made(self, transport: asyncio.BaseTransport) -> None:
+        self.transport = transport  # type: ignore[assignment]
+
+    def datagram_received(self, data: bytes, addr: Any) -> None:
+        try:
+            self.bridge._on_datagram(self, data, addr)
+        except Exception:  # a bad packet must never kill the emulator
+            log.exception("%s link: error handling a datagram from %s", self.name, addr)
+
+    def error_received(self, exc: Exception) -> None:
+        log.debug("%s link: %s", self.name, exc)
+
+    @property
+    def port(self) -> int:
+        assert self.transport is not None
+        return int(self.transport.get_extra_info("sockname")[1])
+
+    def set_interval(self, msgid: int, interval_us: int, now_us: int) -> None:
+        if interval_us < 0:
+            self.intervals_us.pop(msgid, None)
+            self.next_due_us.pop(msgid, None)
+            return
+        self.intervals_us[msgid] = interval_us
+        self.next_due_us[msgid] = now_us
+
+    def destinations(self) -> list[Any]:
+        if self.peers:
+            return list(self.peers)
+        return [self.target] if self.target is not None else []
+
+    def raw_send(self, data: bytes, addr: Any) -> None:
+        t = self.transport
+        if t is None or t.is_closing():
+            return
+        try:
+            t.sendto(data, addr)
+        except OSError as exc:
+            log.debug("%s link: sendto %s failed: %s", self.name, addr, exc)
+
+
+class SimBridge:
+    """The emulated PX4 (see module docstring). Use as an async context manager."""
+
+    def __init__(self, config: SimConfig, *, on_event: Callable[[Event], None] | None = None
+                 ) -> None:
+        self.config = config
+        n = config.instance
+        self.sysid = n + 1
+        overrides = dict(config.px4_params)
+        overrides.setdefault("MAV_SYS_ID", self.sysid)
+        overrides.setdefault("MPC_THR_HOVER", round(config.vehicle.hover_thrust_norm, 4))
+        self.params = ParamStore()
+        # vehicle-derived value first so that explicit overrides win
+        self.params.set("THR_MDL_FAC", config.vehicle.thrust_model_factor)
+        for k, v in overrides.items():
+            try:
+                self.params.set(k, v)
+            except ConfigError as exc:
+                raise ConfigError(f"px4_params.{exc}") from None
+        self.autopilot = Autopilot(config.vehicle, self.params, config.physics_rate_hz,
+                                   config.lockstep_rate_hz, seed=int(self.params["SIM_FI_SEED"]))
+        self.autopilot.setpoint_accepted_actuator = config.px4_version < (1, 14, 0)
+        self.faults = FaultInjector(self.params, lambda: self.autopilot.time_us)
+        self.codec = Codec("common")
+        self.telemetry = TelemetryBuilder(self)
+        self.on_event = on_event
+        self.boot_unix_us = int(time.time() * 1e6)
+        self.steps_per_quantum = config.physics_rate_hz // config.lockstep_rate_hz
+        self.links: list[_Link] = []
+        self.api: _Link | None = None
+        self.gcs: _Link | None = None
+        self._next_due_us = 0
+        self._last_setpoint_wall = -math.inf
+        self._tasks: list[asyncio.Task[None]] = []
+        self._closed = asyncio.Event()
+        self.quanta = 0
+        self.setpoints_received = 0
+        self._sp_ids = {82: self.codec.spec(82), 84: self.codec.spec(84),
+                        139: self.codec.spec(139)}
+        self._sysid_idx = {82: 1, 84: 1, 86: 1, 139: 2}
+        self.battery_start_s = 0.0
+
+    # --- lifecycle -------------------------------------------------------------------------
+
+    async def __aenter__(self) -> SimBridge:
+        loop = asyncio.get_running_loop()
+        c = self.config
+        n = c.instance
+        api_port = 14580 + n if c.api_port is None else c.api_port
+        api_target = c.api_target or ("127.0.0.1", 14540 + n)
+        specs = [("api", api_port, api_target, API_RATES_HZ)]
+        if c.gcs_link:
+            specs.append(("gcs", 18570 + n if c.gcs_port is None else c.gcs_port, c.gcs_target,
+                          GCS_RATES_HZ))
+        try:
+            for name, port, target, rates in specs:
+                link = _Link(self, name, target, rates)
+                await loop.create_datagram_endpoint(lambda link=link: link,  # type: ignore[misc]
+                                                    local_addr=(c.bind_host, port))
+                self.links.append(link)
+        except OSError as exc:
+            self._close_links()
+            raise LinkError(f"sim: cannot bind UDP port {port} on {c.bind_host}: {exc.strerror}"
+                            " (another simulator or PX4 SITL running? use --instance N)"
+                            ) from None
+        self.api = self.links[0]
+        self.gcs = self.links[1] if len(self.links) > 1 else None
+        self._announce(Event("text", f"sim_bridge: {c.vehicle.name}, instance {n}, "
+                                     f"{'lockstep' if c.lockstep else f'real time x{c.speed:g}'}, "
+                                     f"API udp {self.api.port}"
+                                     + (f", GCS udp {self.gcs.port}" if self.gcs else "")))
+        clock = self._lockstep_idle if c.lockstep else self._realtime
+        self._tasks.append(asyncio.create_task(clock(), name=f"sim{n}-clock"))
+        return self
+
+    async def __aexit__(self, *exc: object) -> None:
+        await self.aclose()
+
+    async def aclose(self) -> None:
+        for t in self._tasks:
+            t.cancel()
+        for t in self._tasks:
+            with contextlib.suppress(asyncio.CancelledError):
+                await t
+        self._tasks.clear()
+        self._close_links()
+        self._closed.set()
+
+    def _close_links(self) -> None:
+        for link in self.links:
+            if link.transport is not None:
+                link.transport.close()
+
+    async def wait_closed(self) -> None:
+        await self._closed.wait()
+
+    # --- public state ----------------------------------------------------------------------
+
+    @property
+    def api_port(self) -> int:
+        assert self.api is not None, "SimBridge not started"
+        return self.api.port
+
+    @property
+    def gcs_port(self) -> int | None:
+        return self.gcs.port if self.gcs is not None else None
+
+    @property
+    def truth(self) -> TruthState:
+        """Ground truth now (NED/FRD, simulated time)."""
+        return self.autopilot.truth()
+
+    @property
+    def time_s(self) -> float:
+        return self.autopilot.time_s
+
+    @property
+    def mode(self) -> Mode:
+        return self.autopilot.commander.mode
+
+    @property
+    def armed(self) -> bool:
+        return self.autopilot.commander.armed
+
+    @property
+    def landed(self) -> bool:
+        return self.autopilot.commander.landed
+
+    def prearm_failure(self) -> str | None:
+        return self.autopilot.commander.prearm_failure(self.autopilot.time_s,
+                                                       self.autopilot.tilt())
+
+    def battery(self) -> tuple[int, int, int]:
+        """(voltage mV, current cA, remaining %): a 4S pack drained by the thrust."""
+        ap = self.autopilot
+        thr = ap.thrust_sp if ap.commander.armed else 0.0
+        used = min(0.9, ap.time_s / 3600.0)  # ~1 % per 40 s of flight-ish, simple
+        rem = int(round(100 * (1 - used)))
+        return int(16800 - 2400 * used - 600 * thr), int(thr * 2500), rem
+
+    # --- clocks ----------------------------------------------------------------------------
+
+    def run_quantum(self) -> None:
+        """Advance simulated time by one quantum (1 / lockstep_rate_hz), sending telemetry."""
+        ap = self.autopilot
+        faults = self.faults
+        for _ in range(self.steps_per_quantum):
+            ap.step()
+            if ap.time_us >= self._next_due_us:
+                self._send_due()
+            faults.flush()
+        ap.commander.update(ap.time_s, ap.body.on_ground, True)
+        if ap.commander.events:
+            self._drain_events()
+        self.quanta += 1
+
+    async def _lockstep_idle(self) -> None:
+        """Lockstep: grant quanta ourselves at wall-clock pace while disarmed and idle."""
+        q_s = 1.0 / self.config.lockstep_rate_hz
+        while True:
+            await asyncio.sleep(q_s)
+            if self.armed:
+                continue
+            if time.monotonic() - self._last_setpoint_wall > self.config.idle_grant_s:
+                self.run_quantum()
+
+    async def _realtime(self) -> None:
+        q_us = 1_000_000 // self.config.lockstep_rate_hz
+        speed = self.config.speed
+        t0 = time.monotonic()
+        sim0 = self.autopilot.time_us
+        while True:
+            target = sim0 + (time.monotonic() - t0) * speed * 1e6
+            n = 0
+            while self.autopilot.time_us + q_us <= target and n < 200:
+                self.run_quantum()
+                n += 1
+            if n >= 200:  # too far behind: do not try to catch up a backlog
+                t0 = time.monotonic()
+                sim0 = self.autopilot.time_us
+            await asyncio.sleep(max(0.0005, q_us / 1e6 / speed * 0.5))
+
+    # --- sending ---------------------------------------------------------------------------
+
+    def _encode(self, link: _Link, msgid: int, values: list[Any]) -> bytes:
+        link.seq = (link.seq + 1) & 0xFF
+        return self.codec.encode(msgid, values, seq=link.seq, sysid=self.sysid, compid=1)
+
+    def send(self, link: _Link, msgid: int, values: list[Any], addr: Any = None, *,
+             telemetry: bool = False) -> None:
+        data = self._encode(link, msgid, values)
+        dests = [addr] if addr is not None else link.destinations()
+        for d in dests:
+            if self.faults.active:
+                self.faults.send(data, d, link.raw_send, telemetry=telemetry)
+            else:
+                link.raw_send(data, d)
+
+    def _send_due(self) -> None:
+        now = self.autopilot.time_us
+        nxt = now + 10_000_000
+        build = self.telemetry.builders
+        for link in self.links:
+            due = link.next_due_us
+            for mid, interval in link.intervals_us.items():
+                t = due[mid]
+                if t <= now:
+                    if interval == 0:
+                        interval = self.autopilot.dt_us
+                    self.send(link, mid, build[mid](), telemetry=True)
+                    t += interval
+                    if t <= now:
+                        t = now + interval
+                    due[mid] = t
+                if t < nxt:
+                    nxt = t
+        self._next_due_us = nxt
+
+    def statustext(self, text: str, severity: int = SEV_INFO) -> None:
+        for link in self.links:
+            self.send(link, 253, [severity, text[:50], 0, 0])
+
+    def _drain_events(self) -> None:
+        events = self.autopilot.commander.events
+        self.autopilot.commander.events = []
+        hb = False
+        for ev in events:
+            self._announce(ev)
+            if ev.kind in ("mode", "arm", "disarm"):
+                hb = True
+            self.statustext(ev.text, ev.severity)
+        if hb:  # PX4 sends an extra heartbeat on arming and mode changes
+            for link in self.links:
+                self.send(link, 0, self.telemetry.heartbeat())
+
+    def _announce(self, ev: Event) -> None:
+        log.info("%s", ev.text)
+        if self.on_event is not None:
+            self.on_event(ev)
+
+    # --- receiving -------------------------------------------------------------------------
+
+    def _on_datagram(self, link: _Link, data: bytes, addr: Any) -> None:
+        link.peers[addr] = time.monotonic()
+        if len(link.peers) > 8:  # forget the oldest talkers
+            for a in sorted(link.peers, key=link.peers.__getitem__)[:-8]:
+                del link.peers[a]
+        codec = self.codec
+        off = 0
+        n = len(data)
+        while off < n:
+            ln = frame_length(data, off)
+            if ln is None or off + ln > n:
+                if data[off] in (0xFD, 0xFE):
+                    break
+                off += 1  # resynchronise on garbage
+                continue
+            frame = codec.parse_frame(data, off)
+            raw = data[off:off + ln]
+            off += ln
+            if frame is None or frame.crc_ok is False:
+                continue
+            link.rx_frames += 1
+            mid = frame.msgid
+            if mid in SETPOINT_IDS:
+                self._on_setpoint(link, mid, frame.payload, addr)
+            else:
+                try:
+                    msgs = link.parser.parse_buffer(raw) or []
+                except mavlink.MAVError as exc:
+                    log.debug("undecodable frame %d from %s: %s", mid, addr, exc)
+                    continue
+                for m in msgs:
+                    self._dispatch(link, m, addr)
+
+    def _for_us(self, target_system: int) -> bool:
+        return target_system in (0, self.sysid)
+
+    def _on_setpoint(self, link: _Link, mid: int, payload: bytes, addr: Any) -> None:
+        ap = self.autopilot
+        cmd = ap.commander
+        lost = self.faults.drop_incoming()
+        if mid == 86:
+            if not lost:
+                self._apply_global_setpoint(payload)
+        else:
+            vals = self.codec.decode(mid, payload)
+            if not self._for_us(vals[self._sysid_idx[mid]]):
+                return
+            if not lost:
+                self._apply_setpoint(mid, vals, payload)
+        if not lost:
+            cmd.setpoint_received(ap.time_s)
+        self.setpoints_received += 1
+        if self.config.lockstep:
+            self._last_setpoint_wall = time.monotonic()
+            self.run_quantum()
+            # the tick acknowledgement: never subject to fault injection
+            t = ap.time_us
+            link.raw_send(self._encode(link, 2, [self.boot_unix_us + t, t // 1000]), addr)
+
+    def _apply_setpoint(self, mid: int, v: tuple[Any, ...], payload: bytes) -> None:
+        ap = self.autopilot
+        nan = math.nan
+        if mid == 82:  # SET_ATTITUDE_TARGET
+            _, _, _, mask, q, rr, pr, yr, thrust = v
+            if mask & 32 and len(payload) > 39:
+                tb = _THRUST_BODY.unpack((payload[39:51] + bytes(12))[:12])
+                thrust = -tb[2]
+            if mask & 64:
+                thrust = nan
+            if not all(math.isfinite(x) for x in (rr, pr, yr)) or not math.isfinite(thrust) \
+                    and not mask & 64:
+                self._reject_setpoint("SET_ATTITUDE_TARGET with non-finite values ignored")
+                return
+            if mask & 128:
+                rates = (nan if mask & 1 else rr, nan if mask & 2 else pr, nan if mask & 4 else yr)
+                ap.setpoint = Setpoint("rates", rates_frd=rates, thrust=thrust)
+            else:
+                n = math.sqrt(sum(c * c for c in q))
+                if not n > 0.5 or not math.isfinite(n):
+                    self._reject_setpoint("SET_ATTITUDE_TARGET with an invalid quaternion ignored")
+                    return
+                qn = (q[0] / n, q[1] / n, q[2] / n, q[3] / n)
+                ap.setpoint = Setpoint("attitude", q_ned_frd=qn, thrust=thrust,  # type: ignore[arg-type]
+                                       yaw_rate_rad_s=nan if mask & 4 else yr)
+        elif mid == 84:  # SET_POSITION_TARGET_LOCAL_NED
+            _, _, _, frame, mask, x, y, z, vx, vy, vz, afx, afy, afz, yaw, yaw_rate = v
+            if frame not in (1, 8):  # LOCAL_NED, BODY_NED (treated as local velocity frame)
+                self._reject_setpoint(f"SET_POSITION_TARGET_LOCAL_NED frame {frame} unsupported")
+                return
+
+            def pick(bit: int, val: float) -> float:
+                return nan if mask & bit or not math.isfinite(val) else float(val)
+            ap.setpoint = Setpoint(
+                "position",
+                position_ned=(pick(1, x), pick(2, y), pick(4, z)),
+                velocity_ned=(pick(8, vx), pick(16, vy), pick(32, vz)),
+                accel_ned=(pick(64, afx), pick(128, afy), pick(256, afz)),
+                yaw_rad=pick(1024, yaw), yaw_rate_rad_s=pick(2048, yaw_rate))
+        elif mid == 139:  # SET_ACTUATOR_CONTROL_TARGET
+            if not ap.setpoint_accepted_actuator:
+                if not getattr(self, "_act_warned", False):
+                    self._act_warned = True
+                    v_ = ".".join(map(str, self.config.px4_version))
+                    self.statustext(f"SET_ACTUATOR_CONTROL_TARGET ignored (PX4 {v_})",
+                                    SEV_CRITICAL)
+                return
+            _, group, _, _, controls = v
+            if group != 0:
+                return
+            c = [float(x) if math.isfinite(x) else 0.0 for x in controls[:4]]
+            ap.setpoint = Setpoint("actuator", controls=(c[0], c[1], c[2], c[3]))
+
+    def _apply_global_setpoint(self, payload: bytes) -> None:
+        v = self.codec.decode_dict(86, payload)
+        if not self._for_us(v["target_system"]):
+            return
+        lat0, lon0, alt0 = self.config.home
+        north = math.radians(v["lat_int"] / 1e7 - lat0) * 6371000.0
+        east = math.radians(v["lon_int"] / 1e7 - lon0) * 6371000.0 * math.cos(math.radians(lat0))
+        frame = v["coordinate_frame"]
+        down = -(v["alt"] - alt0) if frame in (0, 5) else -v["alt"]
+        vals = (0, 0, 0, 1, v["type_mask"], north, east, down, v["vx"], v["vy"], v["vz"],
+                v["afx"], v["afy"], v["afz"], v["yaw"], v["yaw_rate"])
+        self._apply_setpoint(84, vals, payload)
+
+    def _reject_setpoint(self, text: str) -> None:
+        log.warning("%s", text)
+        self.statustext(text, 4)
+
+    def _dispatch(self, link: _Link, m: Any, addr: Any) -> None:
+        t = m.get_type()
+        h = _HANDLERS.get(t)
+        if h is not None:
+            h(self, link, m, addr)
+
+    # --- handlers --------------------------------------------------------------------------
+
+    def _h_heartbeat(self, link: _Link, m: Any, addr: Any) -> None:
+        if m.type == 6 or m.autopilot == 8:  # GCS or a non-autopilot component
+            self.autopilot.commander.last_gcs_heartbeat_s = self.autopilot.time_s
+
+    def _h_manual_control(self, link: _Link, m: Any, addr: Any) -> None:
+        if self._for_us(m.target):
+            self.autopilot.commander.last_manual_control_s = self.autopilot.time_s
+
+    def _ack(self, link: _Link, m: Any, addr: Any, command: int, result: int,
+             param2: int = 0) -> None:
+        self.send(link, 77, [command, result, 0, param2, m.get_srcSystem(),
+                             m.get_srcComponent()], addr)
+
+    def _h_command_long(self, link: _Link, m: Any, addr: Any) -> None:
+        if not self._for_us(m.target_system) or m.target_component not in (0, 1):
+            return
+        p = (m.param1, m.param2, m.param3, m.param4, m.param5, m.param6, m.param7)
+        self._command(link, m, addr, m.command, p)
+
+    def _h_command_int(self, link: _Link, m: Any, addr: Any) -> None:
+        if not self._for_us(m.target_system) or m.target_component not in (0, 1):
+            return
+        p = (m.param1, m.param2, m.param3, m.param4, m.x, m.y, m.z)
+        self._command(link, m, addr, m.command, p)
+
+    def _command(self, link: _Link, m: Any, addr: Any, command: int,
+                 p: tuple[float, ...]) -> None:
+        ap = self.autopilot
+        cmd = ap.commander
+        t = ap.time_s
+        result = ACCEPTED
+        if command == 400:  # COMPONENT_ARM_DISARM
+            force = round(p[1]) == FORCE_MAGIC
+            if p[0] >= 0.5:
+                ok, _ = cmd.arm(t, ap.tilt(), force)
+                result = ACCEPTED if ok else TEMP_REJECTED
+            else:
+                ok, _ = cmd.disarm(t, force)
+                result = ACCEPTED if ok else DENIED
+        elif command == 176:  # DO_SET_MODE
+            mode = Mode.from_main_sub(int(p[1]), int(p[2])) if int(p[0]) & 1 else None
+            if mode is None:
+                result = UNSUPPORTED
+            else:
+                ok, _ = cmd.set_mode(t, mode)
+                result = ACCEPTED if ok else TEMP_REJECTED
+        elif command == 22:  # NAV_TAKEOFF
+            if math.isfinite(p[6]):
+                rel = p[6] - self.config.home[2]
+                if rel > 0.5:
+                    self.params.set("MIS_TAKEOFF_ALT", min(rel, 200.0))
+            ok, _ = cmd.set_mode(t, Mode.TAKEOFF)
+            result = ACCEPTED if ok else TEMP_REJECTED
+        elif command in (21, 20, 17):  # NAV_LAND, NAV_RETURN_TO_LAUNCH, NAV_LOITER_UNLIM
+            mode = {21: Mode.LAND, 20: Mode.RTL, 17: Mode.HOLD}[command]
+            ok, _ = cmd.set_mode(t, mode)
+            result = ACCEPTED if ok else TEMP_REJECTED
+        elif command == 185:  # DO_FLIGHTTERMINATION
+            if p[0] >= 0.5:
+                cmd.disarm(t, True, "Flight termination")
+        elif command == 511:  # SET_MESSAGE_INTERVAL
+            result = self._set_interval(link, int(p[0]), p[1])
+        elif command == 512:  # REQUEST_MESSAGE
+            result = self._request_message(link, int(p[0]), addr)
+        elif command == 520:  # REQUEST_AUTOPILOT_CAPABILITIES
+            result = self._request_message(link, 148, addr)
+        elif command == 410:  # GET_HOME_POSITION
+            result = self._request_message(link, 242, addr)
+        else:
+            result = UNSUPPORTED
+        self._ack(link, m, addr, command, result)
+        if cmd.events:
+            self._drain_events()
+
+    def _set_interval(self, link: _Link, msgid: int, interval_us: float) -> int:
+        if msgid not in STREAMABLE:
+            return DENIED
+        if interval_us == 0:  # default rate
+            hz = (API_RATES_HZ if link is self.api else GCS_RATES_HZ).get(msgid)
+            iv = int(1e6 / hz) if hz else -1
+        elif interval_us < 0:
+            iv = -1
+        else:
+            iv = max(int(interval_us), self.autopilot.dt_us)  # at most the physics rate
+        link.set_interval(msgid, iv, self.autopilot.time_us)
+        self._next_due_us = self.autopilot.time_us
+        return ACCEPTED
+
+    def _request_message(self, link: _Link, msgid: int, addr: Any) -> int:
+        if msgid == 148:
+            self.send(link, 148, self._autopilot_version(), addr)
+        elif msgid in self.telemetry.builders:
+            self.send(link, msgid, self.telemetry.builders[msgid](), addr)
+        else:
+            return UNSUPPORTED
+        return ACCEPTED
+
+    def _autopilot_version(self) -> list[Any]:
+        major, minor, patch = self.config.px4_version
+        sw = major << 24 | minor << 16 | patch << 8 | 255
+        return [_CAPABILITIES, sw, sw, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0,
+                0x5153494D00000000 + self.config.instance, [0] * 18]
+
+    def _param_value(self, link: _Link, name: str, addr: Any) -> None:
+        v, typ = self.params.wire(name)
+        self.send(link, 22, [name, v, typ, len(self.params), self.params.index(name)], addr)
+
+    def _h_param_request_list(self, link: _Link, m: Any, addr: Any) -> None:
+        if not self._for_us(m.target_system):
+            return
+        for name in self.params:
+            self._param_value(link, name, addr)
+
+    def _h_param_request_read(self, link: _Link, m: Any, addr: Any) -> None:
+        if not self._for_us(m.target_system):
+            return
+        name = m.param_id
+        if m.param_index >= 0:
+            if m.param_index < len(self.params):
+                name = self.params.name_at(m.param_index)
+            else:
+                return
+        if name in self.params:
+            self._param_value(link, name, addr)
+
+    def _h_param_set(self, link: _Link, m: Any, addr: Any) -> None:
+        if not self._for_us(m.target_system):
+            return
+        name = m.param_id
+        if name not in self.params:
+            self.statustext(f"Parameter {name} unknown", 4)
+            return
+        d = self.params.definition(name)
+        value = decode_value(m.param_value, m.param_type if d.is_int else 9)
+        try:
+            self.params.set(name, value)
+            self._announce(Event("text", f"param set {name} = {value:g}"))
+        except ConfigError as exc:
+            self.statustext(str(exc)[:50], 4)
+            log.warning("PARAM_SET rejected: %s", exc)
+        self._param_value(link, name, addr)  # echo the value in force, as PX4 does
+
+    def _h_mission_request_list(self, link: _Link, m: Any, addr: Any) -> None:
+        if self._for_us(m.target_system):
+            self.send(link, 44, [m.get_srcSystem(), m.get_srcComponent(), 0,
+                                 getattr(m, "mission_type", 0)], addr)
+
+    def _h_ping(self, link: _Link, m: Any, addr: Any) -> None:
+        if m.target_system == 0:
+            self.send(link, 4, [m.time_usec, m.seq, m.get_srcSystem(), m.get_srcComponent()],
+                      addr)
+
+    def _h_timesync(self, link: _Link, m: Any, addr: Any) -> None:
+        if m.tc1 == 0:
+            self.send(link, 111, [self.autopilot.time_us * 1000, m.ts1], addr)
+
+
+_HANDLERS: dict[str, Callable[[SimBridge, _Link, Any, Any], None]] = {
+    "HEARTBEAT": SimBridge._h_heartbeat,
+    "MANUAL_CONTROL": SimBridge._h_manual_control,
+    "COMMAND_LONG": SimBridge._h_command_long,
+    "COMMAND_INT": SimBridge._h_command_int,
+    "PARAM_REQUEST_LIST": SimBridge._h_param_request_list,
+    "PARAM_REQUEST_READ": SimBridge._h_param_request_read,
+    "PARAM_SET": SimBridge._h_param_set,
+    "MISSION_REQUEST_LIST": SimBridge._h_mission_request_list,
+    "PING": SimBridge._h_ping,
+    "TIMESYNC": SimBridge._h_timesync,
+}
+
+__all__ = ["SimBridge", "SimConfig"]

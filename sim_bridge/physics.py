@@ -1,0 +1,178 @@
+"""6-DoF multicopter rigid body: scalar pure Python (numpy is ~20x slower for 3-vectors).
+
+State in PX4 frames: position and velocity in world NED (m, m/s), attitude ``q_ned_frd``
+(w, x, y, z), body rates in FRD (rad/s), four first-order motors (output u in [0, 1]).
+
+Forces: rotor thrust along body -z through the vehicle's thrust curve (via the mixer),
+gravity, SIH's linear drag ``-linear_drag_n_s_m (v - wind)`` and an external force (the input
+disturbance). Torques: rotor thrust moments and rotor drag torque (``c f_i``), SIH's angular
+damping, the rigid-body term ``-omega x I omega``, the rotor gyroscopic term
+``-omega x (0, 0, h_z)`` with ``h_z = -Jp sum(s_i w_i)`` (s_i = +1 for a CCW rotor, w_i =
+sqrt(f_i / k)), and an external torque. The reaction to rotor *acceleration* (Jp dw/dt) is not
+modelled, as in the paper's eq 16.
+
+Integration: semi-implicit Euler at the physics rate (velocity first, then position; rates first,
+then attitude with a first-order quaternion update renormalised each step), chosen for speed
+(PERFORMANCE_FACTS: 2.3 us vs 8 us for RK4) and adequate at 1 kHz against the fastest modes here
+(rate loop ~20-40 rad/s, motor lag 20 rad/s).
+
+Ground: the plane z_ned = 0 (home). In contact, the body cannot sink: vertical velocity is
+clipped, and while thrust is below weight the vehicle rests level on the ground (yaw kept,
+velocity and rates zeroed), as PX4's SIH does.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from quadinv_mav.config.mixer import Mixer
+from quadinv_mav.config.vehicle import VehicleParams
+
+Vec3 = tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class TruthState:
+    """Ground truth at ``time_s`` (simulated seconds since boot)."""
+
+    time_s: float
+    position_ned_m: Vec3
+    velocity_ned_m_s: Vec3
+    q_ned_frd: tuple[float, float, float, float]
+    omega_frd_rad_s: Vec3
+    accel_ned_m_s2: Vec3
+    specific_force_frd_m_s2: Vec3
+    motor_outputs: tuple[float, float, float, float]
+    on_ground: bool
+
+
+class RigidBody:
+    """The simulated vehicle. Mutable by design: it is the simulation state, stepped in place."""
+
+    def __init__(self, vehicle: VehicleParams, mixer: Mixer) -> None:
+        self.vehicle = vehicle
+        self.mixer = mixer
+        self.m = vehicle.mass_kg
+        self.g = vehicle.gravity_m_s2
+        self.ixx, self.iyy, self.izz = vehicle.inertia_kg_m2
+        self.jp = vehicle.rotor_inertia_kg_m2
+        self.k = vehicle.thrust_coeff_n_s2
+        self.kdv = vehicle.linear_drag_n_s_m
+        self.kdw = vehicle.angular_damping_nm_s_rad
+        self.tau_m = vehicle.motor_time_constant_s
+        self.spin = (1.0, 1.0, -1.0, -1.0) if vehicle.layout == "x" else (1.0, -1.0, 1.0, -1.0)
+        self.reset()
+
+    def reset(self, position_ned_m: Vec3 = (0.0, 0.0, 0.0), yaw_rad: float = 0.0) -> None:
+        self.px, self.py, self.pz = position_ned_m
+        self.vx = self.vy = self.vz = 0.0
+        self.qw, self.qx, self.qy, self.qz = math.cos(yaw_rad / 2), 0.0, 0.0, math.sin(yaw_rad / 2)
+        self.wx = self.wy = self.wz = 0.0
+        self.u = [0.0, 0.0, 0.0, 0.0]
+        self.ax = self.ay = 0.0
+        self.az = 0.0
+        self.sfx = self.sfy = 0.0
+        self.sfz = -self.g
+        self.on_ground = self.pz >= 0.0
+        self.thrust_n = 0.0
+
+    def step(self, dt: float, u_cmd: tuple[float, float, float, float],
+             force_ned: Vec3, torque_frd: Vec3, wind_ned: Vec3, thrust_extra_n: float) -> None:
+        """Advance by ``dt`` s with motor commands ``u_cmd`` in [0, 1]."""
+        u = self.u
+        if self.tau_m > 0.0:
+            a = 1.0 - math.exp(-dt / self.tau_m) if dt < 5 * self.tau_m else 1.0
+            for i in range(4):
+                u[i] += (u_cmd[i] - u[i]) * a
+        else:
+            u[0], u[1], u[2], u[3] = u_cmd
+        mix = self.mixer
+        f0, f1, f2, f3 = (mix.rotor_thrust_n(u[0]), mix.rotor_thrust_n(u[1]),
+                          mix.rotor_thrust_n(u[2]), mix.rotor_thrust_n(u[3]))
+        tx, ty, tz, thrust = mix.wrench_from_rotor_thrusts((f0, f1, f2, f3))
+        thrust += thrust_extra_n
+        self.thrust_n = thrust
+        qw, qx, qy, qz = self.qw, self.qx, self.qy, self.qz
+        # body z axis in NED (third column of R)
+        r02 = 2 * (qx * qz + qw * qy)
+        r12 = 2 * (qy * qz - qw * qx)
+        r22 = 1 - 2 * (qx * qx + qy * qy)
+        m = self.m
+        inv_m = 1.0 / m
+        kdv = self.kdv
+        fx = -thrust * r02 - kdv * (self.vx - wind_ned[0]) + force_ned[0]
+        fy = -thrust * r12 - kdv * (self.vy - wind_ned[1]) + force_ned[1]
+        fz = -thrust * r22 + m * self.g - kdv * (self.vz - wind_ned[2]) + force_ned[2]
+        ax, ay, az = fx * inv_m, fy * inv_m, fz * inv_m
+        # rotational dynamics
+        wx, wy, wz = self.wx, self.wy, self.wz
+        ixx, iyy, izz = self.ixx, self.iyy, self.izz
+        hz = 0.0
+        if self.jp > 0.0:
+            k = self.k
+            s = self.spin
+            hz = -self.jp * (s[0] * math.sqrt(f0 / k) + s[1] * math.sqrt(f1 / k)
+                             + s[2] * math.sqrt(f2 / k) + s[3] * math.sqrt(f3 / k))
+        kdw = self.kdw
+        # I w_dot = tau - w x (I w + h)
+        lx, ly, lz = ixx * wx, iyy * wy, izz * wz + hz
+        mx = tx - kdw * wx + torque_frd[0] - (wy * lz - wz * ly)
+        my = ty - kdw * wy + torque_frd[1] - (wz * lx - wx * lz)
+        mz = tz - kdw * wz + torque_frd[2] - (wx * ly - wy * lx)
+        wx += mx / ixx * dt
+        wy += my / iyy * dt
+        wz += mz / izz * dt
+        vx = self.vx + ax * dt
+        vy = self.vy + ay * dt
+        vz = self.vz + az * dt
+        px = self.px + vx * dt
+        py = self.py + vy * dt
+        pz = self.pz + vz * dt
+        h = 0.5 * dt
+        nqw = qw + h * (-qx * wx - qy * wy - qz * wz)
+        nqx = qx + h * (qw * wx + qy * wz - qz * wy)
+        nqy = qy + h * (qw * wy - qx * wz + qz * wx)
+        nqz = qz + h * (qw * wz + qx * wy - qy * wx)
+        n = 1.0 / math.sqrt(nqw * nqw + nqx * nqx + nqy * nqy + nqz * nqz)
+        qw, qx, qy, qz = nqw * n, nqx * n, nqy * n, nqz * n
+        on_ground = False
+        if pz >= 0.0:
+            pz = 0.0
+            if vz > 0.0:
+                vz = 0.0
+            if thrust < m * self.g * r22 or thrust < 1e-3:
+                # resting: level, keep yaw, no motion
+                on_ground = True
+                yaw = math.atan2(2 * (qw * qz + qx * qy), 1 - 2 * (qy * qy + qz * qz))
+                qw, qx, qy, qz = math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)
+                vx = vy = vz = 0.0
+                wx = wy = wz = 0.0
+                ax = ay = az = 0.0
+        self.px, self.py, self.pz = px, py, pz
+        self.vx, self.vy, self.vz = vx, vy, vz
+        self.qw, self.qx, self.qy, self.qz = qw, qx, qy, qz
+        self.wx, self.wy, self.wz = wx, wy, wz
+        self.ax, self.ay, self.az = ax, ay, az
+        self.on_ground = on_ground
+        # specific force in body FRD: R^T (a - g)
+        sx, sy, sz = ax, ay, az - self.g
+        self.sfx = (1 - 2 * (qy * qy + qz * qz)) * sx + 2 * (qx * qy + qw * qz) * sy \
+            + 2 * (qx * qz - qw * qy) * sz
+        self.sfy = 2 * (qx * qy - qw * qz) * sx + (1 - 2 * (qx * qx + qz * qz)) * sy \
+            + 2 * (qy * qz + qw * qx) * sz
+        self.sfz = 2 * (qx * qz + qw * qy) * sx + 2 * (qy * qz - qw * qx) * sy \
+            + (1 - 2 * (qx * qx + qy * qy)) * sz
+
+    def truth(self, time_s: float) -> TruthState:
+        return TruthState(
+            time_s=time_s,
+            position_ned_m=(self.px, self.py, self.pz),
+            velocity_ned_m_s=(self.vx, self.vy, self.vz),
+            q_ned_frd=(self.qw, self.qx, self.qy, self.qz),
+            omega_frd_rad_s=(self.wx, self.wy, self.wz),
+            accel_ned_m_s2=(self.ax, self.ay, self.az),
+            specific_force_frd_m_s2=(self.sfx, self.sfy, self.sfz),
+            motor_outputs=(self.u[0], self.u[1], self.u[2], self.u[3]),
+            on_ground=self.on_ground,
+        )
