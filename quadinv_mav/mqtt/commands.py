@@ -116,6 +116,7 @@ def parse_command(payload: bytes | bytearray | str) -> ParsedCommand:
     try:
         command = _build(name, args)
     except ConfigError as exc:
-        raise CommandRejected(cid, f"{name}: {exc}") from None
+        text = str(exc)
+        raise CommandRejected(cid, text if text.startswith(name) else f"{name}: {text}") from None
     fingerprint = encode_json({k: doc[k] for k in sorted(doc)})
     return ParsedCommand(cid, command, fingerprint)
