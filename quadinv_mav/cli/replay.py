@@ -1,0 +1,167 @@
+"""`quadinv-mav replay LOG`: summarise, export, controller-replay or re-stream a .tlog / .ulg."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+from quadinv_mav.errors import QuadinvError
+
+
+def register(sub: Any) -> None:
+    p = sub.add_parser("replay", help="summarise / export / controller-replay a .tlog or .ulg",
+                       description="Read a MAVLink .tlog or PX4 .ulg robustly and summarise it; "
+                       "export messages; run the controller offline against it; re-stream it.")
+    p.add_argument("log", type=Path, help="the .tlog or .ulg file")
+    p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    p.add_argument("--types", action="append", metavar="T1,T2",
+                   help="only these message types (wildcards allowed, e.g. 'ATTITUDE*')")
+    p.add_argument("--nottypes", action="append", metavar="T1,T2",
+                   help="leave out these message types")
+    p.add_argument("--format", choices=("csv", "json"),
+                   help="export the (selected) messages instead of summarising")
+    p.add_argument("--out", type=Path, help="export / JSON output file (default: stdout)")
+    p.add_argument("--dialect", default="all",
+                   help="pymavlink dialect for .tlog decoding (default: all)")
+    p.add_argument("--controller", action="store_true",
+                   help="rebuild the state timeline and run the controller offline against it")
+    p.add_argument("--mission", type=Path, help="reference mission TOML for --controller "
+                   "(default: the recorded trajectory, smoothed)")
+    p.add_argument("--vehicle", type=Path, help="vehicle TOML for --controller "
+                   "(default: configs/vehicles/sih_quadx.toml)")
+    p.add_argument("--rate", type=float, default=50.0, help="timeline rate, Hz (default 50)")
+    p.add_argument("--plot", type=Path, help="write the controller replay figure (PNG) here")
+    p.add_argument("--stream", metavar="URL",
+                   help="re-stream the log's vehicle messages to udpout:HOST:PORT")
+    p.add_argument("--speed", type=float, default=1.0, help="re-stream speed factor (default 1)")
+    p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
+                   help="progress bar on stderr (default: when stderr is a terminal)")
+    p.set_defaults(func=run)
+
+
+def _split(values: list[str] | None) -> list[str] | None:
+    if not values:
+        return None
+    return [t.strip() for v in values for t in v.split(",") if t.strip()]
+
+
+def _open_out(args: argparse.Namespace) -> Any:
+    if args.out is None:
+        return sys.stdout
+    try:
+        return open(args.out, "w", newline="")  # closed by the caller
+    except OSError as exc:
+        raise QuadinvError(f"cannot write {args.out}: {exc}") from None
+
+
+def run(args: argparse.Namespace) -> int:
+    from quadinv_mav.logs.progress import Progress
+
+    path: Path = args.log
+    if not path.is_file():
+        raise QuadinvError(f"log {path} does not exist (give a .tlog or .ulg file)")
+    progress = Progress(f"reading {path.name}", enabled=args.progress)
+    if args.speed <= 0:
+        raise QuadinvError(f"--speed must be > 0, got {args.speed}")
+    if not 1.0 <= args.rate <= 1000.0:
+        raise QuadinvError(f"--rate must be in 1..1000 Hz, got {args.rate}")
+    if path.suffix.lower() == ".ulg":
+        return _run_ulog(args, path, progress)
+    from quadinv_mav.logs.tlog_reader import TlogReader
+
+    reader = TlogReader(path, dialect=args.dialect, progress=progress)
+    try:
+        if args.stream:
+            from quadinv_mav.logs.restream import restream
+
+            sent = restream(reader, args.stream, speed=args.speed,
+                            types=_split(args.types), nottypes=_split(args.nottypes))
+            print(f"sent {sent} messages to {args.stream}", file=sys.stderr)
+            return 0
+        if args.controller:
+            return _run_controller(args, path, progress)
+        if args.format:
+            from quadinv_mav.logs.export import export, select_msgids
+
+            wanted = select_msgids(reader, _split(args.types), _split(args.nottypes))
+            out = _open_out(args)
+            try:
+                n = export(reader, wanted, args.format, out)
+            finally:
+                if out is not sys.stdout:
+                    out.close()
+            progress.close()
+            print(f"exported {n} messages", file=sys.stderr)
+            return 0
+        from quadinv_mav.logs.summary import summarize_tlog
+
+        summary = summarize_tlog(reader)
+    finally:
+        progress.close()
+    _emit_summary(args, summary)
+    return 0
+
+
+def _run_ulog(args: argparse.Namespace, path: Path, progress: Any) -> int:
+    from quadinv_mav.logs.ulog import summarize_ulog
+
+    if args.stream or args.format:
+        raise QuadinvError("--stream and --format work on .tlog files; a .ulg has no MAVLink")
+    if args.controller:
+        return _run_controller(args, path, progress)
+    _emit_summary(args, summarize_ulog(path))
+    return 0
+
+
+def _run_controller(args: argparse.Namespace, path: Path, progress: Any) -> int:
+    from quadinv_mav.logs.controller_replay import replay_controller
+
+    result = replay_controller(path, rate_hz=args.rate, mission=args.mission,
+                               vehicle=args.vehicle, plot=args.plot, dialect=args.dialect,
+                               progress=progress)
+    progress.close()
+    if args.json:
+        print(json.dumps(result))
+    else:
+        for key, value in result.items():
+            print(f"{key:32s} {value}")
+    return 0
+
+
+def _emit_summary(args: argparse.Namespace, s: dict[str, Any]) -> None:
+    if args.json:
+        text = json.dumps(s)
+        if args.out:
+            out = _open_out(args)
+            out.write(text + "\n")
+            out.close()
+        else:
+            print(text)
+        return
+    print(f"{s.get('file')}: {s['messages']} messages, {s['duration_s']:.1f} s")
+    for v in s["vehicles"]:
+        print(f"  vehicle {v.get('sysid')}/{v.get('compid')}: {v.get('autopilot')} "
+              f"{v.get('type')} firmware {v.get('firmware')} ({v.get('messages')} messages)")
+    if s.get("timeline"):
+        print("  modes / arming:")
+        for e in s["timeline"]:
+            print(f"    {e['t_s']:9.2f} s  {e.get('sysid', '')}  "
+                  f"{'ARMED   ' if e['armed'] else 'disarmed'}  {e['mode']}")
+    skipped = s.get("skipped") or {}
+    print(f"  skipped: {sum(skipped.values())} bytes "
+          + (", ".join(f"{k} {v}" for k, v in skipped.items()) or "(none)"))
+    for key in ("unknown_msgids", "bad_crc_by_type"):
+        if s.get(key):
+            print(f"  {key}: {s[key]}")
+    for g in s.get("gaps", []):
+        print(f"  gap at {g['t_s']:.1f} s: {g['length_s']:.1f} s without messages")
+    for j in s.get("time_jumps_back", []):
+        print(f"  time jumps back {j['back_s']:.1f} s at byte {j['offset']}")
+    print("  messages per type (rate Hz):")
+    rates = s.get("rates_hz", {})
+    for name, n in s["by_type"].items():
+        r = rates.get(name)
+        print(f"    {name:32s} {n:7d}  {'' if r is None else f'{r:8.2f}'}")
