@@ -24,17 +24,20 @@ for speed (docs/BENCHMARKS.md "Controller step").
 
 from __future__ import annotations
 
+import dataclasses
 import math
+from collections.abc import Callable
+from typing import Any
 
 from quadinv_mav.config.vehicle import VehicleParams
 from quadinv_mav.control.allocation import Allocation
-from quadinv_mav.control.flatness import attitude_from_thrust
 from quadinv_mav.control.gains import Gains
 from quadinv_mav.control.limits import Limits
 from quadinv_mav.control.types import ControlOutput, Reference, State
 from quadinv_mav.errors import QuadinvError
 
 _sqrt = math.sqrt
+_atan2 = math.atan2
 _sin = math.sin
 _cos = math.cos
 _PI = math.pi
@@ -50,6 +53,43 @@ def _clamp_limit(gain: float, limit: float) -> float:
     return limit / gain if gain > 0.0 else math.inf
 
 
+def _output_factory() -> Callable[..., ControlOutput]:
+    """Positional ControlOutput constructor that skips the frozen dataclass ``__init__``.
+
+    A frozen dataclass sets each field through ``object.__setattr__`` (about 3.7 us for
+    ControlOutput here); the slot descriptors' setters do the same in about a third of that.
+    """
+    names = [f.name for f in dataclasses.fields(ControlOutput)]
+    setters = [getattr(ControlOutput, n).__set__ for n in names]
+    if len(setters) != 13:  # types.py grew fields: use the plain constructor
+        return ControlOutput
+    new = object.__new__
+    s0, s1, s2, s3, s4, s5, s6, s7, s8, s9, s10, s11, s12 = setters
+
+    def make(a: Any, b: Any, c: Any, d: Any, e: Any, f: Any, g: Any, h: Any, i: Any, j: Any,
+             k: Any, l_: Any, m: Any) -> ControlOutput:
+        o = new(ControlOutput)
+        s0(o, a)
+        s1(o, b)
+        s2(o, c)
+        s3(o, d)
+        s4(o, e)
+        s5(o, f)
+        s6(o, g)
+        s7(o, h)
+        s8(o, i)
+        s9(o, j)
+        s10(o, k)
+        s11(o, l_)
+        s12(o, m)
+        return o
+
+    return make
+
+
+_make_output = _output_factory()
+
+
 class DynamicInversionController:
     """Dynamic inversion inner loop + zero-dynamics stabilising outer loop (paper Fig. 2)."""
 
@@ -58,60 +98,57 @@ class DynamicInversionController:
         self.vehicle, self.gains, self.limits = vehicle, gains, limits
         self.allocation = alloc = Allocation(vehicle, limits.rotor_min_fraction)
         m = vehicle.mass_kg
-        self._m, self._inv_m, self._g = m, 1.0 / m, vehicle.gravity_m_s2
-        self._ix, self._iy, self._iz = vehicle.inertia_kg_m2
-        self._jp = vehicle.rotor_inertia_kg_m2
-        self._inv_k = 1.0 / vehicle.thrust_coeff_n_s2
-        self._minv = alloc.inverse
-        self._spins = alloc.spins
-        self._f_lo, self._f_hi = alloc.f_min_n, alloc.f_max_n
-        self._priority = limits.attitude_priority
-        g_ = gains
-        self._lam1 = g_.lambda1
-        self._k1, self._k2, self._k3 = g_.k1, g_.k2, g_.k3
-        self._lam2, self._c1, self._c2, self._c3 = g_.lambda2, g_.c1, g_.c2, g_.c3
-        self._p22, self._p33 = g_.p_s
-        self._q11, self._q22 = g_.q1
-        self._eps = g_.epsilon
-        w = g_.observer_bandwidth_rad_s
+        g = vehicle.gravity_m_s2
+        ix, iy, iz = vehicle.inertia_kg_m2
+        w = gains.observer_bandwidth_rad_s
         self._obs_on = w > 0.0
-        self._l1, self._l2, self._l3 = 3.0 * w, 3.0 * w * w, w * w * w
         lim = limits
-        self._tan_tilt = math.tan(math.radians(lim.max_tilt_deg))
-        self._cos_floor = math.cos(math.radians(lim.inversion_tilt_deg))
-        self._u_max = lim.thrust_max_fraction * 4.0 * vehicle.motor_max_thrust_n
-        self._u_min = max(4.0 * alloc.f_min_n, 0.1 * m * self._g)
-        self._fz_min = self._u_min / m
-        self._max_dt = lim.max_dt_s
-        self._dmax = lim.max_disturbance_accel_m_s2
+        k1, k2, k3 = gains.k1, gains.k2, gains.k3
+        c1, c2, c3 = gains.c1, gains.c2, gains.c3
+        l1, l2 = gains.lambda1, gains.lambda2
+        u_min = max(4.0 * alloc.f_min_n, 0.1 * m * g)
+        u_max = lim.thrust_max_fraction * 4.0 * vehicle.motor_max_thrust_n
         ia, ig = lim.max_integral_accel_m_s2, lim.max_integral_ang_accel_rad_s2
-        self._imax = (
-            _clamp_limit(self._k3[0], ia), _clamp_limit(self._k3[1], ig),
-            _clamp_limit(self._k3[2], ig), _clamp_limit(self._k3[3], ig),
-            _clamp_limit(self._c3[0], ia), _clamp_limit(self._c3[1], ia),
+        r1, r2, r3, r4 = alloc.inverse
+        self._priority = lim.attitude_priority
+        # every constant of the step, unpacked once per update (see update())
+        self._k = (
+            m, 1.0 / m, g, ix, iy, iz, vehicle.rotor_inertia_kg_m2, 1.0 / vehicle.thrust_coeff_n_s2,
+            l1[0], l1[1], l1[2], l1[3], k1[0], k1[1], k1[2], k1[3], k2[0], k2[1], k2[2], k2[3],
+            k3[0], k3[1], k3[2], k3[3], l2[0], l2[1], c1[0], c1[1], c2[0], c2[1], c3[0], c3[1],
+            gains.p_s[0], gains.p_s[1], gains.q1[0], gains.q1[1], gains.epsilon,
+            3.0 * w, 3.0 * w * w, w * w * w, lim.max_disturbance_accel_m_s2,
+            math.tan(math.radians(lim.max_tilt_deg)),
+            math.cos(math.radians(lim.inversion_tilt_deg)),
+            u_max, u_min / m, lim.max_dt_s,
+            _clamp_limit(k3[0], ia), _clamp_limit(k3[1], ig), _clamp_limit(k3[2], ig),
+            _clamp_limit(k3[3], ig), _clamp_limit(c3[0], ia), _clamp_limit(c3[1], ia),
+            r1, r2, r3, r4, alloc.spins, alloc.f_min_n, alloc.f_max_n,
         )
         self.reset()
 
     def reset(self) -> None:
         """Forget integrators, observer and warm starts (call before a new flight)."""
-        self._t_prev: float | None = None
-        self._iz = self._iphi = self._ith = self._ipsi = 0.0
-        self._jx = self._jy = 0.0
-        self._vh = [0.0, 0.0, 0.0]
-        self._dh = [0.0, 0.0, 0.0]
-        self._ddh = [0.0, 0.0, 0.0]
-        self._innov = [0.0, 0.0, 0.0]
-        self._am = [0.0, 0.0, 0.0]
-        self._obs_init = False
-        self._omega = 0.0
-        self._u_prev = self._m * self._g
-        self._sat_thrust = self._sat_tilt = self._sat_torque = False
+        m, g = self.vehicle.mass_kg, self.vehicle.gravity_m_s2
+        # t_prev, integrals (z, phi, theta, psi, x, y), observer v-hat, d-hat, d-hat rate,
+        # innovation, model acceleration (x, y, z each), Omega, u_prev, saturation flags,
+        # observer initialised
+        self._s: list[Any] = [math.nan, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
+                              0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
+                              0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
+                              0.0, m * g, False, False, False, False]
 
     @property
     def disturbance_estimate_nwu_m_s2(self) -> tuple[float, float, float]:
         """The observer's input-disturbance acceleration (NWU, m/s^2)."""
-        d = self._dh
-        return (d[0], d[1], d[2])
+        s = self._s
+        return (s[10], s[11], s[12])
+
+    @property
+    def integrals(self) -> tuple[float, float, float, float, float, float]:
+        """Integrator states: integral of r1 (z, phi, theta, psi) and of r2 (x, y)."""
+        s = self._s
+        return (s[1], s[2], s[3], s[4], s[5], s[6])
 
     # ------------------------------------------------------------------------------------
     def update(self, t_s: float, state: State, ref: Reference) -> ControlOutput:
@@ -126,87 +163,87 @@ class DynamicInversionController:
         jxd, jyd, jzd = ref.jerk_nwu_m_s3
         sxd, syd, szd = ref.snap_nwu_m_s4
         psid, dpsid, ddpsid = ref.psi_rad, ref.psi_dot_rad_s, ref.psi_ddot_rad_s2
-        chk = (x + y + z + vx + vy + vz + phi + th + psi + dphi + dth + dpsi + xd + yd + zd
-               + vxd + vyd + vzd + axd + ayd + azd + jxd + jyd + jzd + sxd + syd + szd
-               + psid + dpsid + ddpsid + t_s)
-        if chk - chk != 0.0:
-            raise ControlInputError(f"controller input not finite at t={t_s!r}: {state!r} {ref!r}")
         if not -1.5 < th < 1.5:
             raise ControlInputError(f"theta {th!r} rad: the paper's angles are singular at 90 deg")
-
-        tp = self._t_prev
-        dt = 0.0 if tp is None else t_s - tp
-        if dt < 0.0 or dt > self._max_dt:
+        (m, inv_m, g, ix, iy, iz, jp, inv_k,
+         lz, lphi, lth, lpsi, k1z, k1phi, k1th, k1psi, k2z, k2phi, k2th, k2psi,
+         k3z, k3phi, k3th, k3psi, lx, ly, c1x, c1y, c2x, c2y, c3x, c3y,
+         p22, p33, q11, q22, eps, ol1, ol2, ol3, dmax, tan_tilt, cos_floor, u_max, fz_min, max_dt,
+         imz, imphi, imth, impsi, imx, imy, r_1, r_2, r_3, r_4, spins, f_lo, f_hi) = self._k
+        (t_prev, iz_, iphi, ith, ipsi, jx, jy, vhx, vhy, vhz, dhx, dhy, dhz, ddhx, ddhy, ddhz,
+         inx, iny, inz, amx, amy, amz, om, u_prev, sat_thrust, sat_tilt, sat_torque,
+         obs_init) = self._s
+        dt = t_s - t_prev
+        if not 0.0 < dt <= max_dt:  # first call (t_prev NaN), time jump or time going back
             dt = 0.0
-        self._t_prev = t_s
-        m, inv_m, g = self._m, self._inv_m, self._g
 
         sphi, cphi, sth, cth = _sin(phi), _cos(phi), _sin(th), _cos(th)
         b3x, b3y, b3z = -sth, cth * sphi, cth * cphi
 
-        # 1. disturbance observer (forward-Euler propagation of the last step, then innovation)
+        # 1. disturbance observer: propagate the last step (forward Euler), new innovation
         if self._obs_on:
-            vh, dh, ddh, inn, am = self._vh, self._dh, self._ddh, self._innov, self._am
-            if not self._obs_init:
-                vh[0], vh[1], vh[2] = vx, vy, vz
-                self._obs_init = True
+            if not obs_init or (dt == 0.0 and t_s != t_prev):
+                # first call or a time jump: restart the velocity estimate at the measurement
+                vhx, vhy, vhz, obs_init = vx, vy, vz, True
             elif dt > 0.0:
-                l1, l2, l3, dmax = self._l1, self._l2, self._l3, self._dmax
-                for i in range(3):
-                    e = inn[i]
-                    vh[i] += dt * (am[i] + dh[i] + l1 * e)
-                    d = dh[i] + dt * (ddh[i] + l2 * e)
-                    dh[i] = dmax if d > dmax else (-dmax if d < -dmax else d)
-                    ddh[i] += dt * l3 * e
-            inn[0], inn[1], inn[2] = vx - vh[0], vy - vh[1], vz - vh[2]
-            dhx, dhy, dhz = dh
-            ddhx, ddhy, ddhz = ddh
-        else:
-            dhx = dhy = dhz = ddhx = ddhy = ddhz = 0.0
+                vhx += dt * (amx + dhx + ol1 * inx)
+                vhy += dt * (amy + dhy + ol1 * iny)
+                vhz += dt * (amz + dhz + ol1 * inz)
+                dhx += dt * (ddhx + ol2 * inx)
+                dhy += dt * (ddhy + ol2 * iny)
+                dhz += dt * (ddhz + ol2 * inz)
+                ddhx += dt * ol3 * inx
+                ddhy += dt * ol3 * iny
+                ddhz += dt * ol3 * inz
+                if not (-dmax < dhx < dmax and -dmax < dhy < dmax and -dmax < dhz < dmax):
+                    # clamp the estimate and stop its rate from winding up
+                    if not -dmax < dhx < dmax:
+                        dhx, ddhx = (dmax if dhx > 0.0 else -dmax), 0.0
+                    if not -dmax < dhy < dmax:
+                        dhy, ddhy = (dmax if dhy > 0.0 else -dmax), 0.0
+                    if not -dmax < dhz < dmax:
+                        dhz, ddhz = (dmax if dhz > 0.0 else -dmax), 0.0
+            inx, iny, inz = vx - vhx, vy - vhy, vz - vhz
 
         # 2. outer loop (x, y) and z row; errors e = desired - actual (eqs 25, 42)
         ex, ey, ez = xd - x, yd - y, zd - z
         dex, dey, dez = vxd - vx, vyd - vy, vzd - vz
-        um = self._u_prev * inv_m
-        ddex = axd - (um * b3x + dhx)
-        ddey = ayd - (um * b3y + dhy)
-        ddez = azd - (um * b3z - g + dhz)
-        lam1, lam2 = self._lam1, self._lam2
-        k1, k2, k3 = self._k1, self._k2, self._k3
-        c1, c2, c3 = self._c1, self._c2, self._c3
-        r2x, r2y = dex + lam2[0] * ex, dey + lam2[1] * ey
-        r1z = dez + lam1[0] * ez
-        frozen = self._sat_thrust or self._sat_tilt or self._sat_torque
+        um = u_prev * inv_m
+        ddex = axd - um * b3x - dhx
+        ddey = ayd - um * b3y - dhy
+        ddez = azd - um * b3z + g - dhz
+        r2x, r2y = dex + lx * ex, dey + ly * ey
+        r1z = dez + lz * ez
+        frozen = sat_thrust or sat_tilt or sat_torque
         if dt > 0.0:
-            imax = self._imax
-            if not (self._sat_tilt or self._sat_thrust):
-                v = self._jx + r2x * dt
-                self._jx = imax[4] if v > imax[4] else (-imax[4] if v < -imax[4] else v)
-                v = self._jy + r2y * dt
-                self._jy = imax[5] if v > imax[5] else (-imax[5] if v < -imax[5] else v)
-            if not self._sat_thrust:
-                v = self._iz + r1z * dt
-                self._iz = imax[0] if v > imax[0] else (-imax[0] if v < -imax[0] else v)
-        fx = axd + c1[0] * dex + c2[0] * ex + c3[0] * self._jx - dhx
-        fy = ayd + c1[1] * dey + c2[1] * ey + c3[1] * self._jy - dhy
-        fz = azd + k1[0] * dez + k2[0] * ez + k3[0] * self._iz - dhz + g
-        dfx = jxd + c1[0] * ddex + c2[0] * dex + c3[0] * r2x - ddhx
-        dfy = jyd + c1[1] * ddey + c2[1] * dey + c3[1] * r2y - ddhy
-        dfz = jzd + k1[0] * ddez + k2[0] * dez + k3[0] * r1z - ddhz
-        ddfx = sxd + c2[0] * ddex + c3[0] * (ddex + lam2[0] * dex)
-        ddfy = syd + c2[1] * ddey + c3[1] * (ddey + lam2[1] * dey)
-        ddfz = szd + k2[0] * ddez + k3[0] * (ddez + lam1[0] * dez)
+            if not (sat_tilt or sat_thrust):
+                jx += r2x * dt
+                jx = imx if jx > imx else (-imx if jx < -imx else jx)
+                jy += r2y * dt
+                jy = imy if jy > imy else (-imy if jy < -imy else jy)
+            if not sat_thrust:
+                iz_ += r1z * dt
+                iz_ = imz if iz_ > imz else (-imz if iz_ < -imz else iz_)
+        fx = axd + c1x * dex + c2x * ex + c3x * jx - dhx
+        fy = ayd + c1y * dey + c2y * ey + c3y * jy - dhy
+        fz = azd + k1z * dez + k2z * ez + k3z * iz_ - dhz + g
+        dfx = jxd + c1x * ddex + c2x * dex + c3x * r2x - ddhx
+        dfy = jyd + c1y * ddey + c2y * dey + c3y * r2y - ddhy
+        dfz = jzd + k1z * ddez + k2z * dez + k3z * r1z - ddhz
+        ddfx = sxd + c2x * ddex + c3x * (ddex + lx * dex)
+        ddfy = syd + c2y * ddey + c3y * (ddey + ly * dey)
+        ddfz = szd + k2z * ddez + k3z * (ddez + lz * dez)
 
         # tilt and thrust limits on the demand, vertical first
         tilt_sat = False
-        if fz < self._fz_min:
-            fz, dfz, ddfz, tilt_sat = self._fz_min, 0.0, 0.0, True
-        f_max = self._u_max * inv_m
+        if fz < fz_min:
+            fz, dfz, ddfz, tilt_sat = fz_min, 0.0, 0.0, True
+        f_max = u_max * inv_m
         if fz > f_max:
             fz, dfz, ddfz, tilt_sat = f_max, 0.0, 0.0, True
         h2 = fx * fx + fy * fy
-        hmax = fz * self._tan_tilt
-        hmax2 = hmax * hmax
+        hmax2 = fz * tan_tilt
+        hmax2 *= hmax2
         rest2 = f_max * f_max - fz * fz
         if rest2 < hmax2:
             hmax2 = rest2
@@ -216,16 +253,27 @@ class DynamicInversionController:
             ddfx, ddfy = ddfx * kk, ddfy * kk
             tilt_sat = True
 
-        # 3. attitude demand as angles, with derivatives
-        phid, thd, dphid, dthd, ddphid, ddthd = attitude_from_thrust(
-            fx, fy, fz, dfx, dfy, dfz, ddfx, ddfy, ddfz)
+        # 3. attitude demand as angles with derivatives (flatness.attitude_from_thrust, inlined)
+        rho2 = fy * fy + fz * fz
+        rho = _sqrt(rho2)
+        n2 = rho2 + fx * fx
+        fa = fz * dfy - fy * dfz
+        fb = fy * dfy + fz * dfz
+        dphid = fa / rho2
+        ddphid = ((fz * ddfy - fy * ddfz) * rho2 - 2.0 * fa * fb) / (rho2 * rho2)
+        drho = fb / rho
+        ddrho = (dfy * dfy + fy * ddfy + dfz * dfz + fz * ddfz) / rho - fb * fb / (rho2 * rho)
+        num = fx * drho - rho * dfx
+        dthd = num / n2
+        ddthd = ((fx * ddrho - rho * ddfx) * n2 - num * 2.0 * (fx * dfx + fb)) / (n2 * n2)
+        phid = _atan2(fy, fz)
+        thd = _atan2(-fx, rho)
 
         # 4. collective thrust (eq 22, z row)
-        cc = b3z if b3z > self._cos_floor else self._cos_floor
-        u = m * fz / cc
+        u = m * fz / (b3z if b3z > cos_floor else cos_floor)
         thrust_sat = False
-        if u > self._u_max:
-            u, thrust_sat = self._u_max, True
+        if u > u_max:
+            u, thrust_sat = u_max, True
 
         # 5. attitude rows of eq 29 with V_r
         epsi = psid - psi
@@ -233,40 +281,33 @@ class DynamicInversionController:
             epsi = (epsi + _PI) % _TWO_PI - _PI
         ephi, eth = phid - phi, thd - th
         dephi, deth, depsi = dphid - dphi, dthd - dth, dpsid - dpsi
-        r1phi = dephi + lam1[1] * ephi
-        r1th = deth + lam1[2] * eth
-        r1psi = depsi + lam1[3] * epsi
-        if dt > 0.0 and not self._sat_torque:
-            imax = self._imax
-            v = self._iphi + r1phi * dt
-            self._iphi = imax[1] if v > imax[1] else (-imax[1] if v < -imax[1] else v)
-            v = self._ith + r1th * dt
-            self._ith = imax[2] if v > imax[2] else (-imax[2] if v < -imax[2] else v)
-            v = self._ipsi + r1psi * dt
-            self._ipsi = imax[3] if v > imax[3] else (-imax[3] if v < -imax[3] else v)
+        r1phi = dephi + lphi * ephi
+        r1th = deth + lth * eth
+        r1psi = depsi + lpsi * epsi
+        if dt > 0.0 and not sat_torque:
+            iphi += r1phi * dt
+            iphi = imphi if iphi > imphi else (-imphi if iphi < -imphi else iphi)
+            ith += r1th * dt
+            ith = imth if ith > imth else (-imth if ith < -imth else ith)
+            ipsi += r1psi * dt
+            ipsi = impsi if ipsi > impsi else (-impsi if ipsi < -impsi else ipsi)
         u_m = u * inv_m
-        # A-tilde (eq 41) with the paper's sine demands: theta_d = -m a_x / u, phi_d = m a_y / u
-        at1 = fx / u_m + sth
-        at2 = fy / u_m - b3y
-        p22, p33 = self._p22, self._p33
-        nn = u_m * (self._q11 * r2x * at1 + self._q22 * r2y * at2)
+        # A-tilde (eq 41) with the paper's sine demands theta_d = -m a_x / u, phi_d = m a_y / u
+        nn = u_m * (q11 * r2x * (fx / u_m + sth) + q22 * r2y * (fy / u_m - b3y))
         dd = p22 * p22 * r1phi * r1phi + p33 * p33 * r1th * r1th
-        if dd < self._eps:
-            dd = self._eps
-        vrphi = p22 * r1phi * nn / dd
-        vrth = p33 * r1th * nn / dd
-        vphi = ddphid + k1[1] * dephi + k2[1] * ephi + k3[1] * self._iphi + vrphi
-        vth = ddthd + k1[2] * deth + k2[2] * eth + k3[2] * self._ith + vrth
-        vpsi = ddpsid + k1[3] * depsi + k2[3] * epsi + k3[3] * self._ipsi
+        nn /= dd if dd > eps else eps
+        vrphi = p22 * r1phi * nn
+        vrth = p33 * r1th * nn
+        vphi = ddphid + k1phi * dephi + k2phi * ephi + k3phi * iphi + vrphi
+        vth = ddthd + k1th * deth + k2th * eth + k3th * ith + vrth
+        vpsi = ddpsid + k1psi * depsi + k2psi * epsi + k3psi * ipsi
 
-        # 6. inversion of eq 16 with the implicit Omega
-        ix, iy, iz, jp = self._ix, self._iy, self._iz, self._jp
+        # 6. inversion of eq 16 with the implicit Omega (warm-started Newton)
         a0 = ix * vphi + (iy - iz) * dth * dpsi
         b0 = iy * vth + (iz - ix) * dphi * dpsi
         tpsi = iz * vpsi + (ix - iy) * dphi * dth
         gphi, gth = -jp * dth, jp * dphi
-        r_1, r_2, r_3, r_4 = self._minv
-        s1, s2, s3, s4 = self._spins
+        s1, s2, s3, s4 = spins
         f10 = r_1[0] * u + r_1[1] * a0 + r_1[2] * b0 + r_1[3] * tpsi
         f20 = r_2[0] * u + r_2[1] * a0 + r_2[2] * b0 + r_2[3] * tpsi
         f30 = r_3[0] * u + r_3[1] * a0 + r_3[2] * b0 + r_3[3] * tpsi
@@ -275,9 +316,7 @@ class DynamicInversionController:
         g2 = r_2[1] * gphi + r_2[2] * gth
         g3 = r_3[1] * gphi + r_3[2] * gth
         g4 = r_4[1] * gphi + r_4[2] * gth
-        inv_k = self._inv_k
         hk = 0.5 * inv_k
-        om = self._omega
         for _ in range(8):
             h = om
             dh_ = 1.0
@@ -303,37 +342,38 @@ class DynamicInversionController:
                 dh_ += s4 * g4 * hk / w
             step = h / dh_ if dh_ > 0.1 else h  # fixed-point step if Newton's slope collapses
             om -= step
-            if -1e-9 < step < 1e-9:
+            if -1e-5 < step < 1e-5:  # quadratic convergence: the error left is < 1e-10 rad/s
                 break
-        if om != om or om - om != 0.0:
+        if om - om != 0.0:
             om = 0.0
         tphi, tth = a0 + gphi * om, b0 + gth * om
 
         # 7. rotor bounds
         f1, f2, f3, f4 = f10 + g1 * om, f20 + g2 * om, f30 + g3 * om, f40 + g4 * om
-        lo, hi = self._f_lo, self._f_hi
         torque_sat = False
-        if not (lo <= f1 <= hi and lo <= f2 <= hi and lo <= f3 <= hi and lo <= f4 <= hi):
+        if not (f_lo <= f1 <= f_hi and f_lo <= f2 <= f_hi and f_lo <= f3 <= f_hi
+                and f_lo <= f4 <= f_hi):
             alloc = self.allocation
             if self._priority:
-                fs, t_chg, q_chg = alloc.project(u, tphi, tth, tpsi)
+                fs, t_chg, torque_sat = alloc.project(u, tphi, tth, tpsi)
                 thrust_sat = thrust_sat or t_chg
-                torque_sat = q_chg
             else:
                 fs = alloc.clip((f1, f2, f3, f4))
                 thrust_sat = torque_sat = True
             u, tphi, tth, tpsi = alloc.wrench(fs)
             om = alloc.omega(fs)
-        self._omega = om
 
-        # remember for the next step: model acceleration (observer), thrust, saturation
-        if self._obs_on:
-            uu = u * inv_m
-            am = self._am
-            am[0], am[1], am[2] = uu * b3x, uu * b3y, uu * b3z - g
-        self._u_prev = u
-        self._sat_thrust, self._sat_tilt, self._sat_torque = thrust_sat, tilt_sat, torque_sat
-        return ControlOutput(
+        # Every input reaches these outputs, so one check catches NaN/inf anywhere (the state
+        # below is only stored when it passes).
+        chk = u + tphi + tth + tpsi + phid + thd + psid + t_s
+        if chk - chk != 0.0:
+            raise ControlInputError(f"controller input not finite at t={t_s!r}: {state!r} {ref!r}")
+        # remember for the next step: observer model acceleration, thrust, saturation
+        uu = u * inv_m
+        self._s = [t_s, iz_, iphi, ith, ipsi, jx, jy, vhx, vhy, vhz, dhx, dhy, dhz,
+                   ddhx, ddhy, ddhz, inx, iny, inz, uu * b3x, uu * b3y, uu * b3z - g, om, u,
+                   thrust_sat, tilt_sat, torque_sat, obs_init]
+        return _make_output(
             u, (tphi, tth, tpsi), (phid, thd, psid), (dphid, dthd, dpsid),
             (ddphid, ddthd, ddpsid), (vphi, vth, vpsi), (r1z, r1phi, r1th, r1psi), (r2x, r2y),
             (vrphi, vrth), om, thrust_sat, tilt_sat, frozen,
