@@ -79,6 +79,7 @@ class Autopilot:
         self.motor_cmd: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
         self._sat_pos = (False, False, False)
         self._sat_neg = (False, False, False)
+        self._sat_any = False
         # mode targets
         self._hold_pos: Vec3 = (0.0, 0.0, 0.0)
         self._hold_yaw = 0.0
@@ -89,6 +90,7 @@ class Autopilot:
         # environment
         self.rng = random.Random(seed)
         self.gust: list[float] = [0.0, 0.0, 0.0]
+        self.wind_ned: Vec3 = (0.0, 0.0, 0.0)
         self.dist_case = 0
         self.dist_t0_us = 0
         params.on_change(self._param_changed)
@@ -148,8 +150,12 @@ class Autopilot:
                     self.dt, (b.wx, b.wy, b.wz), self.rate_sp, self._sat_pos, self._sat_neg,
                     cmd.landed)
             tr, tp, ty = self.torque_sp
-            u = self.mixer.mix(tr, tp, ty, self.thrust_sp)
-            self._saturation(u)
+            u, saturated = self.mixer.mix_ex(tr, tp, ty, self.thrust_sp)
+            if saturated:
+                self._saturation(u)
+            elif self._sat_any:
+                self._sat_pos = self._sat_neg = (False, False, False)
+                self._sat_any = False
         else:
             u = (0.0, 0.0, 0.0, 0.0)
             self.rate_ctrl.reset()
@@ -162,10 +168,7 @@ class Autopilot:
             thr_extra = s if armed and not b.on_ground else 0.0
             if armed and not b.on_ground:
                 tx = ty = tz = 0.01 * s
-        p = self.params
-        wind = (p["SIM_WIND_N"] + self.gust[0], p["SIM_WIND_E"] + self.gust[1],
-                p["SIM_WIND_D"] + self.gust[2])
-        b.step(self.dt, u, (fx, fy, fz), (tx, ty, tz), wind, thr_extra)
+        b.step(self.dt, u, (fx, fy, fz), (tx, ty, tz), self.wind_ned, thr_extra)
         self.time_us += self.dt_us
 
     def _saturation(self, u: tuple[float, float, float, float]) -> None:
@@ -177,6 +180,7 @@ class Autopilot:
         req = self.torque_sp
         self._sat_pos = tuple(got[i] < req[i] - 1e-4 for i in range(3))  # type: ignore[assignment]
         self._sat_neg = tuple(got[i] > req[i] + 1e-4 for i in range(3))  # type: ignore[assignment]
+        self._sat_any = True
 
     def _outer(self, dt: float) -> None:
         cmd = self.commander
@@ -292,9 +296,12 @@ class Autopilot:
         return (hx, hy, hz), (0.0, 0.0, 0.0)
 
     def _update_gusts(self, dt: float) -> None:
-        std = self.params["SIM_GUST_STD"]
+        p = self.params
+        std = p["SIM_GUST_STD"]
         if std <= 0.0:
-            self.gust = [0.0, 0.0, 0.0]
+            if self.gust[0] or self.gust[1] or self.gust[2]:
+                self.gust = [0.0, 0.0, 0.0]
+            self.wind_ned = (p["SIM_WIND_N"], p["SIM_WIND_E"], p["SIM_WIND_D"])
             return
         tau = self.params["SIM_GUST_TAU"]
         a = math.exp(-dt / tau)
@@ -302,6 +309,7 @@ class Autopilot:
         g = self.gust
         for i in range(3):
             g[i] = a * g[i] + s * self.rng.gauss(0.0, 1.0)
+        self.wind_ned = (p["SIM_WIND_N"] + g[0], p["SIM_WIND_E"] + g[1], p["SIM_WIND_D"] + g[2])
 
     # --- helpers for telemetry -------------------------------------------------------------
 

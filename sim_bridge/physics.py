@@ -62,6 +62,16 @@ class RigidBody:
         self.kdw = vehicle.angular_damping_nm_s_rad
         self.tau_m = vehicle.motor_time_constant_s
         self.spin = (1.0, 1.0, -1.0, -1.0) if vehicle.layout == "x" else (1.0, -1.0, 1.0, -1.0)
+        self.t_max = vehicle.motor_max_thrust_n
+        self.fac = vehicle.thrust_model_factor
+        self._h_gain = -self.jp / math.sqrt(self.k)  # h_z = -Jp sum(s_i sqrt(f_i / k))
+        self._alpha: dict[float, float] = {}
+        # torque per newton of each rotor (linear): columns of the wrench map
+        cols = [mixer.wrench_from_rotor_thrusts(tuple(1.0 if j == i else 0.0  # type: ignore[arg-type]
+                                                      for j in range(4))) for i in range(4)]
+        self._cx = tuple(c[0] for c in cols)
+        self._cy = tuple(c[1] for c in cols)
+        self._cz = tuple(c[2] for c in cols)
         self.reset()
 
     def reset(self, position_ned_m: Vec3 = (0.0, 0.0, 0.0), yaw_rad: float = 0.0) -> None:
@@ -72,8 +82,6 @@ class RigidBody:
         self.u = [0.0, 0.0, 0.0, 0.0]
         self.ax = self.ay = 0.0
         self.az = 0.0
-        self.sfx = self.sfy = 0.0
-        self.sfz = -self.g
         self.on_ground = self.pz >= 0.0
         self.thrust_n = 0.0
 
@@ -81,17 +89,29 @@ class RigidBody:
              force_ned: Vec3, torque_frd: Vec3, wind_ned: Vec3, thrust_extra_n: float) -> None:
         """Advance by ``dt`` s with motor commands ``u_cmd`` in [0, 1]."""
         u = self.u
-        if self.tau_m > 0.0:
-            a = 1.0 - math.exp(-dt / self.tau_m) if dt < 5 * self.tau_m else 1.0
-            for i in range(4):
-                u[i] += (u_cmd[i] - u[i]) * a
+        a = self._alpha.get(dt)
+        if a is None:
+            a = self._alpha[dt] = (1.0 - math.exp(-dt / self.tau_m)) if self.tau_m > 0 else 1.0
+        u0 = u[0] + (u_cmd[0] - u[0]) * a
+        u1 = u[1] + (u_cmd[1] - u[1]) * a
+        u2 = u[2] + (u_cmd[2] - u[2]) * a
+        u3 = u[3] + (u_cmd[3] - u[3]) * a
+        if u0 + u1 + u2 + u3 < 1e-9:  # motors stopped: avoid subnormal floats (very slow)
+            u0 = u1 = u2 = u3 = 0.0
+        u[0], u[1], u[2], u[3] = u0, u1, u2, u3
+        tm = self.t_max
+        fac = self.fac
+        if fac > 0.0:
+            lin = 1.0 - fac
+            f0, f1, f2, f3 = (tm * (lin * u0 + fac * u0 * u0), tm * (lin * u1 + fac * u1 * u1),
+                              tm * (lin * u2 + fac * u2 * u2), tm * (lin * u3 + fac * u3 * u3))
         else:
-            u[0], u[1], u[2], u[3] = u_cmd
-        mix = self.mixer
-        f0, f1, f2, f3 = (mix.rotor_thrust_n(u[0]), mix.rotor_thrust_n(u[1]),
-                          mix.rotor_thrust_n(u[2]), mix.rotor_thrust_n(u[3]))
-        tx, ty, tz, thrust = mix.wrench_from_rotor_thrusts((f0, f1, f2, f3))
-        thrust += thrust_extra_n
+            f0, f1, f2, f3 = tm * u0, tm * u1, tm * u2, tm * u3
+        cx, cy, cz = self._cx, self._cy, self._cz
+        tx = cx[0] * f0 + cx[1] * f1 + cx[2] * f2 + cx[3] * f3
+        ty = cy[0] * f0 + cy[1] * f1 + cy[2] * f2 + cy[3] * f3
+        tz = cz[0] * f0 + cz[1] * f1 + cz[2] * f2 + cz[3] * f3
+        thrust = f0 + f1 + f2 + f3 + thrust_extra_n
         self.thrust_n = thrust
         qw, qx, qy, qz = self.qw, self.qx, self.qy, self.qz
         # body z axis in NED (third column of R)
@@ -110,10 +130,9 @@ class RigidBody:
         ixx, iyy, izz = self.ixx, self.iyy, self.izz
         hz = 0.0
         if self.jp > 0.0:
-            k = self.k
             s = self.spin
-            hz = -self.jp * (s[0] * math.sqrt(f0 / k) + s[1] * math.sqrt(f1 / k)
-                             + s[2] * math.sqrt(f2 / k) + s[3] * math.sqrt(f3 / k))
+            sq = math.sqrt
+            hz = self._h_gain * (s[0] * sq(f0) + s[1] * sq(f1) + s[2] * sq(f2) + s[3] * sq(f3))
         kdw = self.kdw
         # I w_dot = tau - w x (I w + h)
         lx, ly, lz = ixx * wx, iyy * wy, izz * wz + hz
@@ -155,14 +174,17 @@ class RigidBody:
         self.wx, self.wy, self.wz = wx, wy, wz
         self.ax, self.ay, self.az = ax, ay, az
         self.on_ground = on_ground
-        # specific force in body FRD: R^T (a - g)
-        sx, sy, sz = ax, ay, az - self.g
-        self.sfx = (1 - 2 * (qy * qy + qz * qz)) * sx + 2 * (qx * qy + qw * qz) * sy \
-            + 2 * (qx * qz - qw * qy) * sz
-        self.sfy = 2 * (qx * qy - qw * qz) * sx + (1 - 2 * (qx * qx + qz * qz)) * sy \
-            + 2 * (qy * qz + qw * qx) * sz
-        self.sfz = 2 * (qx * qz + qw * qy) * sx + 2 * (qy * qz - qw * qx) * sy \
-            + (1 - 2 * (qx * qx + qy * qy)) * sz
+
+    def specific_force_frd(self) -> Vec3:
+        """What an accelerometer measures, body FRD (m/s^2): R^T (a - g)."""
+        qw, qx, qy, qz = self.qw, self.qx, self.qy, self.qz
+        sx, sy, sz = self.ax, self.ay, self.az - self.g
+        return ((1 - 2 * (qy * qy + qz * qz)) * sx + 2 * (qx * qy + qw * qz) * sy
+                + 2 * (qx * qz - qw * qy) * sz,
+                2 * (qx * qy - qw * qz) * sx + (1 - 2 * (qx * qx + qz * qz)) * sy
+                + 2 * (qy * qz + qw * qx) * sz,
+                2 * (qx * qz + qw * qy) * sx + 2 * (qy * qz - qw * qx) * sy
+                + (1 - 2 * (qx * qx + qy * qy)) * sz)
 
     def truth(self, time_s: float) -> TruthState:
         return TruthState(
@@ -172,7 +194,7 @@ class RigidBody:
             q_ned_frd=(self.qw, self.qx, self.qy, self.qz),
             omega_frd_rad_s=(self.wx, self.wy, self.wz),
             accel_ned_m_s2=(self.ax, self.ay, self.az),
-            specific_force_frd_m_s2=(self.sfx, self.sfy, self.sfz),
+            specific_force_frd_m_s2=self.specific_force_frd(),
             motor_outputs=(self.u[0], self.u[1], self.u[2], self.u[3]),
             on_ground=self.on_ground,
         )

@@ -50,6 +50,7 @@ class RateController:
         self.integral = [0.0, 0.0, 0.0]
         self._prev_rate: Vec3 | None = None
         self._alpha = [0.0, 0.0, 0.0]
+        self._k_cache: dict[float, float] = {}
 
     def reset(self) -> None:
         self.integral = [0.0, 0.0, 0.0]
@@ -62,27 +63,38 @@ class RateController:
         """Normalized torque (roll, pitch, yaw) for body rates and setpoints in rad/s (FRD)."""
         g = self.gains
         prev = self._prev_rate
-        fc = g.dgyro_cutoff_hz
         a = self._alpha
         if prev is not None and dt > 0.0:
-            k = 1.0 if fc <= 0.0 else 1.0 - math.exp(-2.0 * math.pi * fc * dt)
-            for i in range(3):
-                a[i] += ((rate_frd[i] - prev[i]) / dt - a[i]) * k
+            k = self._k_cache.get(dt)
+            if k is None:
+                fc = g.dgyro_cutoff_hz
+                k = self._k_cache[dt] = 1.0 if fc <= 0.0 else 1.0 - math.exp(-2 * math.pi * fc * dt)
+            inv = 1.0 / dt
+            a[0] += ((rate_frd[0] - prev[0]) * inv - a[0]) * k
+            a[1] += ((rate_frd[1] - prev[1]) * inv - a[1]) * k
+            a[2] += ((rate_frd[2] - prev[2]) * inv - a[2]) * k
         self._prev_rate = rate_frd
-        out = [0.0, 0.0, 0.0]
         integ = self.integral
-        for i in range(3):
-            e = rate_sp_frd[i] - rate_frd[i]
-            out[i] = g.p[i] * e + integ[i] - g.d[i] * a[i] + g.ff[i] * rate_sp_frd[i]
-            if landed:
-                continue  # PX4 keeps the integrator frozen while landed
-            if sat_pos[i]:
-                e = min(e, 0.0)
-            if sat_neg[i]:
-                e = max(e, 0.0)
+        gp, gd, gff = g.p, g.d, g.ff
+        e0 = rate_sp_frd[0] - rate_frd[0]
+        e1 = rate_sp_frd[1] - rate_frd[1]
+        e2 = rate_sp_frd[2] - rate_frd[2]
+        out = (gp[0] * e0 + integ[0] - gd[0] * a[0] + gff[0] * rate_sp_frd[0],
+               gp[1] * e1 + integ[1] - gd[1] * a[1] + gff[1] * rate_sp_frd[1],
+               gp[2] * e2 + integ[2] - gd[2] * a[2] + gff[2] * rate_sp_frd[2])
+        if landed:
+            return out  # PX4 keeps the integrator frozen while landed
+        gi, lim = g.i, g.int_lim
+        for i, e in ((0, e0), (1, e1), (2, e2)):
+            if sat_pos[i] and e > 0.0:
+                e = 0.0
+            if sat_neg[i] and e < 0.0:
+                e = 0.0
             f = e / _I_FADE_RAD_S
-            f = max(0.0, 1.0 - f * f)
-            v = integ[i] + f * g.i[i] * e * dt
-            lim = g.int_lim[i]
-            integ[i] = -lim if v < -lim else (lim if v > lim else v)
-        return (out[0], out[1], out[2])
+            f = 1.0 - f * f
+            if f < 0.0:
+                f = 0.0
+            v = integ[i] + f * gi[i] * e * dt
+            li = lim[i]
+            integ[i] = -li if v < -li else (li if v > li else v)
+        return out

@@ -179,7 +179,8 @@ class TelemetryBuilder:
         _, _, _, om = self.estimate()
         alt = self.b.config.home[2] - bd.pz
         pres = 1013.25 * (1 - 2.25577e-5 * alt) ** 5.25588
-        return [self.b.autopilot.time_us, bd.sfx, bd.sfy, bd.sfz, om[0], om[1], om[2],
+        sf = bd.specific_force_frd()
+        return [self.b.autopilot.time_us, sf[0], sf[1], sf[2], om[0], om[1], om[2],
                 0.21, 0.0, 0.42, pres, 0.0, alt, 25.0, 0x1FFF, 0]
 
     def attitude_target(self) -> list[Any]:
@@ -242,10 +243,10 @@ class TelemetryBuilder:
         bd = self.b.autopilot.body
         lat, lon = self._latlon(bd.px, bd.py)
         alt = self.b.config.home[2] - bd.pz
+        sf = bd.specific_force_frd()
         return [0, [bd.qw, bd.qx, bd.qy, bd.qz], bd.wx, bd.wy, bd.wz, lat, lon,
                 int(alt * 1000), _i16(bd.vx * 100), _i16(bd.vy * 100), _i16(bd.vz * 100), 0, 0,
-                _i16(bd.sfx * 1000 / 9.81), _i16(bd.sfy * 1000 / 9.81),
-                _i16(bd.sfz * 1000 / 9.81)]
+                _i16(sf[0] * 1000 / 9.81), _i16(sf[1] * 1000 / 9.81), _i16(sf[2] * 1000 / 9.81)]
 
 
 def _i16(v: float) -> int:

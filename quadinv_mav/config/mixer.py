@@ -127,19 +127,29 @@ class Mixer:
         Inputs are clipped to their ranges first; NaN inputs count as 0 (a safe, logged
         fallback is the caller's job: this function must never raise on the hot path).
         """
+        return self.mix_ex(roll, pitch, yaw, thrust)[0]
+
+    def mix_ex(self, roll: float, pitch: float, yaw: float,
+               thrust: float) -> tuple[Motors, bool]:
+        """:meth:`mix`, plus whether desaturation changed the request (for anti-windup)."""
         roll = _clip(roll, -1.0, 1.0)
         pitch = _clip(pitch, -1.0, 1.0)
         yaw = _clip(yaw, -1.0, 1.0)
         thrust = _clip(thrust, 0.0, 1.0)
         mr, mp, my, mt = self._mix
-        sp = [mr[i] * roll + mp[i] * pitch + mt[i] * thrust for i in range(4)]
-        _desaturate(sp, mt, 1.0, reduce_only=True)
-        _desaturate(sp, mr, 1.0, reduce_only=False)
-        _desaturate(sp, mp, 1.0, reduce_only=False)
-        for i in range(4):
-            sp[i] += my[i] * yaw
-        _desaturate(sp, my, 1.0 + _MINIMUM_YAW_MARGIN, reduce_only=False)
-        _desaturate(sp, mt, 1.0, reduce_only=True)
+        sp = [mr[i] * roll + mp[i] * pitch + mt[i] * thrust + my[i] * yaw for i in range(4)]
+        saturated = False
+        if min(sp) < 0.0 or max(sp) > 1.0:
+            # PX4 order: roll/pitch/thrust first, then yaw on its own
+            saturated = True
+            sp = [mr[i] * roll + mp[i] * pitch + mt[i] * thrust for i in range(4)]
+            _desaturate(sp, mt, 1.0, reduce_only=True)
+            _desaturate(sp, mr, 1.0, reduce_only=False)
+            _desaturate(sp, mp, 1.0, reduce_only=False)
+            for i in range(4):
+                sp[i] += my[i] * yaw
+            _desaturate(sp, my, 1.0 + _MINIMUM_YAW_MARGIN, reduce_only=False)
+            _desaturate(sp, mt, 1.0, reduce_only=True)
         fac = self._fac
         out = []
         for t in sp:
@@ -148,7 +158,7 @@ class Mixer:
                 # invert g(u) = (1 - fac) u + fac u^2
                 t = (-(1.0 - fac) + math.sqrt((1.0 - fac) ** 2 + 4.0 * fac * t)) / (2.0 * fac)
             out.append(t)
-        return (out[0], out[1], out[2], out[3])
+        return (out[0], out[1], out[2], out[3]), saturated
 
     # --- physics of the outputs ------------------------------------------------------------
 
