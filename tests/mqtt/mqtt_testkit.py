@@ -13,6 +13,7 @@ import math
 import os
 import shutil
 import socket
+import ssl
 import subprocess
 import time
 from collections.abc import AsyncIterator
@@ -41,30 +42,70 @@ def free_port() -> int:
         return int(s.getsockname()[1])
 
 
+def make_test_certificates(workdir: Path) -> Path:
+    """A throwaway CA and a server certificate for 127.0.0.1; returns the CA file."""
+    def ssl_cmd(*args: str) -> None:
+        subprocess.run(["openssl", *args], check=True, capture_output=True, cwd=workdir)
+    ec = ["-newkey", "ec", "-pkeyopt", "ec_paramgen_curve:prime256v1", "-nodes"]
+    ssl_cmd("req", "-x509", *ec, "-keyout", "ca.key", "-out", "ca.crt", "-days", "2",
+            "-subj", "/CN=quadinv test CA")
+    ssl_cmd("req", *ec, "-keyout", "server.key", "-out", "server.csr", "-subj", "/CN=127.0.0.1")
+    (workdir / "san.ext").write_text("subjectAltName=IP:127.0.0.1\n")
+    ssl_cmd("x509", "-req", "-in", "server.csr", "-CA", "ca.crt", "-CAkey", "ca.key",
+            "-CAcreateserial", "-out", "server.crt", "-days", "2", "-extfile", "san.ext")
+    return workdir / "ca.crt"
+
+
 class Broker:
     """A mosquitto process we start, stop and restart on the same port and data directory."""
 
-    def __init__(self, workdir: Path) -> None:
+    def __init__(self, workdir: Path, *, users: dict[str, str] | None = None,
+                 tls: bool = False) -> None:
         self.workdir = workdir
         self.port = free_port()
         self.proc: subprocess.Popen[bytes] | None = None
         self.conf = workdir / "mosquitto.conf"
         self.log = workdir / "mosquitto.log"
+        self.users = dict(users or {})
+        self.tls = tls
         (workdir / "data").mkdir(exist_ok=True)
-        self.conf.write_text(
-            f"listener {self.port} 127.0.0.1\n"
-            "allow_anonymous true\n"
+        lines = [
+            f"listener {self.port} 127.0.0.1",
             # As root, mosquitto would drop to user "mosquitto", who cannot write in tmp_path.
-            + (f"user {getpass.getuser()}\n" if os.geteuid() == 0 else "")
-            + "persistence true\n"
-            f"persistence_location {workdir / 'data'}/\n"
-            f"log_dest file {self.log}\n"
-            "log_type all\n"
-        )
+            *([f"user {getpass.getuser()}"] if os.geteuid() == 0 else []),
+            "persistence true",
+            f"persistence_location {workdir / 'data'}/",
+            f"log_dest file {self.log}",
+            "log_type all",
+        ]
+        if self.users:
+            pwfile = workdir / "passwd"
+            pwfile.write_text("")
+            for user, pw in self.users.items():
+                subprocess.run(["mosquitto_passwd", "-b", str(pwfile), user, pw], check=True,
+                               capture_output=True)
+            lines += ["allow_anonymous false", f"password_file {pwfile}"]
+        else:
+            lines.append("allow_anonymous true")
+        if tls:
+            self.ca_file = make_test_certificates(workdir)
+            lines += [f"cafile {self.ca_file}", f"certfile {workdir / 'server.crt'}",
+                      f"keyfile {workdir / 'server.key'}"]
+        self.conf.write_text("\n".join(lines) + "\n")
+
+    def client(self, **kw: Any) -> aiomqtt.Client:
+        """A plain test client for this broker (TLS and the first user when configured)."""
+        if self.tls:
+            kw.setdefault("tls_context", ssl.create_default_context(cafile=str(self.ca_file)))
+        if self.users:
+            user, pw = next(iter(self.users.items()))
+            kw.setdefault("username", user)
+            kw.setdefault("password", pw)
+        return aiomqtt.Client("127.0.0.1", self.port, protocol=aiomqtt.ProtocolVersion.V5, **kw)
 
     @property
     def url(self) -> str:
-        return f"mqtt://127.0.0.1:{self.port}"
+        return f"{'mqtts' if self.tls else 'mqtt'}://127.0.0.1:{self.port}"
 
     def start(self) -> None:
         assert self.proc is None
@@ -179,8 +220,7 @@ class AckWaiter:
 
 @contextlib.asynccontextmanager
 async def observer(broker: Broker, *topics: str) -> AsyncIterator[tuple[aiomqtt.Client, AckWaiter]]:
-    async with aiomqtt.Client("127.0.0.1", broker.port,
-                              protocol=aiomqtt.ProtocolVersion.V5) as client:
+    async with broker.client() as client:
         for t in topics:
             await client.subscribe(t, qos=1)
         waiter = AckWaiter(client)
