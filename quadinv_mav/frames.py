@@ -225,3 +225,32 @@ def euler_zyx_to_q_ned_frd(roll: float, pitch: float, yaw: float) -> Quat:
 def wrap_pi(a: float) -> float:
     """Angle wrapped to [-pi, pi)."""
     return (a + math.pi) % (2 * math.pi) - math.pi
+
+
+# --- geodetic -> local NED (logs without LOCAL_POSITION_NED) --------------------------------
+
+EARTH_RADIUS_M = 6_378_137.0
+
+
+def geodetic_to_local_ned(lat_deg: float, lon_deg: float, alt_m: float,
+                          ref_lat_deg: float, ref_lon_deg: float, ref_alt_m: float) -> Vec3:
+    """Local NED position (m) of a WGS84 point about a reference point (equirectangular,
+    good to centimetres over a few km; altitude up -> z down)."""
+    lat0 = math.radians(ref_lat_deg)
+    north = math.radians(lat_deg - ref_lat_deg) * EARTH_RADIUS_M
+    east = math.radians(wrap_pi_deg(lon_deg - ref_lon_deg)) * EARTH_RADIUS_M * math.cos(lat0)
+    return (north, east, -(alt_m - ref_alt_m))
+
+
+def local_ned_to_geodetic(p_ned_m: Vec3, ref_lat_deg: float, ref_lon_deg: float,
+                          ref_alt_m: float) -> Vec3:
+    """Inverse of :func:`geodetic_to_local_ned`: (lat_deg, lon_deg, alt_m)."""
+    lat0 = math.radians(ref_lat_deg)
+    lat = ref_lat_deg + math.degrees(p_ned_m[0] / EARTH_RADIUS_M)
+    lon = ref_lon_deg + math.degrees(p_ned_m[1] / (EARTH_RADIUS_M * math.cos(lat0)))
+    return (lat, lon, ref_alt_m - p_ned_m[2])
+
+
+def wrap_pi_deg(a_deg: float) -> float:
+    """Angle in degrees wrapped to [-180, 180)."""
+    return (a_deg + 180.0) % 360.0 - 180.0

@@ -97,3 +97,16 @@ def test_body_velocity_to_ned_matches_the_nwu_flu_rotation(r, p, y, a, b, c):
     assert _close(v_ned, fr.nwu_to_ned((v_nwu[0], v_nwu[1], v_nwu[2])))
     assert math.isclose(math.dist(v_ned, (0, 0, 0)), math.dist((a, b, c), (0, 0, 0)),
                         abs_tol=1e-9)
+
+
+@given(st.floats(-80, 80), st.floats(-179, 179), st.floats(-100, 3000),
+       st.floats(-3000, 3000), st.floats(-3000, 3000), st.floats(-500, 500))
+def test_geodetic_local_ned_round_trip(lat0, lon0, alt0, n, e, d):
+    lat, lon, alt = fr.local_ned_to_geodetic((n, e, d), lat0, lon0, alt0)
+    back = fr.geodetic_to_local_ned(lat, lon, alt, lat0, lon0, alt0)
+    assert all(abs(a - b) < 1e-6 for a, b in zip(back, (n, e, d), strict=True))
+
+
+def test_one_degree_of_latitude_is_about_111_km_north():
+    n, e, d = fr.geodetic_to_local_ned(46.0, 7.0, 510.0, 45.0, 7.0, 500.0)
+    assert abs(n - 111_319.5) < 1.0 and e == 0.0 and d == -10.0
