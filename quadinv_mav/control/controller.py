@@ -124,6 +124,7 @@ class DynamicInversionController:
             _clamp_limit(k3[0], ia), _clamp_limit(k3[1], ig), _clamp_limit(k3[2], ig),
             _clamp_limit(k3[3], ig), _clamp_limit(c3[0], ia), _clamp_limit(c3[1], ia),
             r1, r2, r3, r4, alloc.spins, alloc.f_min_n, alloc.f_max_n,
+            vehicle.linear_drag_n_s_m / m,
         )
         self.reset()
 
@@ -169,7 +170,8 @@ class DynamicInversionController:
          lz, lphi, lth, lpsi, k1z, k1phi, k1th, k1psi, k2z, k2phi, k2th, k2psi,
          k3z, k3phi, k3th, k3psi, lx, ly, c1x, c1y, c2x, c2y, c3x, c3y,
          p22, p33, q11, q22, eps, ol1, ol2, ol3, dmax, tan_tilt, cos_floor, u_max, fz_min, max_dt,
-         imz, imphi, imth, impsi, imx, imy, r_1, r_2, r_3, r_4, spins, f_lo, f_hi) = self._k
+         imz, imphi, imth, impsi, imx, imy, r_1, r_2, r_3, r_4, spins, f_lo, f_hi,
+         kdv) = self._k
         (t_prev, iz_, iphi, ith, ipsi, jx, jy, vhx, vhy, vhz, dhx, dhy, dhz, ddhx, ddhy, ddhz,
          inx, iny, inz, amx, amy, amz, om, u_prev, sat_thrust, sat_tilt, sat_torque,
          obs_init) = self._s
@@ -209,9 +211,9 @@ class DynamicInversionController:
         ex, ey, ez = xd - x, yd - y, zd - z
         dex, dey, dez = vxd - vx, vyd - vy, vzd - vz
         um = u_prev * inv_m
-        ddex = axd - um * b3x - dhx
-        ddey = ayd - um * b3y - dhy
-        ddez = azd - um * b3z + g - dhz
+        ddex = axd - um * b3x + kdv * vx - dhx
+        ddey = ayd - um * b3y + kdv * vy - dhy
+        ddez = azd - um * b3z + g + kdv * vz - dhz
         r2x, r2y = dex + lx * ex, dey + ly * ey
         r1z = dez + lz * ez
         frozen = sat_thrust or sat_tilt or sat_torque
@@ -224,15 +226,16 @@ class DynamicInversionController:
             if not sat_thrust:
                 iz_ += r1z * dt
                 iz_ = imz if iz_ > imz else (-imz if iz_ < -imz else iz_)
-        fx = axd + c1x * dex + c2x * ex + c3x * jx - dhx
-        fy = ayd + c1y * dey + c2y * ey + c3y * jy - dhy
-        fz = azd + k1z * dez + k2z * ez + k3z * iz_ - dhz + g
-        dfx = jxd + c1x * ddex + c2x * dex + c3x * r2x - ddhx
-        dfy = jyd + c1y * ddey + c2y * dey + c3y * r2y - ddhy
-        dfz = jzd + k1z * ddez + k2z * dez + k3z * r1z - ddhz
-        ddfx = sxd + c2x * ddex + c3x * (ddex + lx * dex)
-        ddfy = syd + c2y * ddey + c3y * (ddey + ly * dey)
-        ddfz = szd + k2z * ddez + k3z * (ddez + lz * dez)
+        # specific thrust demand F = a_des + g e_z + drag compensation - disturbance
+        fx = axd + c1x * dex + c2x * ex + c3x * jx + kdv * vx - dhx
+        fy = ayd + c1y * dey + c2y * ey + c3y * jy + kdv * vy - dhy
+        fz = azd + k1z * dez + k2z * ez + k3z * iz_ + kdv * vz - dhz + g
+        dfx = jxd + c1x * ddex + c2x * dex + c3x * r2x + kdv * (axd - ddex) - ddhx
+        dfy = jyd + c1y * ddey + c2y * dey + c3y * r2y + kdv * (ayd - ddey) - ddhy
+        dfz = jzd + k1z * ddez + k2z * dez + k3z * r1z + kdv * (azd - ddez) - ddhz
+        ddfx = sxd + c2x * ddex + c3x * (ddex + lx * dex) + kdv * jxd
+        ddfy = syd + c2y * ddey + c3y * (ddey + ly * dey) + kdv * jyd
+        ddfz = szd + k2z * ddez + k3z * (ddez + lz * dez) + kdv * jzd
 
         # tilt and thrust limits on the demand, vertical first
         tilt_sat = False
@@ -371,7 +374,8 @@ class DynamicInversionController:
         # remember for the next step: observer model acceleration, thrust, saturation
         uu = u * inv_m
         self._s = [t_s, iz_, iphi, ith, ipsi, jx, jy, vhx, vhy, vhz, dhx, dhy, dhz,
-                   ddhx, ddhy, ddhz, inx, iny, inz, uu * b3x, uu * b3y, uu * b3z - g, om, u,
+                   ddhx, ddhy, ddhz, inx, iny, inz, uu * b3x - kdv * vx, uu * b3y - kdv * vy,
+                   uu * b3z - g - kdv * vz, om, u,
                    thrust_sat, tilt_sat, torque_sat, obs_init]
         return _make_output(
             u, (tphi, tth, tpsi), (phid, thd, psid), (dphid, dthd, dpsid),

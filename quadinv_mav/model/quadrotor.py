@@ -12,7 +12,9 @@ Eq 16's Euler and gyroscopic terms are printed with the opposite handedness to e
 angle convention of PITFALLS 1 (PITFALLS 2; docs/ERRATA.md derives the signs above). The command
 ``(u, tau)`` goes through eq 10 to rotor forces, clipped to what rotors can do ([0, f_max]);
 Omega comes from those rotor speeds (f = k w^2). The input disturbance is added to the
-wrench after the rotors (an external generalised force).
+wrench after the rotors (an external generalised force). Two vehicle terms the paper does not
+have, both zero for the paper vehicle: linear drag ``-(k_dv/m) v`` on eq 15 and a first-order
+rotor lag (``motor_time_constant_s``, applied exactly per command hold).
 """
 
 from __future__ import annotations
@@ -41,16 +43,27 @@ class PaperQuadrotor:
         )
         self._inv_m = 1.0 / vehicle.mass_kg
         self._g = vehicle.gravity_m_s2
+        self._kdv = vehicle.linear_drag_n_s_m / vehicle.mass_kg
+        self._tau_m = vehicle.motor_time_constant_s
+        w = vehicle.weight_n / 4.0
+        self.rotor_forces_n: tuple[float, ...] = (w, w, w, w)
         self.set_command(vehicle.weight_n, (0.0, 0.0, 0.0))
 
-    def set_command(self, thrust_n: float, tau_nm: tuple[float, float, float]) -> None:
-        """Apply a command: rotor forces (clipped to [0, f_max]), their wrench and Omega."""
+    def set_command(self, thrust_n: float, tau_nm: tuple[float, float, float],
+                    hold_s: float = 0.0) -> None:
+        """Apply a command held for ``hold_s``: rotor forces (clipped to [0, f_max]; with the
+        rotor lag, the value they reach over the hold), their wrench and Omega."""
         a = self.allocation
-        f = a.rotor_forces(thrust_n, tau_nm[0], tau_nm[1], tau_nm[2])
-        f = tuple(0.0 if v < 0.0 else (a.f_max_n if v > a.f_max_n else v) for v in f)  # type: ignore[assignment]
-        self.rotor_forces_n = f
-        self.applied_wrench = a.wrench(f)
-        self.omega_rad_s = a.omega(f)
+        cmd = a.rotor_forces(thrust_n, tau_nm[0], tau_nm[1], tau_nm[2])
+        hi = a.f_max_n
+        f = [0.0 if v < 0.0 else (hi if v > hi else v) for v in cmd]
+        if self._tau_m > 0.0 and hold_s > 0.0:
+            k = 1.0 - math.exp(-hold_s / self._tau_m)
+            f = [p + k * (c - p) for p, c in zip(self.rotor_forces_n, f, strict=True)]
+        f4 = (f[0], f[1], f[2], f[3])
+        self.rotor_forces_n = f4
+        self.applied_wrench = a.wrench(f4)
+        self.omega_rad_s = a.omega(f4)
 
     def derivative(self, t: float, s: State12) -> State12:
         """ds/dt at time t under the held command and the disturbance."""
@@ -65,9 +78,11 @@ class PaperQuadrotor:
         cth = math.cos(th)
         c0, c1, c2, c3, c4, c5, c6, c7 = self._c
         om = self.omega_rad_s
+        kd = self._kdv
         return (
             vx, vy, vz,
-            -um * math.sin(th), um * cth * math.sin(phi), um * cth * math.cos(phi) - self._g,
+            -um * math.sin(th) - kd * vx, um * cth * math.sin(phi) - kd * vy,
+            um * cth * math.cos(phi) - self._g - kd * vz,
             dphi, dth, dpsi,
             -c0 * dth * dpsi + c1 * dth * om + c2 * tphi,
             -c3 * dphi * dpsi - c4 * dphi * om + c5 * tth,

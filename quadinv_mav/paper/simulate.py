@@ -65,7 +65,7 @@ def simulate(controller: DynamicInversionController, model: PaperQuadrotor,
         rows[i, 22] = out.thrust_n
         rows[i, 23:26] = out.tau_nm
         rows[i, 26] = out.rotor_speed_sum_rad_s
-        model.set_command(out.thrust_n, out.tau_nm)
+        model.set_command(out.thrust_n, out.tau_nm, h)
         if i < n - 1:
             s = model.rk4_step(t, s, h)
     return SimResult(
