@@ -17,6 +17,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
+import socket
 import time
 from collections import deque
 from collections.abc import Callable, Mapping, Sequence
@@ -146,6 +147,9 @@ class MqttLink:
             tls_context=b.tls.context() if b.tls else None,
             keepalive=self._keepalive_s, timeout=PUBLISH_TIMEOUT_S,
             logger=logging.getLogger(f"{__name__}.paho"),
+            # Small QoS 1 packets back to back (PUBACK, then the ack) otherwise wait for the
+            # broker's delayed TCP ACK (Nagle): 40-90 ms per command instead of ~1 ms.
+            socket_options=((socket.IPPROTO_TCP, socket.TCP_NODELAY, 1),),
         )
 
     async def run(self) -> None:

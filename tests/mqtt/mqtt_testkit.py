@@ -77,6 +77,7 @@ class Broker:
             f"persistence_location {workdir / 'data'}/",
             f"log_dest file {self.log}",
             "log_type all",
+            "set_tcp_nodelay true",
         ]
         if self.users:
             pwfile = workdir / "passwd"
@@ -101,6 +102,7 @@ class Broker:
             user, pw = next(iter(self.users.items()))
             kw.setdefault("username", user)
             kw.setdefault("password", pw)
+        kw.setdefault("socket_options", ((socket.IPPROTO_TCP, socket.TCP_NODELAY, 1),))
         return aiomqtt.Client("127.0.0.1", self.port, protocol=aiomqtt.ProtocolVersion.V5, **kw)
 
     @property
