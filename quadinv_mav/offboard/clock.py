@@ -7,8 +7,9 @@ of the control loop:
   message (``trigger()``, called by the telemetry tracker), so a setpoint follows fresh state
   by microseconds; without one the tick comes at the deadline (``False``).
 * :class:`LockstepClock`: the emulator's simulated time, from the ``time_boot_ms`` of each
-  SYSTEM_TIME tick acknowledgement (docs/ARCHITECTURE.md); a tick is the next acknowledgement,
-  ``timeout_s`` is a wall-time guard.
+  SYSTEM_TIME tick acknowledgement (docs/ARCHITECTURE.md); a tick is the next acknowledgement
+  that advances the time (the periodic 1 Hz SYSTEM_TIME carries the same time and is not a
+  second tick), ``timeout_s`` is a wall-time guard.
 """
 
 from __future__ import annotations
@@ -66,7 +67,12 @@ class LockstepClock:
     def on_message(self, msg: Any) -> None:
         if msg.get_type() != "SYSTEM_TIME":
             return
-        self._t_s = msg.time_boot_ms * 1e-3
+        t = msg.time_boot_ms * 1e-3
+        if t <= self._t_s:
+            # the 1 Hz SYSTEM_TIME stream repeats the quantum's time: one tick per quantum,
+            # or every extra setpoint would grant an extra quantum and the state would lag
+            return
+        self._t_s = t
         self.acks += 1
         self._event.set()
         if self._sleepers:

@@ -57,8 +57,9 @@ from quadinv_mav.offboard.interfaces import (
     MissionCommand,
     TelemetrySink,
 )
-from quadinv_mav.offboard.output import Setpoint, finite_output, make_mapper
+from quadinv_mav.offboard.output import RatesMapper, Setpoint, finite_output, make_mapper
 from quadinv_mav.offboard.params import OffboardParams
+from quadinv_mav.offboard.rate_loop import read_rate_loop_bandwidth
 from quadinv_mav.offboard.record import FlightRecord
 from quadinv_mav.offboard.safety import SafetySupervisor
 from quadinv_mav.offboard.telemetry import TelemetryTracker
@@ -240,6 +241,8 @@ class Flight:
             self.version = self.tracker.autopilot_version
         if cfg.output == "actuators":
             px4.check_actuator_output_supported(self.target, self.version)
+        if isinstance(self.mapper, RatesMapper):
+            await self._configure_rate_mapping(self.mapper)
         self._t_start = self.clock.now()
         try:
             async with asyncio.TaskGroup() as tg:
@@ -256,6 +259,18 @@ class Flight:
         except* QuadinvError as eg:
             raise eg.exceptions[0] from None
         return self._result()
+
+    async def _configure_rate_mapping(self, mapper: RatesMapper) -> None:
+        assert self.target is not None
+        if self.p.rate_loop_bandwidth_rad_s > 0:
+            return
+        b = await read_rate_loop_bandwidth(self.link, self.target, self.cfg.vehicle)
+        if b is None or not all(v > 0 for v in b):
+            f = self.p.fallback_bandwidth_rad_s
+            log.warning("autopilot rate gains unknown: assuming a %.1f rad/s rate loop", f)
+            b = (f, f, f)
+        mapper.set_bandwidth(b)
+        log.info("rate-loop bandwidth roll/pitch/yaw %.2f / %.2f / %.2f rad/s", *b)
 
     async def _sequence(self) -> None:
         assert self.target is not None

@@ -74,12 +74,22 @@ class RatesMapper:
 
     def __init__(self, vehicle: VehicleParams, params: OffboardParams) -> None:
         self.ixx, self.iyy, self.izz = vehicle.inertia_kg_m2
-        self.inv_b = 1.0 / params.rate_loop_bandwidth_rad_s
+        b = params.rate_loop_bandwidth_rad_s or params.fallback_bandwidth_rad_s
+        self.bandwidth_rad_s: Vec3 = (b, b, b)
+        self._inv_b = (1.0 / b, 1.0 / b, 1.0 / b)
         self.max_rp = params.max_roll_pitch_rate_rad_s
         self.max_y = params.max_yaw_rate_rad_s
         self.t_lo = params.thrust_min_norm
         self.t_hi = params.thrust_max_norm
         self.thrust = ThrustModel(vehicle, params.hover_thrust_norm)
+
+    def set_bandwidth(self, bandwidth_rad_s: Vec3) -> None:
+        """Per-axis (roll, pitch, yaw) rate-loop bandwidth, e.g. from the autopilot's gains."""
+        if not all(b > 0.0 for b in bandwidth_rad_s):
+            raise ValueError(f"rate-loop bandwidth must be > 0, got {bandwidth_rad_s!r}")
+        self.bandwidth_rad_s = bandwidth_rad_s
+        self._inv_b = (1.0 / bandwidth_rad_s[0], 1.0 / bandwidth_rad_s[1],
+                       1.0 / bandwidth_rad_s[2])
 
     def map(self, out: ControlOutput, eta_rad: Vec3, omega_frd_rad_s: Vec3) -> Setpoint:
         tau_flu = frames.paper_torque_to_torque_flu(eta_rad[0], eta_rad[1], eta_rad[2], out.tau_nm)
@@ -92,7 +102,8 @@ class RatesMapper:
         ax = (tau_flu[0] - gx) / ix
         ay = (tau_flu[1] - gy) / iy
         az = (tau_flu[2] - gz) / iz
-        cmd_flu = (wx + ax * self.inv_b, wy + ay * self.inv_b, wz + az * self.inv_b)
+        ib = self._inv_b
+        cmd_flu = (wx + ax * ib[0], wy + ay * ib[1], wz + az * ib[2])
         c = (_clamp(cmd_flu[0], -self.max_rp, self.max_rp),
              _clamp(cmd_flu[1], -self.max_rp, self.max_rp),
              _clamp(cmd_flu[2], -self.max_y, self.max_y))

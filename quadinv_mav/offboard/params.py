@@ -15,8 +15,12 @@ class OffboardParams:
     rate_hz: float = param("Control loop rate (setpoint rate)", unit="Hz", default=250.0,
                            min=5.0, max=1000.0)
     rate_loop_bandwidth_rad_s: float = param(
-        "Bandwidth b of the autopilot's body-rate loop: omega_cmd = omega + alpha / b",
-        unit="rad/s", default=15.0, min=1.0, max=500.0)
+        "Bandwidth b of the autopilot's body-rate loop: omega_cmd = omega + alpha / b; "
+        "0 = from the autopilot's MC_*RATE_P/D/K and the vehicle (offboard/rate_loop.py)",
+        unit="rad/s", default=0.0, min=0.0, max=500.0)
+    fallback_bandwidth_rad_s: float = param(
+        "Bandwidth used when it is 0 and the autopilot does not report its rate gains",
+        unit="rad/s", default=12.0, min=0.01, max=500.0)
     max_roll_pitch_rate_rad_s: float = param("Clamp of roll/pitch rate commands", unit="rad/s",
                                              default=6.0, min=0.1, max=30.0)
     max_yaw_rate_rad_s: float = param("Clamp of the yaw rate command", unit="rad/s",
