@@ -143,8 +143,11 @@ def _emit_summary(args: argparse.Namespace, s: dict[str, Any]) -> None:
         return
     print(f"{s.get('file')}: {s['messages']} messages, {s['duration_s']:.1f} s")
     for v in s["vehicles"]:
-        print(f"  vehicle {v.get('sysid')}/{v.get('compid')}: {v.get('autopilot')} "
-              f"{v.get('type')} firmware {v.get('firmware')} ({v.get('messages')} messages)")
+        if "sysid" in v:
+            print(f"  vehicle {v['sysid']}/{v['compid']}: {v.get('autopilot')} "
+                  f"{v.get('type')} firmware {v.get('firmware')} ({v.get('messages')} messages)")
+        else:
+            print("  vehicle: " + ", ".join(f"{k} {x}" for k, x in v.items() if x is not None))
     if s.get("timeline"):
         print("  modes / arming:")
         for e in s["timeline"]:

@@ -1,0 +1,76 @@
+"""PX4 ULog (.ulg) summary through pyulog, with the same keys as the tlog summary.
+
+``messages`` counts logged samples over all topics; ``by_type`` is per topic (``name`` or
+``name.N`` for multi-instance N > 0). pyulog does not report skipped bytes: ``skipped`` is empty
+unless pyulog flags file corruption (``{"corrupt": 1}``); logger dropouts are in ``gaps``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from quadinv_mav.errors import LogFormatError
+
+# PX4 vehicle_status.nav_state (uORB vehicle_status.msg)
+NAV_STATES = {0: "MANUAL", 1: "ALTCTL", 2: "POSCTL", 3: "AUTO_MISSION", 4: "AUTO_LOITER",
+              5: "AUTO_RTL", 10: "ACRO", 12: "DESCEND", 13: "TERMINATION", 14: "OFFBOARD",
+              15: "STAB", 17: "AUTO_TAKEOFF", 18: "AUTO_LAND", 19: "AUTO_FOLLOW_TARGET",
+              20: "AUTO_PRECLAND", 21: "ORBIT", 22: "AUTO_VTOL_TAKEOFF"}
+
+
+def _release(v: int) -> str:
+    kinds = {0: "dev", 64: "alpha", 128: "beta", 192: "rc", 255: "release"}
+    return f"{v >> 24 & 0xFF}.{v >> 16 & 0xFF}.{v >> 8 & 0xFF} {kinds.get(v & 0xFF, v & 0xFF)}"
+
+
+def summarize_ulog(path: str | Path) -> dict[str, Any]:
+    from pyulog import ULog
+
+    try:
+        ulog = ULog(str(path))
+    except Exception as exc:  # pyulog raises bare exceptions on corrupt files
+        raise LogFormatError(f"cannot read ULog {path}: {exc}") from None
+    t0 = ulog.start_timestamp
+    by_type: dict[str, int] = {}
+    rates: dict[str, float | None] = {}
+    for d in ulog.data_list:
+        name = d.name if d.multi_id == 0 else f"{d.name}.{d.multi_id}"
+        ts = np.asarray(d.data["timestamp"], dtype=float)
+        by_type[name] = len(ts)
+        span = (ts[-1] - ts[0]) / 1e6 if len(ts) > 1 else 0.0
+        rates[name] = round((len(ts) - 1) / span, 2) if span > 0 else None
+    info = ulog.msg_info_dict
+    timeline: list[dict[str, Any]] = []
+    vs = [d for d in ulog.data_list if d.name == "vehicle_status" and d.multi_id == 0]
+    if vs:
+        d = vs[0]
+        prev = None
+        for t, arm, nav in zip(d.data["timestamp"], d.data["arming_state"], d.data["nav_state"],
+                               strict=True):
+            cur = (int(arm) == 2, NAV_STATES.get(int(nav), f"nav_state {int(nav)}"))
+            if cur != prev:
+                timeline.append({"t_s": round((int(t) - t0) / 1e6, 3), "armed": cur[0],
+                                 "mode": cur[1]})
+                prev = cur
+    release = info.get("ver_sw_release")
+    return {
+        "file": str(path),
+        "format": "ulog",
+        "bytes": Path(path).stat().st_size,
+        "messages": sum(by_type.values()),
+        "by_type": dict(sorted(by_type.items(), key=lambda kv: -kv[1])),
+        "rates_hz": rates,
+        "skipped": {"corrupt": 1} if ulog.file_corruption else {},
+        "duration_s": round((ulog.last_timestamp - t0) / 1e6, 3),
+        "vehicles": [{"sys_name": info.get("sys_name"), "hardware": info.get("ver_hw"),
+                      "firmware": _release(int(release)) if release is not None else None,
+                      "git": info.get("ver_sw"), "autostart": ulog.initial_parameters.get(
+                          "SYS_AUTOSTART")}],
+        "timeline": timeline,
+        "gaps": [{"t_s": round((int(t) - t0) / 1e6, 3), "length_s": round(int(ms) / 1e3, 3)}
+                 for t, ms in ((x.timestamp, x.duration) for x in ulog.dropouts)],
+        "appended_offsets": list(getattr(ulog, "appended_offsets", []) or []),
+    }

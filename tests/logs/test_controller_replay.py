@@ -1,0 +1,107 @@
+"""Controller replay: state timeline from telemetry, the controller offline, the figure."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from quadinv_mav.cli.main import main
+from quadinv_mav.logs.controller_replay import replay_controller
+from quadinv_mav.logs.telemetry import Telemetry, load_telemetry
+from quadinv_mav.logs.timeline import TimelineError, recorded_reference, state_timeline
+
+PNG = b"\x89PNG\r\n\x1a\n"
+
+
+def _synthetic(seconds: float = 20.0, hz: float = 10.0, yaw0: float = -0.2) -> Telemetry:
+    t = np.arange(0.0, seconds, 1.0 / hz)
+    one = np.ones_like(t)
+    return Telemetry(
+        source="synthetic", vehicle="test",
+        pos_ned_m=(t, np.column_stack([t, 2 * t, -3 * t])),
+        vel_ned_m_s=(t, np.column_stack([one, 2 * one, -3 * one])),
+        euler_rad=(t, np.column_stack([0.1 * one, -0.05 * one, yaw0 + 0.02 * t])),
+        omega_frd_rad_s=(t, np.column_stack([0 * one, 0 * one, 0.02 * one])),
+        armed=(t, one[:, None]))
+
+
+def test_state_timeline_converts_ned_frd_to_nwu_and_paper_angles():
+    tl = state_timeline(_synthetic(), rate_hz=50.0)
+    assert tl.t_s[1] - tl.t_s[0] == pytest.approx(0.02)
+    k = len(tl.t_s) // 2
+    t = tl.t_s[k]
+    assert tuple(tl.pos_nwu_m[k]) == pytest.approx((t, -2 * t, 3 * t))
+    assert tuple(tl.vel_nwu_m_s[k]) == pytest.approx((1.0, -2.0, 3.0))
+    phi, theta, psi = tl.eta_rad[k]
+    # near level the paper's phi = -roll, theta = pitch, psi = yaw (frames.py)
+    assert phi == pytest.approx(-0.1, abs=0.01) and theta == pytest.approx(-0.05, abs=0.01)
+    assert math.cos(psi - (-0.2 + 0.02 * t)) == pytest.approx(1.0, abs=1e-4)
+
+
+def test_yaw_is_unwrapped_through_pi():
+    tl = state_timeline(_synthetic(yaw0=3.0), rate_hz=50.0)
+    psi = tl.eta_rad[:, 2]
+    assert np.all(np.diff(psi) > 0) and psi[-1] - psi[0] == pytest.approx(0.02 * 19.9, abs=0.01)
+
+
+def test_recorded_reference_differentiates_the_smoothed_trajectory():
+    tl = state_timeline(_synthetic(), rate_hz=50.0)
+    ref = recorded_reference(tl)
+    mid = slice(100, -100)
+    assert np.allclose(ref.vel[mid], (1.0, -2.0, 3.0), atol=1e-6)
+    assert np.allclose(ref.acc[mid], 0.0, atol=1e-6)
+    assert np.allclose(ref.psi_dot[mid], 0.02, atol=1e-3)
+
+
+def test_a_log_without_state_is_refused_with_a_reason():
+    tel = _synthetic()
+    tel.euler_rad = None
+    with pytest.raises(TimelineError, match="needs position, velocity, attitude"):
+        state_timeline(tel)
+
+
+def test_controller_replay_of_every_flight_log_is_finite_with_a_figure(tlog, tmp_path):
+    tel = load_telemetry(tlog)
+    if not tel.has_state():
+        assert tlog.name == "px4_quad_bench_2019-11-20_mavometer.tlog"  # bench log, no state
+        return
+    fig = tmp_path / "replay.png"
+    res = replay_controller(tlog, rate_hz=20.0, plot=fig)
+    assert res["finite_fraction"] == 1.0 and res["samples"] > 100
+    assert 0.05 < res["thrust_norm_mean"] < 1.0
+    assert fig.read_bytes()[:8] == PNG
+
+
+def test_controller_replay_of_every_ulog(ulog, tmp_path):
+    fig = tmp_path / "replay.png"
+    res = replay_controller(ulog, rate_hz=20.0, plot=fig)
+    assert res["finite_fraction"] == 1.0 and res["samples"] > 50
+    assert "controller_vs_autopilot_roll_pitch_rms_deg" in res
+    assert fig.read_bytes()[:8] == PNG
+
+
+def test_px4_log_compares_controller_with_attitude_target(shared_log):
+    res = replay_controller(shared_log("px4_hexa_2022-06-02_drone_scripts.tlog"), rate_hz=20.0)
+    assert res["window"].startswith("longest armed span")
+    assert res["duration_s"] > 200
+    rp = res["controller_vs_autopilot_roll_pitch_rms_deg"]
+    assert all(0.0 < v < 30.0 for v in rp)
+    assert len(res["controller_vs_autopilot_body_rate_rms_rad_s"]) == 3
+
+
+def test_cli_controller_replay_prints_json_and_writes_the_png(capsys, tmp_path, shared_log):
+    fig = tmp_path / "sitl.png"
+    rc = main(["replay", str(shared_log("px4_sitl_quad_events_pyulog.ulg")), "--controller",
+               "--json", "--plot", str(fig), "--rate", "25"])
+    res = json.loads(capsys.readouterr().out)
+    assert rc == 0 and res["rate_hz"] == 25.0 and res["figure"] == str(fig)
+    assert fig.read_bytes()[:8] == PNG
+
+
+def test_cli_controller_replay_on_a_log_without_state_is_one_line_error(capsys, shared_log):
+    rc = main(["replay", str(shared_log("px4_quad_bench_2019-11-20_mavometer.tlog")),
+               "--controller"])
+    assert rc == 2 and "needs position, velocity, attitude" in capsys.readouterr().err
