@@ -1,0 +1,192 @@
+"""End to end: a lockstep flight against the emulator, driven and watched over MQTT.
+
+The flight (``offboard.Flight``, the real VehicleCommander) flies sim_bridge in lockstep, so
+simulated time only advances with the control loop; the MqttAdapter is its telemetry sink
+and command intake, on a real mosquitto. Waits are on messages, not on wall-clock sleeps.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import itertools
+import json
+import math
+from collections.abc import AsyncIterator
+from dataclasses import dataclass
+from typing import Any
+
+import pytest
+from mqtt_testkit import AckWaiter, Broker, observer
+
+from quadinv_mav.control.gains import gains_path, load_gains
+from quadinv_mav.control.mission import mission_from_mapping
+from quadinv_mav.mavlink.link import MavLink
+from quadinv_mav.mqtt.adapter import MqttAdapter
+from quadinv_mav.mqtt.backoff import Backoff
+from quadinv_mav.offboard.clock import LockstepClock
+from quadinv_mav.offboard.flight import Flight, FlightConfig, FlightResult
+
+pytestmark = [pytest.mark.io, pytest.mark.mqtt, pytest.mark.slow]
+
+sim_bridge = pytest.importorskip("sim_bridge")
+
+CMD, ACK, STATE = "quadinv/sys1/cmd", "quadinv/sys1/ack", "quadinv/sys1/state"
+HOVER_NED_M = (0.0, 0.0, -3.0)
+
+
+class GatedBackoff(Backoff):
+    """Reconnect attempts wait for the test's gate (known order of events)."""
+
+    def __init__(self) -> None:
+        super().__init__(initial_s=0.01, max_s=0.05)
+        self.gate = asyncio.Event()
+        self.gate.set()
+        self.waiting = asyncio.Event()
+
+    async def sleep(self, delay_s: float) -> None:
+        self.waiting.set()
+        await self.gate.wait()
+        await asyncio.sleep(delay_s)
+
+
+@dataclass
+class Flying:
+    sim: Any
+    flight: Flight
+    adapter: MqttAdapter
+    task: asyncio.Task[FlightResult]
+    client: Any
+    obs: AckWaiter
+
+    async def command(self, doc: dict[str, Any] | str) -> dict[str, Any]:
+        """Send a command (a dict, or raw JSON text) and wait for the ack of its id."""
+        payload = doc if isinstance(doc, str) else json.dumps(doc)
+        await self.client.publish(CMD, payload, qos=1)
+        return await self.obs.ack_for(ACK, json.loads(payload)["id"], timeout_s=30)
+
+    async def until(self, pred: Any, timeout_s: float = 60.0) -> None:
+        """Wait until ``pred()`` holds, re-checked at every telemetry message."""
+        await self.obs.wait_for(lambda m: bool(pred()), timeout_s)
+        self.obs.messages.clear()
+
+    def truth_distance_m(self, target: tuple[float, float, float]) -> float:
+        return math.dist(self.sim.truth.position_ned_m, target)
+
+
+@contextlib.asynccontextmanager
+async def flying(broker: Broker, *, state_hz: float = 5.0,
+                 backoff: Backoff | None = None) -> AsyncIterator[Flying]:
+    cfg = sim_bridge.SimConfig.from_vehicle_file(
+        "sih_quadx", lockstep=True, api_port=0, gcs_link=False,
+        # No RC in these tests: as with PX4 SITL offboard work, RC loss is excepted in offboard.
+        px4_params=(("COM_RCL_EXCEPT", 4.0),))
+    mission = mission_from_mapping({"mission": {"name": "hover", "segment": [
+        {"to_position_ned_m": list(HOVER_NED_M), "duration_s": 3.0}, {"hover_s": 600.0}]}})
+    async with sim_bridge.SimBridge(cfg) as sim, \
+            MavLink(f"udpout:127.0.0.1:{sim.api_port}") as link:
+        flight = Flight(link, FlightConfig(vehicle=cfg.vehicle,
+                                           gains=load_gains(gains_path("sih_quadx")),
+                                           mission=mission),
+                        LockstepClock(), vehicle_id="sys1")
+        async with MqttAdapter(broker.url, "sys1", flight, state_hz=state_hz,
+                               backoff=backoff) as adapter, \
+                observer(broker, "quadinv/sys1/+") as (client, obs):
+            flight.sinks = (adapter,)
+            task = asyncio.create_task(flight.run(), name="flight")
+            f = Flying(sim, flight, adapter, task, client, obs)
+            try:
+                await f.until(lambda: flight.phase == "mission" and sim.time_s > 5.0)
+                yield f
+            finally:
+                if not task.done():
+                    flight.request_land("test over")
+                    async with asyncio.timeout(120):
+                        await asyncio.wait([task])
+
+
+async def test_goto_over_mqtt_moves_the_emulated_vehicle_and_telemetry_flows(
+        broker: Broker) -> None:
+    target = (4.0, 2.0, -5.0)
+    async with flying(broker, state_hz=5.0) as f:
+        assert f.truth_distance_m(HOVER_NED_M) < 0.3
+        ack = await f.command({"id": "g1", "command": "goto", "position_ned_m": list(target),
+                               "yaw_deg": 0.0, "speed_m_s": 2.0})
+        assert ack == {"id": "g1", "status": "accepted", "reason": ""}
+        t_cmd = f.sim.time_s
+        f.obs.messages.clear()
+        await f.until(lambda: f.sim.time_s - t_cmd > 8.0)
+        states = [b for t, b, _ in f.obs.messages if t == STATE]
+        assert f.truth_distance_m(target) < 0.25  # the emulator's true position
+        land = await f.command({"id": "l1", "command": "land"})
+        assert land["status"] == "accepted"
+        async with asyncio.timeout(120):
+            result = await f.task
+    assert result.landed and result.disarmed and result.failsafe == "remote land"
+    assert math.dist(f.sim.truth.position_ned_m[:2], target[:2]) < 0.3  # landed where it went
+    # Telemetry at most at the configured 5 Hz (publisher stamps), and it did flow.
+    all_states = [b for b in states if isinstance(b, dict)]
+    stamps = [b["sent_unix_s"] for b in all_states]
+    assert all(b - a >= 0.2 - 0.005 for a, b in itertools.pairwise(stamps))
+    assert all(b["vehicle_id"] == "sys1" for b in all_states)
+
+
+async def test_bad_commands_in_flight_are_rejected_with_a_reason_and_change_nothing(
+        broker: Broker) -> None:
+    async with flying(broker) as f:
+        before = f.flight._traj
+        acks = [
+            await f.command({"id": "far", "command": "goto", "position_ned_m": [500, 0, -5]}),
+            await f.command({"id": "high", "command": "goto", "position_ned_m": [0, 0, -500]}),
+            await f.command('{"id": "inf", "command": "goto", "position_ned_m": [1e999, 0, -5]}'),
+            await f.command({"id": "what", "command": "flip"}),
+        ]
+        await f.client.publish(CMD, b"\x89PNG not json", qos=1)
+        garbage = await f.obs.wait_for(lambda m: m[0] == ACK and m[1]["id"] is None)
+        t0 = f.sim.time_s
+        await f.until(lambda: f.sim.time_s - t0 > 2.0)
+        assert f.flight._traj is before
+        assert f.truth_distance_m(HOVER_NED_M) < 0.3
+        assert f.flight.phase == "mission"
+    assert [a["status"] for a in acks] == ["rejected"] * 4
+    assert "geofence" in acks[0]["reason"]
+    assert "altitude" in acks[1]["reason"] or "500" in acks[1]["reason"]
+    assert "must be finite" in acks[2]["reason"]
+    assert "unknown command" in acks[3]["reason"]
+    assert garbage[1]["status"] == "rejected" and "UTF-8" in garbage[1]["reason"]
+
+
+async def test_broker_restart_mid_flight_is_survived_and_no_acknowledged_command_is_lost(
+        broker: Broker) -> None:
+    backoff = GatedBackoff()
+    target = (-3.0, 1.0, -4.0)
+    async with flying(broker, backoff=backoff) as f:
+        backoff.gate.clear()
+        broker.stop()
+        async with asyncio.timeout(10):
+            await backoff.waiting.wait()
+        # The flight goes on in simulated time while the broker is away.
+        t0 = f.sim.time_s
+        async with asyncio.timeout(60):
+            while f.sim.time_s - t0 < 3.0:  # noqa: ASYNC110 - no broker, no messages to wait on
+                await asyncio.sleep(0.05)
+        assert f.flight.phase == "mission" and f.truth_distance_m(HOVER_NED_M) < 0.3
+        broker.start()
+        async with observer(broker, ACK) as (client, obs):
+            # Acknowledged by the broker while the vehicle's adapter is still away: kept for
+            # its session (broker persistence), delivered on reconnect, then applied.
+            await client.publish(CMD, json.dumps({"id": "after", "command": "goto",
+                                                  "position_ned_m": list(target),
+                                                  "speed_m_s": 2.0}), qos=1)
+            assert not f.adapter.link.connected.is_set()
+            backoff.gate.set()
+            ack = await obs.ack_for(ACK, "after", timeout_s=30)
+            assert ack["status"] == "accepted"
+            t1 = f.sim.time_s
+            async with asyncio.timeout(60):
+                while f.sim.time_s - t1 < 6.0:  # noqa: ASYNC110
+                    await asyncio.sleep(0.05)
+            assert f.truth_distance_m(target) < 0.25
+        assert f.adapter.link.stats.disconnects == 1 and f.adapter.link.stats.connects == 2
+    result = f.task.result()
+    assert result.landed and result.disarmed
