@@ -138,6 +138,13 @@ class MqttAdapter:
     # --- commands ---------------------------------------------------------------------
 
     def _on_message(self, message: aiomqtt.Message) -> None:
+        if message.retain:
+            # A retained command would be replayed to every future flight at subscribe time.
+            log.warning("mqtt %s: ignoring a retained command (publish commands with "
+                        "retain=false)", self.vehicle_id)
+            self.link.enqueue(self.topics.ack, encode_json(ack_payload(
+                None, False, "retained commands are ignored: publish with retain=false")))
+            return
         payload = message.payload
         if isinstance(payload, bytes | bytearray):
             self._inbox.put_nowait(bytes(payload))

@@ -187,7 +187,12 @@ class MqttLink:
     async def _serve(self, client: aiomqtt.Client) -> None:
         self._client = client
         for topic in self._subscriptions:
-            await client.subscribe(topic, qos=1)
+            codes = await client.subscribe(topic, qos=1)
+            failed = [c for c in (codes or ()) if getattr(c, "is_failure", False)]
+            if failed:  # e.g. an ACL: the link works, but this topic will stay silent
+                self.stats.last_error = f"subscribe {topic} refused: {failed[0]}"
+                log.error("mqtt %s: broker refused the subscription to %s (%s)",
+                          self.broker.describe(), topic, failed[0])
         if self._online is not None:
             await client.publish(self._online.topic, self._online.payload, qos=1, retain=True)
         self._backoff.reset()

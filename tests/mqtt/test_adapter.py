@@ -160,6 +160,21 @@ async def test_malformed_commands_are_rejected_with_a_reason_and_change_nothing(
     assert commander.submitted == 1  # only the land reached the commander
 
 
+async def test_a_retained_command_is_never_applied(broker: Broker,
+                                                  commander: FencedCommander) -> None:
+    async with broker.client() as client:
+        await client.publish(CMD, json.dumps({"id": "old", "command": "land"}), qos=1,
+                             retain=True)
+    async with observer(broker, ACK) as (client, obs), \
+            MqttAdapter(broker.url, "sys1", commander):
+        ack = await obs.wait_for(lambda m: m[0] == ACK)
+        await send(client, {"id": "new", "command": "hold"})
+        await obs.ack_for(ACK, "new")
+    assert ack[1] == {"id": None, "status": "rejected",
+                      "reason": "retained commands are ignored: publish with retain=false"}
+    assert commander.applied == [HoldCommand()]
+
+
 async def test_mission_within_the_fence_is_accepted_and_one_leaving_it_is_refused(
         broker: Broker, commander: FencedCommander) -> None:
     mission = {"name": "box", "segment": [

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import shutil
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -19,6 +20,9 @@ pytestmark = [pytest.mark.io, pytest.mark.mqtt]
 
 @pytest.fixture
 def secure_broker(tmp_path: Path) -> Iterator[Broker]:
+    for tool in ("openssl", "mosquitto_passwd"):
+        if shutil.which(tool) is None:
+            pytest.fail(f"{tool} is not installed (apt-get install -y openssl mosquitto)")
     b = Broker(tmp_path, users={"pilot": "s3cret pass"}, tls=True)
     b.start()
     try:
