@@ -42,6 +42,10 @@ JUMP_REPORT_US = 1_000_000
 ZERO_RUN_MIN = 64
 
 _TS = struct.Struct(">Q")
+_HEAD_V2 = struct.Struct(">QBBBBBBBBBB")
+"""Record head, MAVLink 2: time, magic, len, incompat, compat, seq, sysid, compid, msgid x3."""
+_HEAD_V1 = struct.Struct(">QBBBBBB")
+"""Record head, MAVLink 1: time, magic, len, seq, sysid, compid, msgid."""
 
 
 class TlogMessage(NamedTuple):
@@ -208,7 +212,8 @@ class TlogReader:
         st = self.stats = ReadStats(bytes_total=n)
         tget = self._table().get
         by_msgid = st.by_msgid
-        ts_unpack = _TS.unpack_from
+        head2 = _HEAD_V2.unpack_from
+        head1 = _HEAD_V1.unpack_from
         crc = crc_x25
         gap_us = self.gap_us
         progress = self.progress
@@ -225,24 +230,24 @@ class TlogReader:
                 next_progress = p + (1 << 18)
             m = data[p + 8]
             if m == 0xFD:
-                plen = data[p + 9]
+                if n - p < 20:
+                    p = self._resync(p, "truncated")
+                    continue
+                # one call for the record head: time (big-endian) + single-byte header fields
+                t, _m, plen, inc, _c, seq, sysid, compid, m0, m1, m2 = head2(data, p)
                 start = p + 18
                 end = start + plen + 2
-                inc = data[p + 10]
                 if inc:
                     if inc & 0xFE:
                         p = self._resync(p, "bad_header")
                         continue
                     end += 13
-                msgid = data[p + 15] | data[p + 16] << 8 | data[p + 17] << 16
-                h = p + 12
+                msgid = m0 | m1 << 8 | m2 << 16
                 version = 2
             elif m == 0xFE:
-                plen = data[p + 9]
+                t, _m, plen, seq, sysid, compid, msgid = head1(data, p)
                 start = p + 14
                 end = start + plen + 2
-                msgid = data[p + 13]
-                h = p + 10
                 version = 1
                 inc = 0
             else:
@@ -265,7 +270,6 @@ class TlogReader:
                 st.bad_crc_by_msgid[msgid] += 1
                 p = self._resync(p, "bad_crc")
                 continue
-            t = ts_unpack(data, p)[0]
             if t < last_t:
                 st.time_backwards += 1
                 if last_t - t > JUMP_REPORT_US:
@@ -294,7 +298,7 @@ class TlogReader:
                 values = e[2](data, start)
             else:
                 values = e[3](data[start:ce] + bytes(size - plen))
-            yield (t, msgid, data[h + 1], data[h + 2], data[h], values, version, p)
+            yield (t, msgid, sysid, compid, seq, values, version, p)
             p = end
         if p < n:
             st.skipped["truncated"] += n - p

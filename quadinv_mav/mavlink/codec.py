@@ -137,6 +137,10 @@ def _build_spec(cls: Any) -> MessageSpec:
     )
     ns: dict[str, Any] = {"_st": st, "_s": _to_str, "_b": _to_bytes}
     exec(compile(src, f"<codec {cls.msgname}>", "exec"), ns)
+    if all(wire_expr[cls.orders[i]] == f"t[{i}]" for i in range(len(cls.fieldnames))) and (
+            len(wire_expr) == len(st.unpack(bytes(st.size)))):
+        # wire order is field order and every field is a plain scalar: struct alone does it
+        ns["unpack"], ns["unpack_from"] = st.unpack, st.unpack_from
     return MessageSpec(
         msgid=cls.id, name=cls.msgname, fieldnames=tuple(cls.fieldnames),
         crc_extra=cls.crc_extra, size=st.size, struct=st, unpack=ns["unpack"],
