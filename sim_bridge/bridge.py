@@ -47,6 +47,7 @@ ACCEPTED, TEMP_REJECTED, DENIED, UNSUPPORTED, FAILED = 0, 1, 2, 3, 4
 FORCE_MAGIC = 21196
 SETPOINT_IDS = frozenset((82, 84, 86, 139))
 _THRUST_BODY = struct.Struct("<3f")
+_MAX_DATAGRAM = 1400  # MAVSDK reads datagrams into a 2 kB buffer; stay below a UDP MTU
 _CAPABILITIES = 1 | 4 | 8 | 16 | 64 | 128 | 256 | 1024 | 8192  # no FTP: clients use PARAM_*
 
 
@@ -123,6 +124,7 @@ class _Link(asyncio.DatagramProtocol):
         for mid, hz in rates_hz.items():
             self.set_interval(mid, int(1e6 / hz), 0)
         self.rx_frames = 0
+        self.out: dict[Any, list[bytes]] = {}
 
     def connection_made(self, transport: asyncio.BaseTransport) -> None:
         self.transport = transport  # type: ignore[assignment]
@@ -132,6 +134,7 @@ class _Link(asyncio.DatagramProtocol):
             self.bridge._on_datagram(self, data, addr)
         except Exception:  # a bad packet must never kill the emulator
             log.exception("%s link: error handling a datagram from %s", self.name, addr)
+        self.bridge.flush()
 
     def error_received(self, exc: Exception) -> None:
         log.debug("%s link: %s", self.name, exc)
@@ -155,13 +158,34 @@ class _Link(asyncio.DatagramProtocol):
         return [self.target] if self.target is not None else []
 
     def raw_send(self, data: bytes, addr: Any) -> None:
+        """Queue one frame for ``addr``; :meth:`flush` sends the queue as few datagrams."""
+        q = self.out.get(addr)
+        if q is None:
+            self.out[addr] = [data]
+        else:
+            q.append(data)
+
+    def flush(self) -> None:
+        """Send queued frames, several per datagram (as PX4 does), each <= _MAX_DATAGRAM."""
+        if not self.out:
+            return
         t = self.transport
+        out = self.out
+        self.out = {}
         if t is None or t.is_closing():
             return
-        try:
-            t.sendto(data, addr)
-        except OSError as exc:
-            log.debug("%s link: sendto %s failed: %s", self.name, addr, exc)
+        for addr, frames in out.items():
+            buf = b""
+            try:
+                for f in frames:
+                    if buf and len(buf) + len(f) > _MAX_DATAGRAM:
+                        t.sendto(buf, addr)
+                        buf = b""
+                    buf += f
+                if buf:
+                    t.sendto(buf, addr)
+            except OSError as exc:
+                log.debug("%s link: sendto %s failed: %s", self.name, addr, exc)
 
 
 class SimBridge:
@@ -231,6 +255,11 @@ class SimBridge:
                             ) from None
         self.api = self.links[0]
         self.gcs = self.links[1] if len(self.links) > 1 else None
+        if c.lockstep:
+            # the tick acknowledgements are the SYSTEM_TIME stream: a streamed SYSTEM_TIME in
+            # the middle of a quantum would look like a tick to a lockstep client
+            for link in self.links:
+                link.set_interval(2, -1, 0)
         self._announce(Event("text", f"sim_bridge: {c.vehicle.name}, instance {n}, "
                                      f"{'lockstep' if c.lockstep else f'real time x{c.speed:g}'}, "
                                      f"API udp {self.api.port}"
@@ -320,6 +349,11 @@ class SimBridge:
             self._drain_events()
         self.quanta += 1
 
+    def flush(self) -> None:
+        for link in self.links:
+            if link.out:
+                link.flush()
+
     async def _lockstep_idle(self) -> None:
         """Lockstep: grant quanta ourselves at wall-clock pace while disarmed and idle."""
         q_s = 1.0 / self.config.lockstep_rate_hz
@@ -329,6 +363,7 @@ class SimBridge:
                 continue
             if time.monotonic() - self._last_setpoint_wall > self.config.idle_grant_s:
                 self.run_quantum()
+                self.flush()
 
     async def _realtime(self) -> None:
         q_us = 1_000_000 // self.config.lockstep_rate_hz
@@ -341,6 +376,7 @@ class SimBridge:
             while self.autopilot.time_us + q_us <= target and n < 200:
                 self.run_quantum()
                 n += 1
+            self.flush()
             if n >= 200:  # too far behind: do not try to catch up a backlog
                 t0 = time.monotonic()
                 sim0 = self.autopilot.time_us
@@ -461,9 +497,10 @@ class SimBridge:
         if self.config.lockstep:
             self._last_setpoint_wall = time.monotonic()
             self.run_quantum()
-            # the tick acknowledgement: never subject to fault injection
+            # the tick acknowledgement, last in the datagram: never subject to fault injection
             t = ap.time_us
             link.raw_send(self._encode(link, 2, [self.boot_unix_us + t, t // 1000]), addr)
+            self.flush()
 
     def _apply_setpoint(self, mid: int, v: tuple[Any, ...], payload: bytes) -> None:
         ap = self.autopilot

@@ -1,0 +1,181 @@
+"""Benchmark: lockstep real-time factor of the emulator with MAVLink over UDP in the loop.
+
+A 20 s flight of the PX4 SIH quadx (1 kHz physics, 250 Hz setpoints): the emulator runs in its
+own process (``python -m sim_bridge --lockstep``); this process is a lean lockstep client on a
+blocking UDP socket: it arms, streams SET_ATTITUDE_TARGET body rates + thrust from a small
+altitude/attitude hold law computed from the ODOMETRY it receives at 250 Hz, switches to
+offboard and climbs to 5 m; each setpoint waits for the tick acknowledgement (SYSTEM_TIME).
+RTF = simulated seconds / wall seconds of the 20 s offboard flight.
+
+Two figures: both processes free to move between the cores (``sim_lockstep_rtf``), and both
+pinned to one core (``sim_lockstep_rtf_pinned``: PERFORMANCE_FACTS measures the cross-core
+wake-up at ~83 us per round trip against ~10 us on one core).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import socket
+import subprocess
+import sys
+import time
+from typing import Any
+
+from quadinv_mav.mavlink.codec import Codec, frame_length
+
+FLIGHT_S = 20.0
+RATE_HZ = 250
+
+
+def _free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+class _Client:
+    def __init__(self, sim_port: int, sock: socket.socket) -> None:
+        self.codec = Codec("common")
+        self.sock = sock
+        self.dst = ("127.0.0.1", sim_port)
+        self.seq = 0
+        self.odom: tuple[Any, ...] | None = None
+        self.time_ms = 0
+        self.acks: dict[int, int] = {}
+        self.heartbeat: tuple[Any, ...] | None = None
+
+    def send(self, msgid: int, values: list[Any]) -> None:
+        self.seq = (self.seq + 1) & 0xFF
+        self.sock.sendto(self.codec.encode(msgid, values, seq=self.seq, sysid=255, compid=190),
+                         self.dst)
+
+    def pump(self, until_tick: bool, timeout_s: float = 2.0) -> bool:
+        """Read datagrams; with ``until_tick`` stop at the next SYSTEM_TIME."""
+        deadline = time.monotonic() + timeout_s
+        codec = self.codec
+        while True:
+            left = deadline - time.monotonic()
+            if left <= 0:
+                return False
+            self.sock.settimeout(left)
+            try:
+                data = self.sock.recv(65536)
+            except TimeoutError:
+                return False
+            off = 0
+            tick = False
+            while off < len(data):
+                n = frame_length(data, off)
+                if n is None:
+                    break
+                f = codec.parse_frame(data, off)
+                off += n
+                if f is None:
+                    continue
+                if f.msgid == 331:
+                    self.odom = codec.decode(331, f.payload)
+                elif f.msgid == 2:
+                    self.time_ms = codec.decode(2, f.payload)[1]
+                    tick = True
+                elif f.msgid == 77:
+                    v = codec.decode(77, f.payload)
+                    self.acks[v[0]] = v[1]
+                elif f.msgid == 0:
+                    self.heartbeat = codec.decode(0, f.payload)
+            if tick and until_tick:
+                return True
+            if not until_tick:
+                return True
+
+    def setpoint(self, rates: tuple[float, float, float], thrust: float) -> None:
+        self.send(82, [self.time_ms, 1, 1, 128, [0.0, 0.0, 0.0, 0.0], rates[0], rates[1],
+                       rates[2], thrust])
+        if not self.pump(until_tick=True):
+            raise RuntimeError("no tick acknowledgement from the emulator")
+
+
+def _law(odom: tuple[Any, ...] | None, z_sp: float, hover: float) -> tuple[tuple[float, ...], float]:
+    """Tiny hold law: level attitude by rates, altitude by thrust (NED, body FRD)."""
+    if odom is None:
+        return (0.0, 0.0, 0.0), 0.0
+    z = odom[5]
+    w, x, y, zq = odom[6]
+    vz_b = odom[9]
+    roll = math.atan2(2 * (w * x + y * zq), 1 - 2 * (x * x + y * y))
+    pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - zq * x))))
+    rates = (-4.0 * roll, -4.0 * pitch, 0.0)
+    thrust = hover + 0.08 * (z - z_sp) + 0.12 * vz_b
+    return rates, min(max(thrust, 0.0), 1.0)
+
+
+def fly(pinned: bool, flight_s: float = FLIGHT_S) -> dict[str, float]:
+    """One lockstep flight against a separate emulator process; returns RTF and details."""
+    sim_port = _free_port()
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.bind(("127.0.0.1", 0))
+    my_port = sock.getsockname()[1]
+    cmd = [sys.executable, "-m", "sim_bridge", "--lockstep", "--no-gcs", "--vehicle", "sih_quadx",
+           "--api-port", str(sim_port), "--api-target", f"127.0.0.1:{my_port}",
+           "--param", "NAV_RCL_ACT=0", "--param", "COM_RCL_EXCEPT=4"]
+    preexec = None
+    if pinned and hasattr(os, "sched_setaffinity"):
+        os.sched_setaffinity(0, {0})
+        preexec = None  # the child inherits the affinity
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                            preexec_fn=preexec)
+    try:
+        c = _Client(sim_port, sock)
+        t_end = time.monotonic() + 20.0
+        while c.heartbeat is None:
+            if time.monotonic() > t_end or proc.poll() is not None:
+                err = proc.stderr.read().decode() if proc.stderr else ""
+                raise RuntimeError(f"emulator did not start: {err[-500:]}")
+            c.send(0, [6, 8, 0, 0, 0, 3])
+            c.pump(until_tick=False, timeout_s=0.2)
+        # stream ODOMETRY at the setpoint rate, as an offboard controller does
+        c.send(76, [1, 1, 511, 0, 331, 1e6 / RATE_HZ, 0, 0, 0, 0, 0])
+        hover = 0.4905
+        for _ in range(300):  # > 1 s of setpoints before offboard
+            c.setpoint((0.0, 0.0, 0.0), 0.0)
+        c.send(76, [1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0])
+        c.setpoint((0.0, 0.0, 0.0), 0.0)
+        c.send(76, [1, 1, 176, 0, 1, 6, 0, 0, 0, 0, 0])
+        c.setpoint((0.0, 0.0, 0.0), 0.0)
+        if c.acks.get(400) != 0 or c.acks.get(176) != 0:
+            raise RuntimeError(f"arming/offboard refused: {c.acks}")
+        n = int(flight_s * RATE_HZ)
+        t0_ms = c.time_ms
+        w0 = time.perf_counter()
+        for _ in range(n):
+            rates, thrust = _law(c.odom, -5.0, hover)
+            c.setpoint(rates, thrust)
+        wall = time.perf_counter() - w0
+        sim_s = (c.time_ms - t0_ms) / 1000.0
+        z = c.odom[5] if c.odom else float("nan")
+        return {"rtf": sim_s / wall, "sim_s": sim_s, "wall_s": wall, "final_z_ned_m": z}
+    finally:
+        proc.terminate()
+        try:
+            proc.wait(5)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+        sock.close()
+        if pinned and hasattr(os, "sched_setaffinity"):
+            os.sched_setaffinity(0, set(range(os.cpu_count() or 1)))
+
+
+def run(quick: bool) -> dict[str, object]:
+    flight = 5.0 if quick else FLIGHT_S
+    free = fly(pinned=False, flight_s=flight)
+    pinned = fly(pinned=True, flight_s=flight)
+    return {
+        "sim_lockstep_rtf": round(free["rtf"], 1),
+        "sim_lockstep_rtf_pinned": round(pinned["rtf"], 1),
+        "sim_lockstep_flight_s": flight,
+        "sim_lockstep_final_z_ned_m": round(pinned["final_z_ned_m"], 2),
+    }
+
+
+if __name__ == "__main__":
+    print(run(quick="--quick" in sys.argv))
