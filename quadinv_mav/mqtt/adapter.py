@@ -24,13 +24,14 @@ from quadinv_mav.mqtt.commands import CommandId, CommandRejected, parse_command
 from quadinv_mav.mqtt.connection import MqttLink, Retained
 from quadinv_mav.mqtt.jsonio import encode_json
 from quadinv_mav.mqtt.ledger import AckLedger
-from quadinv_mav.mqtt.settings import TlsOptions, parse_broker_url
+from quadinv_mav.mqtt.settings import TlsOptions, check_positive, parse_broker_url
 from quadinv_mav.mqtt.topics import DEFAULT_PREFIX, TELEMETRY_KINDS, VehicleTopics
 from quadinv_mav.offboard.interfaces import CommandResult, TopicKind, VehicleCommander
 
 log = logging.getLogger(__name__)
 
 _RETAINED_KINDS = {"state": True, "control": False, "stats": True}
+MAX_QUEUED_COMMANDS = 256
 
 
 def status_payload(vehicle_id: str, online: bool) -> bytes:
@@ -71,8 +72,9 @@ class MqttAdapter:
         self.broker = parse_broker_url(url, username=username, password=password, tls=tls)
         rates = {"state": state_hz, "control": control_hz, "stats": stats_hz}
         for kind, hz in rates.items():
-            if isinstance(hz, bool) or not isinstance(hz, int | float) or not 0.0 < hz <= 1000.0:
-                raise ValueError(f"{kind}_hz: must be in (0, 1000] Hz, got {hz!r}")
+            check_positive(f"{kind}_hz", hz, "Hz", 1000.0)
+        check_positive("connect_timeout_s", connect_timeout_s, "s", 3600.0)
+        check_positive("keepalive_s", keepalive_s, "s", 65535.0)
         self._commander = commander
         self._connect_timeout_s = connect_timeout_s
         self._offline = Retained(self.topics.status, status_payload(vehicle_id, False))
@@ -89,7 +91,7 @@ class MqttAdapter:
             keepalive_s=keepalive_s,
             backoff=backoff,
         )
-        self._inbox: asyncio.Queue[bytes] = asyncio.Queue()
+        self._inbox: asyncio.Queue[bytes] = asyncio.Queue(maxsize=MAX_QUEUED_COMMANDS)
         self.ledger = AckLedger()
         self.acks_sent = 0
         self.commands_applied = 0
@@ -104,7 +106,7 @@ class MqttAdapter:
             self.link.put_latest(topic, payload)
 
     def _stamp(self, payload: Mapping[str, Any]) -> Mapping[str, Any]:
-        return {"vehicle_id": self.vehicle_id, "sent_unix_s": round(time.time(), 3), **payload}
+        return {**payload, "vehicle_id": self.vehicle_id, "sent_unix_s": round(time.time(), 3)}
 
     # --- lifecycle --------------------------------------------------------------------
 
@@ -147,11 +149,17 @@ class MqttAdapter:
             return
         payload = message.payload
         if isinstance(payload, bytes | bytearray):
-            self._inbox.put_nowait(bytes(payload))
+            raw = bytes(payload)
         elif isinstance(payload, str):
-            self._inbox.put_nowait(payload.encode())
+            raw = payload.encode()
         else:  # paho gives bytes; anything else is treated as an empty payload
-            self._inbox.put_nowait(b"")
+            raw = b""
+        try:
+            self._inbox.put_nowait(raw)
+        except asyncio.QueueFull:
+            log.warning("mqtt %s: command queue full, rejecting a command", self.vehicle_id)
+            self.link.enqueue(self.topics.ack, encode_json(ack_payload(
+                None, False, f"busy: {MAX_QUEUED_COMMANDS} commands already waiting")))
 
     async def _serve_commands(self) -> None:
         while True:

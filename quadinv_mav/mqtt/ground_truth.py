@@ -17,7 +17,7 @@ from quadinv_mav.frames import Quat, Vec3
 from quadinv_mav.mqtt.backoff import Backoff
 from quadinv_mav.mqtt.connection import MqttLink
 from quadinv_mav.mqtt.payloads import ground_truth_payload
-from quadinv_mav.mqtt.settings import TlsOptions, parse_broker_url
+from quadinv_mav.mqtt.settings import TlsOptions, check_positive, parse_broker_url
 from quadinv_mav.mqtt.topics import DEFAULT_PREFIX, VehicleTopics
 
 log = logging.getLogger(__name__)
@@ -37,9 +37,8 @@ class GroundTruthPublisher:
         connect_timeout_s: float = 5.0,
         backoff: Backoff | None = None,
     ) -> None:
-        if isinstance(rate_hz, bool) or not isinstance(rate_hz, int | float) \
-                or not 0.0 < rate_hz <= 1000.0:
-            raise ValueError(f"rate_hz: must be in (0, 1000] Hz, got {rate_hz!r}")
+        check_positive("rate_hz", rate_hz, "Hz", 1000.0)
+        check_positive("connect_timeout_s", connect_timeout_s, "s", 3600.0)
         self.topics = VehicleTopics(prefix, vehicle_id)
         self.topic = self.topics.topic("ground_truth")
         self.vehicle_id = vehicle_id
@@ -56,8 +55,8 @@ class GroundTruthPublisher:
 
     def _stamp(self, raw: Mapping[str, Any]) -> Mapping[str, Any]:
         # The payload is built here, at the publish rate, not at every emulator step.
-        return {"vehicle_id": self.vehicle_id, "sent_unix_s": round(time.time(), 3),
-                **ground_truth_payload(**raw)}
+        return {**ground_truth_payload(**raw), "vehicle_id": self.vehicle_id,
+                "sent_unix_s": round(time.time(), 3)}
 
     def publish(self, *, t_s: float, position_ned_m: Vec3, velocity_ned_m_s: Vec3,
                 q_ned_frd: Quat, omega_frd_rad_s: Vec3) -> None:

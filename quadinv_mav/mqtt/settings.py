@@ -36,6 +36,14 @@ def check_prefix(value: str) -> str:
     return value
 
 
+def check_positive(field: str, value: float, unit: str, max_value: float) -> float:
+    """A finite number in (0, max_value], else ConfigError naming ``field``."""
+    if isinstance(value, bool) or not isinstance(value, int | float) \
+            or not 0.0 < value <= max_value:
+        raise ConfigError(f"{field}: {value!r} {unit} must be in (0, {max_value:g}] {unit}")
+    return float(value)
+
+
 @dataclass(frozen=True)
 class TlsOptions:
     """TLS for the broker connection; ``ca_file=None`` uses the system trust store."""

@@ -11,10 +11,16 @@ import aiomqtt
 import pytest
 from mqtt_testkit import Broker, FencedCommander, free_port, observer
 
-from quadinv_mav.mqtt.adapter import MqttAdapter
+from quadinv_mav.mqtt.adapter import MAX_QUEUED_COMMANDS, MqttAdapter
 from quadinv_mav.mqtt.backoff import Backoff
 from quadinv_mav.mqtt.connection import MqttConnectError
-from quadinv_mav.offboard.interfaces import GotoCommand, HoldCommand, MissionCommand
+from quadinv_mav.offboard.interfaces import (
+    Command,
+    CommandResult,
+    GotoCommand,
+    HoldCommand,
+    MissionCommand,
+)
 
 pytestmark = [pytest.mark.io, pytest.mark.mqtt]
 
@@ -173,6 +179,35 @@ async def test_a_retained_command_is_never_applied(broker: Broker,
     assert ack[1] == {"id": None, "status": "rejected",
                       "reason": "retained commands are ignored: publish with retain=false"}
     assert commander.applied == [HoldCommand()]
+
+
+async def test_a_command_flood_is_bounded_and_the_excess_rejected_as_busy(
+        broker: Broker) -> None:
+    class SlowCommander(FencedCommander):
+        gate = asyncio.Event()
+        entered = asyncio.Event()
+
+        async def submit(self, command: Command) -> CommandResult:
+            self.entered.set()
+            await self.gate.wait()
+            return await super().submit(command)
+
+    commander = SlowCommander()
+    n = MAX_QUEUED_COMMANDS + 1 + 40  # one in the commander, a full queue, 40 too many
+    async with observer(broker, ACK) as (client, obs), \
+            MqttAdapter(broker.url, "sys1", commander):
+        await send(client, {"id": 0, "command": "hold"})
+        async with asyncio.timeout(10):
+            await commander.entered.wait()  # the first one is in the commander, stuck
+        for i in range(1, n):
+            await send(client, {"id": i, "command": "hold"})
+        await obs.wait_for(lambda m: len(obs.acks(ACK)) == 40)
+        commander.gate.set()
+        await obs.wait_for(lambda m: len(obs.acks(ACK)) == n)
+    busy = [a for a in obs.acks(ACK) if a["id"] is None]
+    assert len(busy) == 40 and all(a["reason"].startswith("busy") for a in busy)
+    assert [a["id"] for a in obs.acks(ACK) if a["id"] is not None] == list(range(n - 40))
+    assert len(commander.applied) == n - 40
 
 
 async def test_mission_within_the_fence_is_accepted_and_one_leaving_it_is_refused(

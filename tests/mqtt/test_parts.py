@@ -157,3 +157,18 @@ def test_fleet_view_keeps_one_row_per_vehicle_and_ignores_garbage() -> None:
     assert table.splitlines()[0].split() == ["vehicle", "status", "age_s", "mode", "armed",
                                              "position_ned_m", "error_m", "loop_hz"]
     assert "(1.0, 2.0, -)" in table and render_table([]) == "no vehicles seen"
+
+
+@pytest.mark.parametrize(("kwargs", "msg"), [
+    ({"state_hz": 0.0}, "state_hz: 0.0 Hz must be in"), ({"control_hz": math.nan}, "control_hz"),
+    ({"stats_hz": True}, "stats_hz"), ({"connect_timeout_s": -1}, "connect_timeout_s"),
+])
+def test_adapter_options_are_validated_naming_the_field(kwargs: dict[str, object],
+                                                        msg: str) -> None:
+    from mqtt_testkit import FencedCommander
+
+    from quadinv_mav.mqtt.adapter import MqttAdapter
+    with pytest.raises(ConfigError, match=msg):
+        MqttAdapter("mqtt://localhost", "sys1", FencedCommander(), **kwargs)  # type: ignore[arg-type]
+    with pytest.raises(ConfigError, match="vehicle_id"):
+        MqttAdapter("mqtt://localhost", "sys/1", FencedCommander())
