@@ -44,3 +44,51 @@ async def read_param(link: MavLink, target: Target, name: str, *, timeout_s: flo
         finally:
             fut.cancel()
     return None
+
+
+def encode_param_value(value: float | int, param_type: int) -> float:
+    """The float that carries ``value`` for ``param_type`` (PX4 bytewise INT32)."""
+    if param_type in _INT_TYPES:
+        return float(struct.unpack("<f", struct.pack("<i", int(value)))[0])
+    return float(value)
+
+
+async def set_param(link: MavLink, target: Target, name: str, value: float | int, *,
+                    timeout_s: float = 0.5, retries: int = 3) -> float | int | None:
+    """PARAM_SET by name (type taken from a PARAM_VALUE read first); the echoed value or None."""
+    import asyncio
+
+    wanted = name.encode()[:16]
+
+    def match(m: Any) -> bool:
+        if m.get_type() != "PARAM_VALUE":
+            return False
+        pid = m.param_id.encode() if isinstance(m.param_id, str) else bytes(m.param_id)
+        return bool(pid.rstrip(b"\0") == wanted)
+
+    ptype: int | None = None
+    for _ in range(retries):
+        fut = link.expect(match)
+        link.send(link.mav.param_request_read_encode(target.sysid, target.compid, wanted, -1))
+        try:
+            async with asyncio.timeout(timeout_s):
+                ptype = int((await fut).param_type)
+                break
+        except TimeoutError:
+            continue
+        finally:
+            fut.cancel()
+    if ptype is None:
+        return None
+    for _ in range(retries):
+        fut = link.expect(match)
+        link.send(link.mav.param_set_encode(target.sysid, target.compid, wanted,
+                                            encode_param_value(value, ptype), ptype))
+        try:
+            async with asyncio.timeout(timeout_s):
+                return decode_param_value(await fut)
+        except TimeoutError:
+            continue
+        finally:
+            fut.cancel()
+    return None

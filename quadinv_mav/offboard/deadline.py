@@ -3,8 +3,9 @@
 ``record_send(t_clock, t_wall, latency_s)`` is called for every setpoint sent. A gap between
 two sends longer than ``deadline_factor`` periods on the flight's clock counts as
 ``gap / period - 1`` missed periods (rounded down, at least one). Period jitter
-``|wall interval - period|`` and the telemetry-to-setpoint latency are measured on the wall
-clock (in lockstep the wall figures describe the client's speed, not simulated time).
+``|interval - period|`` is measured on the wall clock when the flight runs on it
+(``wall_jitter``), on the flight clock in lockstep (where wall intervals only say how fast the
+simulation runs); the telemetry-to-setpoint latency is wall time.
 """
 
 from __future__ import annotations
@@ -29,7 +30,9 @@ class DeadlineStats:
 
 
 class DeadlineMonitor:
-    def __init__(self, period_s: float, deadline_factor: float, capacity: int = 1 << 20) -> None:
+    def __init__(self, period_s: float, deadline_factor: float, capacity: int = 1 << 20,
+                 *, wall_jitter: bool = True) -> None:
+        self.wall_jitter = wall_jitter
         self.period_s = period_s
         self.deadline_s = period_s * deadline_factor
         self.capacity = capacity
@@ -53,7 +56,9 @@ class DeadlineMonitor:
             if gap > self.deadline_s:
                 self.missed += max(1, math.floor(gap / self.period_s) - 1)
         if self.wall_last is not None and len(self._intervals) < self.capacity:
-            self._intervals.append(t_wall - self.wall_last)
+            assert self.t_last is not None
+            self._intervals.append(t_wall - self.wall_last if self.wall_jitter
+                                   else t_clock - self.t_last)
         if latency_s is not None and len(self._latency) < self.capacity:
             self._latency.append(latency_s)
         if self.t_first is None:

@@ -44,6 +44,7 @@ from quadinv_mav.mavlink.dialect import mavlink2
 from quadinv_mav.mavlink.discovery import Target, discover
 from quadinv_mav.mavlink.intervals import StreamRate, set_message_intervals
 from quadinv_mav.mavlink.link import MavLink
+from quadinv_mav.mavlink.params import set_param
 from quadinv_mav.offboard import px4
 from quadinv_mav.offboard.clock import LockstepClock, WallClock
 from quadinv_mav.offboard.deadline import DeadlineMonitor
@@ -59,6 +60,7 @@ from quadinv_mav.offboard.interfaces import (
 )
 from quadinv_mav.offboard.output import RatesMapper, Setpoint, finite_output, make_mapper
 from quadinv_mav.offboard.params import OffboardParams
+from quadinv_mav.offboard.preflight import Finding, check_params, read_preflight_params
 from quadinv_mav.offboard.rate_loop import read_rate_loop_bandwidth
 from quadinv_mav.offboard.record import FlightRecord
 from quadinv_mav.offboard.safety import SafetySupervisor
@@ -108,9 +110,11 @@ class FlightResult:
     setpoints_sent: int
     telemetry_rates_hz: dict[str, float]
     autopilot_version: str
+    events: list[tuple[float, str]] = field(default_factory=list)
 
     def to_json(self) -> dict[str, Any]:
         d = dict(self.__dict__)
+        d["events"] = [[round(t, 3), what] for t, what in self.events]
         d["rms_pos_err_m"] = [round(v, 6) for v in self.rms_pos_err_m]
         d["max_pos_err_m"] = [round(v, 6) for v in self.max_pos_err_m]
         for k in ("loop_rate_hz", "duration_s", "jitter_p50_ms", "jitter_p99_ms",
@@ -135,13 +139,15 @@ class Flight:
         self.period_s = 1.0 / self.p.rate_hz
         self.mapper = make_mapper(config.output, config.vehicle, self.p)
         self.tracker = TelemetryTracker(clock.now, config.target_sysid, on_pacing=clock.trigger)
-        self.monitor = DeadlineMonitor(self.period_s, self.p.deadline_factor)
+        self.monitor = DeadlineMonitor(self.period_s, self.p.deadline_factor,
+                                       wall_jitter=not clock.lockstep)
         self.record = FlightRecord()
         self.phase = "connect"
         self.target: Target | None = None
         self.version: tuple[int, int, int] | None = None
         self.rates: list[StreamRate] = []
         self.failsafe = ""
+        self.preflight: list[Finding] = []
         self.mission_completed = False
         self._controller: DynamicInversionController | None = None
         self._traj: Trajectory | None = None
@@ -150,6 +156,9 @@ class Flight:
         self._safety: SafetySupervisor | None = None
         self._land_event = asyncio.Event()
         self._hold_requested = False
+        self._px4_lands = False
+        self.events: list[tuple[float, str]] = []
+        """(flight clock s, what): failsafe and sequence events, for the summary and tests."""
         self._stop = False
         self._last_sp: Setpoint = self.mapper.hold(0.0)
         self._last_send_wall = 0.0
@@ -220,10 +229,15 @@ class Flight:
         return ""
 
     # --- public control ----------------------------------------------------------------------
+    def event(self, what: str) -> None:
+        self.events.append((self.clock.now() - self._t_start, what))
+
     def request_land(self, reason: str) -> None:
         """End the mission now and land (idempotent; first reason wins)."""
         if not self._land_event.is_set():
-            log.warning("landing: %s", reason)
+            self.event(f"land: {reason}")
+            log.log(logging.INFO if reason == "mission complete" else logging.WARNING,
+                    "landing: %s", reason)
             if not self.failsafe and reason != "mission complete":
                 self.failsafe = reason
             self._land_event.set()
@@ -243,6 +257,7 @@ class Flight:
             px4.check_actuator_output_supported(self.target, self.version)
         if isinstance(self.mapper, RatesMapper):
             await self._configure_rate_mapping(self.mapper)
+        await self._preflight()
         self._t_start = self.clock.now()
         try:
             async with asyncio.TaskGroup() as tg:
@@ -259,6 +274,23 @@ class Flight:
         except* QuadinvError as eg:
             raise eg.exceptions[0] from None
         return self._result()
+
+    async def _preflight(self) -> None:
+        """Warn about failsafe parameters; apply the mission's emulator disturbance."""
+        assert self.target is not None
+        self.preflight = check_params(await read_preflight_params(self.link, self.target))
+        for f in self.preflight:
+            if f.verdict in ("fail", "warn"):
+                log.warning("%s = %s: %s (see `quadinv-mav doctor`)", f.name, f.value,
+                            f.explanation)
+        dist = self.cfg.mission.disturbance
+        case = 3 if dist == "paper_case3" else 0
+        got = await set_param(self.link, self.target, "SIM_DIST_CASE", case)
+        if got is None and case:
+            log.warning("mission disturbance %s: the autopilot has no SIM_DIST_CASE (not the "
+                        "bundled emulator); flying without it", dist)
+        elif got is not None and int(got) != case:
+            raise FlightError(f"SIM_DIST_CASE: set {case}, the autopilot kept {got}")
 
     async def _configure_rate_mapping(self, mapper: RatesMapper) -> None:
         assert self.target is not None
@@ -328,7 +360,14 @@ class Flight:
                                                       self.cfg.limits)
         self._set_trajectory(traj, mission=True)
         self.phase = "mission"
+        seen_offboard = False
         while not self._land_event.is_set():
+            if self.tracker.in_offboard:
+                seen_offboard = True
+            elif seen_offboard and self.tracker.armed:
+                self.request_land(f"the autopilot left offboard (mode {self.tracker.mode_name})"
+                                  f"{px4.autopilot_said(self.tracker)}")
+                break
             cur = self._traj
             assert cur is not None
             if self._traj_is_mission and self.clock.now() - self._traj_t0 >= cur.duration_s:
@@ -361,6 +400,8 @@ class Flight:
         deadline = self.clock.now() + self.p.land_timeout_s
         try:
             await px4.set_mode(self.link, self.target, "land", self.tracker)
+            self._px4_lands = True
+            self.event("AUTO.LAND accepted")
         except QuadinvError as exc:
             log.warning("AUTO.LAND not taken (%s): descending in offboard", exc)
         t_ground: float | None = None
@@ -389,7 +430,9 @@ class Flight:
         tick_timeout = self.p.tick_timeout_s if lockstep else 1.25 * period
         while not self._stop:
             t = clock.now()
-            if t >= self._next_control_t - 1e-9:
+            if lockstep and isinstance(clock, LockstepClock) and clock.acks == 0:
+                self._send(self._idle, t, pace=False)  # no simulated time yet
+            elif t >= self._next_control_t - 1e-9:
                 self._next_control_t = (t + period if self._next_control_t == -math.inf
                                         or t - self._next_control_t > period
                                         else self._next_control_t + period)
@@ -450,15 +493,19 @@ class Flight:
         phase = self.phase
         if phase in ("connect", "prestream", "arming"):
             return self._idle
+        tr = self.tracker
         if phase == "done":
             return self._idle
-        tr = self.tracker
+        if self._px4_lands:
+            # PX4 flies the landing; ours are keep-alive setpoints it ignores outside offboard
+            return self._idle if tr.on_ground else self._hover
         safety = self._safety
         assert safety is not None
         verdict = safety.check(t, tr.age_s(t), tr.pos_ned_m, tr.tilt_rad())
         if verdict.action == "hold":
             if not self._hold_requested:
                 self._hold_requested = True
+                self.event(f"hold: {verdict.reason}")
                 self.failsafe = self.failsafe or verdict.reason
                 log.warning("hold: %s", verdict.reason)
                 self._spawn(self._request_mode("hold"), "px4 hold")
@@ -544,7 +591,7 @@ class Flight:
             latency_p50_us=s.latency_p50_us, latency_p99_us=s.latency_p99_us,
             watchdog_sends=s.watchdog_sends, setpoints_sent=s.sent,
             telemetry_rates_hz={r.name: round(r.achieved_hz, 2) for r in self.rates},
-            autopilot_version=ver)
+            autopilot_version=ver, events=list(self.events))
 
 
 def landed_state_name(v: int) -> str:

@@ -23,7 +23,7 @@ MODES: dict[str, tuple[int, int]] = {
 _CUSTOM = mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
 
 
-def _said(tracker: TelemetryTracker | None) -> str:
+def autopilot_said(tracker: TelemetryTracker | None) -> str:
     if tracker is None or not tracker.statustext:
         return ""
     return f"; the autopilot said: {' / '.join(tracker.statustext[-3:])}"
@@ -40,14 +40,14 @@ async def set_mode(link: MavLink, target: Target, mode: str,
             hint = (" (PX4 needs a setpoint stream for more than 1 s before offboard, "
                     "and a valid local position)")
         raise FlightError(f"switch to {mode} refused: {result_name(ack.result)}{hint}"
-                          f"{_said(tracker)}")
+                          f"{autopilot_said(tracker)}")
     return ack
 
 
 async def arm(link: MavLink, target: Target, tracker: TelemetryTracker | None = None) -> None:
     ack = await command_long(link, target, mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, 1)
     if ack.result != mavlink2.MAV_RESULT_ACCEPTED:
-        raise FlightError(f"arming refused: {result_name(ack.result)}{_said(tracker)}")
+        raise FlightError(f"arming refused: {result_name(ack.result)}{autopilot_said(tracker)}")
 
 
 async def disarm(link: MavLink, target: Target) -> bool:

@@ -163,6 +163,14 @@ class TelemetryTracker:
         return self.main_mode == PX4_MAIN_OFFBOARD
 
     @property
+    def mode_name(self) -> str:
+        names = {(6, 0): "OFFBOARD", (4, 3): "HOLD", (4, 6): "LAND", (4, 5): "RTL",
+                 (4, 4): "MISSION", (4, 2): "TAKEOFF", (3, 0): "POSCTL", (2, 0): "ALTCTL",
+                 (1, 0): "MANUAL", (7, 0): "STABILIZED", (5, 0): "ACRO"}
+        return names.get((self.main_mode, self.sub_mode if self.main_mode == 4 else 0),
+                         f"{self.main_mode}/{self.sub_mode}")
+
+    @property
     def on_ground(self) -> bool:
         return self.landed_state == mavlink2.MAV_LANDED_STATE_ON_GROUND
 

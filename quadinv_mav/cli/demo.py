@@ -1,0 +1,79 @@
+"""`quadinv-mav demo`: start the bundled emulator and fly the paper's Case 1 over MAVLink.
+
+The emulator (sim_bridge) runs in this process in lockstep on a free UDP port; the flight is
+the same code as `quadinv-mav fly` (real UDP, MAVLink 2, the PX4 offboard sequence). Prints
+the summary and writes the tlog, the control record and the figure under logs/.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import socket
+from pathlib import Path
+from typing import Any
+
+from quadinv_mav.cli.fly import (
+    add_flight_arguments,
+    exit_code,
+    flight_config,
+    fly,
+    print_summary,
+)
+from quadinv_mav.errors import QuadinvError
+from quadinv_mav.offboard.flight import FlightResult
+
+# PX4 parameters of the emulated autopilot for a demo without a radio (what `doctor` advises):
+# offboard excepted from RC loss.
+SITL_NO_RC = (("COM_RCL_EXCEPT", 4),)
+# PX4's default rate gains are tuned for ~0.03 kg m^2 vehicles; on the paper's vehicle
+# (I = 5, 5, 15 kg m^2) they give a 0.6 rad/s rate loop. These give ~32 rad/s roll/pitch and
+# ~5 rad/s yaw (offboard/rate_loop.py), as a rate loop tuned for that vehicle would.
+PAPER_RATE_GAINS = (("MC_ROLLRATE_P", 8.0), ("MC_PITCHRATE_P", 8.0), ("MC_YAWRATE_P", 40.0))
+
+
+def emulator_params(vehicle_name: str) -> tuple[tuple[str, float], ...]:
+    return SITL_NO_RC + (PAPER_RATE_GAINS if vehicle_name == "paper" else ())
+
+
+def register(sub: Any) -> None:
+    p = sub.add_parser("demo", help="start the emulator and fly the paper's Case 1 over MAVLink",
+                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_flight_arguments(p, mission_default="paper_case1")
+    p.set_defaults(vehicle="paper")
+    p.add_argument("--realtime", action="store_true",
+                   help="run the emulator on the wall clock instead of lockstep")
+    p.set_defaults(func=run)
+
+
+def _free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+async def demo(args: argparse.Namespace) -> tuple[FlightResult, Path | None, Path | None]:
+    from sim_bridge.bridge import SimBridge, SimConfig
+
+    cfg = flight_config(args)
+    port = _free_udp_port()
+    px4_version = (1, 13, 3) if args.output == "actuators" else (1, 14, 3)
+    sim_cfg = SimConfig.from_vehicle_file(
+        args.vehicle, api_port=0, api_target=("127.0.0.1", port), gcs_link=False,
+        lockstep=not args.realtime, px4_params=emulator_params(cfg.vehicle.name),
+        px4_version=px4_version)
+    async with SimBridge(sim_cfg):
+        return await fly(args, cfg, f"udpin://127.0.0.1:{port}", lockstep=not args.realtime)
+
+
+def run(args: argparse.Namespace) -> int:
+    try:
+        res, log_dir, figure = asyncio.run(demo(args))
+    except* QuadinvError as eg:
+        raise eg.exceptions[0] from None
+    if args.json:
+        print(json.dumps(res.to_json()))
+    else:
+        print_summary(res, log_dir, figure)
+    return exit_code(res)

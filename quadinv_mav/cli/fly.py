@@ -1,0 +1,219 @@
+"""`quadinv-mav fly`: fly a mission with the paper's controller over MAVLink (PX4 offboard).
+
+Prints progress (phase, position, error) on stderr while flying and a summary at the end
+(`--json`: one JSON object on stdout); records a .tlog of both directions, a CSV of the
+control record and a figure next to it. Ctrl-C lands and disarms (a second Ctrl-C aborts).
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import signal
+import sys
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+from quadinv_mav.config.vehicle import load_vehicle, vehicle_path
+from quadinv_mav.control.gains import gains_path, load_gains
+from quadinv_mav.control.limits import load_limits
+from quadinv_mav.control.mission import load_mission, mission_path
+from quadinv_mav.errors import QuadinvError
+from quadinv_mav.mavlink.connection import parse_connection
+from quadinv_mav.mavlink.dialect import DEFAULT_COMPID, DEFAULT_SYSID
+from quadinv_mav.offboard.flight import FlightConfig, FlightResult
+from quadinv_mav.offboard.params import OffboardParams, load_offboard_params
+
+DEFAULT_CONNECT = "udpin://0.0.0.0:14540"
+
+
+def add_flight_arguments(p: argparse.ArgumentParser, *, mission_default: str | None) -> None:
+    """The options shared by `fly` and `demo`."""
+    p.add_argument("--mission", default=mission_default, required=mission_default is None,
+                   help="mission TOML file or name under configs/missions/")
+    p.add_argument("--vehicle", default="sih_quadx",
+                   help="vehicle TOML file or name under configs/vehicles/ (default sih_quadx)")
+    p.add_argument("--gains", default=None,
+                   help="gains TOML file or name under configs/gains/ (default: the vehicle's)")
+    p.add_argument("--output", choices=("rates", "actuators"), default="rates",
+                   help="rates: SET_ATTITUDE_TARGET body rates + thrust (default); actuators: "
+                        "SET_ACTUATOR_CONTROL_TARGET (emulator or PX4 <= 1.13)")
+    p.add_argument("--rate", type=float, default=None, help="control loop rate, Hz (250)")
+    p.add_argument("--backend", choices=("pymavlink", "mavsdk"), default="pymavlink",
+                   help="MAVLink implementation (mavsdk: MAVSDK's Offboard set_attitude_rate)")
+    p.add_argument("--offboard", default=None, metavar="FILE",
+                   help="TOML with an [offboard] table (loop, safety limits; docs/OFFBOARD.md)")
+    p.add_argument("--json", action="store_true", help="print one JSON summary on stdout")
+    p.add_argument("--log", default=None, metavar="PATH",
+                   help="tlog path (default logs/YYYY-MM-DD/flightN/flight.tlog)")
+    p.add_argument("--no-figure", action="store_true", help="do not write the figure")
+    p.add_argument("--quiet", action="store_true", help="no progress lines")
+    p.add_argument("--mqtt", default=None, metavar="URL",
+                   help="publish telemetry and accept commands over MQTT (mqtt://host:1883)")
+    p.add_argument("--mqtt-id", default=None, metavar="NAME",
+                   help="vehicle id on MQTT (default sys<sysid>)")
+
+
+def register(sub: Any) -> None:
+    p = sub.add_parser("fly", help="fly a mission over MAVLink (PX4 offboard)",
+                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--connect", default=DEFAULT_CONNECT,
+                   help="connection string, pymavlink or MAVSDK syntax "
+                        f"(default {DEFAULT_CONNECT})")
+    p.add_argument("--baud", type=int, default=None, help="serial baud rate")
+    p.add_argument("--lockstep", action="store_true",
+                   help="the autopilot is sim_bridge in --lockstep: fly on its simulated clock")
+    p.add_argument("--sysid", type=int, default=DEFAULT_SYSID, help="own system id (1)")
+    p.add_argument("--compid", type=int, default=DEFAULT_COMPID, help="own component id (191)")
+    p.add_argument("--target-sysid", type=int, default=None,
+                   help="autopilot system id (default: the first autopilot heard)")
+    add_flight_arguments(p, mission_default=None)
+    p.set_defaults(func=run)
+
+
+def _gains_file(args: argparse.Namespace, vehicle_name: str) -> Path:
+    if args.gains is not None:
+        return gains_path(args.gains)
+    own = gains_path(vehicle_name)
+    return own if own.exists() else gains_path("paper")
+
+
+def flight_config(args: argparse.Namespace) -> FlightConfig:
+    """FlightConfig from the parsed options (validated files, clear errors)."""
+    vehicle = load_vehicle(vehicle_path(args.vehicle))
+    gp = _gains_file(args, vehicle.name)
+    params = load_offboard_params(args.offboard) if args.offboard else OffboardParams()
+    if args.rate is not None:
+        import dataclasses
+
+        from quadinv_mav.config.spec import ConfigError, param_info
+        info = param_info(OffboardParams, "rate_hz")
+        assert info is not None and info.min is not None and info.max is not None
+        if not info.min <= args.rate <= info.max:
+            raise ConfigError(f"--rate: {args.rate:g} Hz must be in {info.min:g}..{info.max:g}")
+        params = dataclasses.replace(params, rate_hz=float(args.rate))
+    return FlightConfig(vehicle=vehicle, gains=load_gains(gp), limits=load_limits(gp),
+                        mission=load_mission(mission_path(args.mission)), params=params,
+                        output=args.output, target_sysid=getattr(args, "target_sysid", None))
+
+
+def print_progress(d: Mapping[str, Any]) -> None:
+    p = d["pos_ned_m"]
+    print(f"  t={d['t_s']:6.1f}s  {d['phase']:8s} {d['segment']:8s} "
+          f"pos NED ({p[0]:7.2f}, {p[1]:7.2f}, {p[2]:7.2f}) m  err {d['err_m'] * 100:7.2f} cm  "
+          f"thrust {d['thrust_norm']:.3f}", file=sys.stderr, flush=True)
+
+
+def print_summary(res: FlightResult, log_dir: Path | None, figure: Path | None) -> None:
+    r, m = res.rms_pos_err_m, res.max_pos_err_m
+    print(f"mission {res.mission} ({res.output}, {'lockstep' if res.lockstep else 'wall clock'})"
+          f": {'completed' if res.mission_completed else 'NOT completed'}")
+    print(f"  RMS position error  x {r[0] * 100:.3f}  y {r[1] * 100:.3f}  z {r[2] * 100:.3f} cm")
+    print(f"  max position error  x {m[0] * 100:.3f}  y {m[1] * 100:.3f}  z {m[2] * 100:.3f} cm")
+    print(f"  loop {res.loop_rate_hz:.1f} Hz, {res.missed_deadlines} missed deadlines, "
+          f"jitter p99 {res.jitter_p99_ms:.3f} ms, latency p50 {res.latency_p50_us:.0f} us")
+    print(f"  landed {res.landed}, disarmed {res.disarmed}"
+          + (f", failsafe: {res.failsafe}" if res.failsafe else ""))
+    if log_dir is not None:
+        print(f"  logs in {log_dir}" + (f" (figure {figure.name})" if figure else ""))
+
+
+async def fly(args: argparse.Namespace, cfg: FlightConfig, connect: str, *, lockstep: bool,
+              sysid: int = DEFAULT_SYSID, compid: int = DEFAULT_COMPID,
+              handle_sigint: bool = True) -> tuple[FlightResult, Path | None, Path | None]:
+    """Open the link, record the tlog, run the flight (and MQTT), write CSV and figure."""
+    from quadinv_mav.logs.tlog import LINK_OUTGOING, LINK_VEHICLE, TlogWriter, default_tlog_path
+
+    spec = parse_connection(connect, baud=getattr(args, "baud", None))
+    tlog_path = Path(args.log) if args.log else default_tlog_path()
+    tlog_path.parent.mkdir(parents=True, exist_ok=True)
+    if args.backend == "mavsdk":
+        from quadinv_mav.offboard.mavsdk_backend import fly_mavsdk
+
+        res, record = await fly_mavsdk(spec, cfg, progress=None if args.quiet else print_progress)
+    else:
+        res, record = await _fly_pymavlink(args, cfg, spec, lockstep, sysid, compid,
+                                           tlog_path, LINK_VEHICLE, LINK_OUTGOING, TlogWriter,
+                                           handle_sigint)
+    record.write_csv(tlog_path.with_name("control.csv"))
+    figure = None
+    if not args.no_figure:
+        from quadinv_mav.offboard.figure import plot_flight
+
+        figure = plot_flight(record, tlog_path.with_name("flight.png"),
+                             f"{cfg.mission.name} on {cfg.vehicle.name} ({cfg.output})")
+    (tlog_path.with_name("summary.json")).write_text(json.dumps(res.to_json(), indent=1))
+    return res, tlog_path.parent, figure
+
+
+async def _fly_pymavlink(args: argparse.Namespace, cfg: FlightConfig, spec: Any, lockstep: bool,
+                         sysid: int, compid: int, tlog_path: Path, link_in: int, link_out: int,
+                         writer_cls: Any, handle_sigint: bool) -> tuple[FlightResult, Any]:
+    from quadinv_mav.mavlink.link import MavLink
+    from quadinv_mav.offboard.clock import LockstepClock, WallClock
+    from quadinv_mav.offboard.flight import Flight
+
+    clock: WallClock | LockstepClock = LockstepClock() if lockstep else WallClock()
+    with writer_cls(tlog_path) as tlog:
+        def tap(direction: str, frame: bytes) -> None:
+            tlog.write(frame, link_id=link_out if direction == "out" else link_in)
+
+        async with MavLink(spec, sysid=sysid, compid=compid, clock=clock, tap=tap) as link:
+            progress = None if args.quiet or args.json else print_progress
+            flight = Flight(link, cfg, clock, progress=progress, vehicle_id=args.mqtt_id)
+            loop = asyncio.get_running_loop()
+            if handle_sigint:
+                presses = [0]
+
+                def on_sigint() -> None:
+                    presses[0] += 1
+                    if presses[0] == 1:
+                        print("Ctrl-C: landing and disarming (again to abort)", file=sys.stderr)
+                        flight.request_land("Ctrl-C")
+                    else:
+                        for t in asyncio.all_tasks(loop):
+                            t.cancel()
+
+                loop.add_signal_handler(signal.SIGINT, on_sigint)
+            try:
+                if args.mqtt:
+                    res = await _with_mqtt(flight, args.mqtt)
+                else:
+                    res = await flight.run()
+            finally:
+                if handle_sigint:
+                    loop.remove_signal_handler(signal.SIGINT)
+    return res, flight.record
+
+
+async def _with_mqtt(flight: Any, url: str) -> FlightResult:
+    from quadinv_mav.mqtt.adapter import MqttAdapter
+
+    async with MqttAdapter(url, flight.vehicle_id, flight) as mqtt:
+        flight.sinks = (mqtt,)
+        result: FlightResult = await flight.run()
+        return result
+
+
+def run(args: argparse.Namespace) -> int:
+    cfg = flight_config(args)
+    try:
+        res, log_dir, figure = asyncio.run(fly(args, cfg, args.connect, lockstep=args.lockstep,
+                                               sysid=args.sysid, compid=args.compid))
+    except* QuadinvError as eg:
+        raise eg.exceptions[0] from None
+    if args.json:
+        print(json.dumps(res.to_json()))
+    else:
+        print_summary(res, log_dir, figure)
+    return exit_code(res)
+
+
+def exit_code(res: FlightResult) -> int:
+    """0 flown, 130 landed after Ctrl-C, 1 anything else (failsafe, not landed/disarmed)."""
+    if res.failsafe == "Ctrl-C" and res.landed and res.disarmed:
+        return 130
+    return 0 if res.landed and res.disarmed and not res.failsafe else 1
+
