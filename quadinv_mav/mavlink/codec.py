@@ -44,6 +44,9 @@ _HEADER_V2 = struct.Struct("<BBBBBBBHB")
 _HEADER_V1 = struct.Struct("<BBBBBB")
 _CRC = struct.Struct("<H")
 _TOKEN = re.compile(r"(\d*)([a-zA-Z?])")
+_HEAD_V2 = struct.Struct("<10B").unpack_from
+_HEAD_V1 = struct.Struct("<6B").unpack_from
+_new_frame = tuple.__new__
 
 
 class CodecError(QuadinvError):
@@ -286,32 +289,29 @@ class Codec:
         if magic == MAGIC_V2:
             if n < HEADER_LEN_V2 + 2:
                 return None
-            plen = buf[offset + 1]
-            incompat = buf[offset + 2]
+            _m, plen, incompat, _c, seq, sysid, compid, m0, m1, m2 = _HEAD_V2(buf, offset)
             signed = bool(incompat & IFLAG_SIGNED)
-            end = offset + HEADER_LEN_V2 + plen
-            total = HEADER_LEN_V2 + plen + 2 + (SIGNATURE_LEN if signed else 0)
-            if n < total:
+            start = offset + HEADER_LEN_V2
+            end = start + plen
+            if n < HEADER_LEN_V2 + plen + 2 + (SIGNATURE_LEN if signed else 0):
                 return None
-            msgid = buf[offset + 7] | buf[offset + 8] << 8 | buf[offset + 9] << 16
-            seq, sysid, compid = buf[offset + 4], buf[offset + 5], buf[offset + 6]
-            start, version = offset + HEADER_LEN_V2, 2
+            msgid = m0 | m1 << 8 | m2 << 16
+            version = 2
         elif magic == MAGIC_V1:
-            plen = buf[offset + 1]
-            end = offset + HEADER_LEN_V1 + plen
+            _m, plen, seq, sysid, compid, msgid = _HEAD_V1(buf, offset)
+            start = offset + HEADER_LEN_V1
+            end = start + plen
             if n < HEADER_LEN_V1 + plen + 2:
                 return None
-            seq, sysid, compid, msgid = (buf[offset + 2], buf[offset + 3], buf[offset + 4],
-                                         buf[offset + 5])
-            start, version, signed = offset + HEADER_LEN_V1, 1, False
+            version, signed = 1, False
         else:
             return None
         xb = self._extra_bytes.get(msgid)
         crc_ok: bool | None = None
         if xb is not None:
-            crc = crc_x25(xb, crc_x25(buf[offset + 1:end]))
-            crc_ok = crc == (buf[end] | buf[end + 1] << 8)
-        return Frame(msgid, sysid, compid, seq, bytes(buf[start:end]), version, signed, crc_ok)
+            crc_ok = crc_x25(xb, crc_x25(buf[offset + 1:end])) == (buf[end] | buf[end + 1] << 8)
+        return _new_frame(Frame, (msgid, sysid, compid, seq, bytes(buf[start:end]), version,
+                                  signed, crc_ok))
 
 
 def frame_length(buf: bytes, offset: int = 0) -> int | None:
