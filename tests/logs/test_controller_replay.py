@@ -105,3 +105,15 @@ def test_cli_controller_replay_on_a_log_without_state_is_one_line_error(capsys, 
     rc = main(["replay", str(shared_log("px4_quad_bench_2019-11-20_mavometer.tlog")),
                "--controller"])
     assert rc == 2 and "needs position, velocity, attitude" in capsys.readouterr().err
+
+
+def test_controller_replay_against_a_mission_reference(shared_log):
+    from quadinv_mav.config.vehicle import CONFIG_DIR
+
+    res = replay_controller(shared_log("px4_sitl_quad_events_pyulog.ulg"), rate_hz=20.0,
+                            mission=CONFIG_DIR / "missions" / "hover.toml")
+    recorded = replay_controller(shared_log("px4_sitl_quad_events_pyulog.ulg"), rate_hz=20.0)
+    assert res["reference"] == "mission" and res["finite_fraction"] == 1.0
+    # the flight (climb to ~2.2 m, RTL) is not the mission (2.5 m, 10 s hover, land): the
+    # reference differs from the recorded path by metres, the smoothed recording by millimetres
+    assert recorded["ref_tracking_rms_m"] < 0.01 < 0.5 < res["ref_tracking_rms_m"] < 3.0
