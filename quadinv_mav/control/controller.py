@@ -320,7 +320,7 @@ class DynamicInversionController:
         g3 = r_3[1] * gphi + r_3[2] * gth
         g4 = r_4[1] * gphi + r_4[2] * gth
         hk = 0.5 * inv_k
-        for _ in range(8):
+        for _ in range(12):
             h = om
             dh_ = 1.0
             f = f10 + g1 * om
@@ -343,10 +343,17 @@ class DynamicInversionController:
                 w = _sqrt(f * inv_k)
                 h += s4 * w
                 dh_ += s4 * g4 * hk / w
-            step = h / dh_ if dh_ > 0.1 else h  # fixed-point step if Newton's slope collapses
+            # Newton; a plain fixed-point step only where the slope vanishes
+            step = h / dh_ if (dh_ > 1e-3 or dh_ < -1e-3) else h
             om -= step
             if -1e-5 < step < 1e-5:  # quadratic convergence: the error left is < 1e-10 rad/s
                 break
+        else:
+            # No consistent Omega with positive rotor forces (large Jp x rates, PITFALLS 5):
+            # keep the warm start's torques and report the rotor speeds they really give.
+            om = self._s[22]
+            om = self.allocation.omega((f10 + g1 * om, f20 + g2 * om, f30 + g3 * om,
+                                        f40 + g4 * om)) if om - om == 0.0 else 0.0
         if om - om != 0.0:
             om = 0.0
         tphi, tth = a0 + gphi * om, b0 + gth * om

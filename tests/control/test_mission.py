@@ -1,0 +1,76 @@
+"""Missions: the shipped files, full validation naming the field, trajectories from them."""
+
+import pytest
+
+from quadinv_mav.config.spec import ConfigError
+from quadinv_mav.control.mission import load_mission, mission_from_mapping, mission_path
+
+SHIPPED = ["paper_case1", "paper_case2", "paper_case3", "hover", "square"]
+
+
+@pytest.mark.parametrize("name", SHIPPED)
+def test_shipped_missions_load_and_end_at_rest(name):
+    m = load_mission(mission_path(name))
+    tr = m.trajectory((0.0, 0.0, 0.0), 0.0)
+    end = tr.reference_at(tr.duration_s + 1.0)
+    assert end.vel_nwu_m_s == (0.0, 0.0, 0.0)
+    assert m.name == name
+
+
+def test_paper_case1_mission_is_the_papers_move_in_nwu():
+    tr = load_mission(mission_path("paper_case1")).trajectory()
+    assert tr.duration_s == 25.0
+    assert tr.reference_at(20.0).pos_nwu_m == pytest.approx((20.0, 5.0, 10.0))
+    assert tr.phases == ("move0", "hover1")
+
+
+def test_paper_case3_names_its_disturbance():
+    assert load_mission(mission_path("paper_case3")).disturbance == "paper_case3"
+
+
+def test_hover_mission_starts_at_the_current_position_and_lands_to_ground():
+    m = load_mission(mission_path("hover"))
+    with pytest.raises(ConfigError, match="start_position_ned_m"):
+        m.trajectory()
+    tr = m.trajectory((0.5, 0.25, 0.0), 0.3)
+    assert tr.reference_at(0.0).pos_nwu_m == (0.5, -0.25, -0.0)
+    assert tr.reference_at(10.0).pos_nwu_m == pytest.approx((0.0, 0.0, 2.5))
+    assert tr.reference_at(tr.duration_s).pos_nwu_m[2] == pytest.approx(0.0)
+    assert tr.phases[-1].startswith("land")
+    assert tr.reference_at(5.0).psi_rad == pytest.approx(0.3)
+
+
+def _m(*segments, **header):
+    return {"mission": {"name": "t", **header, "segment": list(segments)}}
+
+
+@pytest.mark.parametrize(("data", "field"), [
+    (_m({"to_position_ned_m": [1, 2]}), r"mission.segment\[0\].to_position_ned_m: expected 3"),
+    (_m({"to_position_ned_m": [1, 2, 3]}), r"segment\[0\].*duration_s"),
+    (_m({"to_position_ned_m": [1, 2, 3], "speed_m_s": -1}), r"segment\[0\].speed_m_s"),
+    (_m({"hover_s": 1}, {"hover_s": "x"}), r"segment\[1\].hover_s"),
+    (_m({"land": False}), r"segment\[0\].land"),
+    (_m({"hover_s": 1, "land": True}), r"segment\[0\]: a segment needs exactly one"),
+    (_m({"fly": 1}), r"segment\[0\]: a segment needs exactly one"),
+    (_m({"hover_s": 1, "speed": 2}), r"segment\[0\].speed: unknown key"),
+    (_m(), r"mission.segment: expected a non-empty list"),
+    (_m({"hover_s": 1}, disturbance="wind"), r"mission.disturbance: 'wind' is not one of"),
+    (_m({"hover_s": 1}, start_position_ned_m=[0, 0, float("nan")]), r"start_position_ned_m"),
+    ({"mission": {"segment": [{"hover_s": 1}]}}, r"mission.name: missing"),
+    ({"mission": [1, 2]}, r"mission: expected a table"),
+])
+def test_bad_missions_are_rejected_naming_the_field(data, field):
+    with pytest.raises(ConfigError, match=field):
+        mission_from_mapping(data)
+
+
+def test_mapping_may_be_the_table_itself():
+    m = mission_from_mapping({"name": "t", "segment": [{"hover_s": 2.0}]})
+    assert m.trajectory((0, 0, -1)).duration_s == 2.0
+
+
+def test_invalid_toml_file_is_a_config_error(tmp_path):
+    p = tmp_path / "m.toml"
+    p.write_text("[mission\n")
+    with pytest.raises(ConfigError, match="invalid TOML"):
+        load_mission(p)
