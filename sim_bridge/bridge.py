@@ -611,6 +611,8 @@ class SimBridge:
         cmd = ap.commander
         t = ap.time_s
         result = ACCEPTED
+        # MAVSDK and others send NaN for unused params: read them as 0
+        p = tuple(x if math.isfinite(x) else (x if i == 6 else 0.0) for i, x in enumerate(p))
         if command == 400:  # COMPONENT_ARM_DISARM
             force = round(p[1]) == FORCE_MAGIC
             if p[0] >= 0.5:
