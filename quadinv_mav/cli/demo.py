@@ -25,8 +25,8 @@ from quadinv_mav.errors import QuadinvError
 from quadinv_mav.offboard.flight import FlightResult
 
 # PX4 parameters of the emulated autopilot for a demo without a radio (what `doctor` advises):
-# offboard excepted from RC loss.
-SITL_NO_RC = (("COM_RCL_EXCEPT", 4),)
+# offboard and hold (used on stale telemetry) excepted from RC loss.
+SITL_NO_RC = (("COM_RCL_EXCEPT", 6),)
 # PX4's default rate gains are tuned for ~0.03 kg m^2 vehicles; on the paper's vehicle
 # (I = 5, 5, 15 kg m^2) they give a 0.6 rad/s rate loop. These give ~32 rad/s roll/pitch and
 # ~5 rad/s yaw (offboard/rate_loop.py), as a rate loop tuned for that vehicle would.

@@ -156,6 +156,8 @@ class Flight:
         self._safety: SafetySupervisor | None = None
         self._land_event = asyncio.Event()
         self._hold_requested = False
+        self._expected_mode = "OFFBOARD"
+        self._expected_since = 0.0
         self._px4_lands = False
         self.events: list[tuple[float, str]] = []
         """(flight clock s, what): failsafe and sequence events, for the summary and tests."""
@@ -360,12 +362,12 @@ class Flight:
                                                       self.cfg.limits)
         self._set_trajectory(traj, mission=True)
         self.phase = "mission"
-        seen_offboard = False
+        self._expect_mode("OFFBOARD")
         while not self._land_event.is_set():
-            if self.tracker.in_offboard:
-                seen_offboard = True
-            elif seen_offboard and self.tracker.armed:
-                self.request_land(f"the autopilot left offboard (mode {self.tracker.mode_name})"
+            mode = self.tracker.mode_name
+            if (mode != self._expected_mode and self.tracker.armed
+                    and self.clock.now() - self._expected_since > 1.5):
+                self.request_land(f"the autopilot left {self._expected_mode} (mode {mode})"
                                   f"{px4.autopilot_said(self.tracker)}")
                 break
             cur = self._traj
@@ -379,6 +381,11 @@ class Flight:
                     await self._land_event.wait()
             except TimeoutError:
                 pass
+
+    def _expect_mode(self, mode: str) -> None:
+        """The PX4 mode we asked for; another one (a PX4 failsafe) ends the mission."""
+        self._expected_mode = mode
+        self._expected_since = self.clock.now()
 
     def _set_trajectory(self, traj: Trajectory, *, mission: bool) -> None:
         self._traj = traj
@@ -508,6 +515,7 @@ class Flight:
                 self.event(f"hold: {verdict.reason}")
                 self.failsafe = self.failsafe or verdict.reason
                 log.warning("hold: %s", verdict.reason)
+                self._expect_mode("HOLD")
                 self._spawn(self._request_mode("hold"), "px4 hold")
             return self._hover
         if verdict.action == "land":

@@ -39,16 +39,22 @@ def check_params(values: Mapping[str, float | int | None]) -> list[Finding]:
     rcl_act = values.get("NAV_RCL_ACT")
     if rcl_exc is None:
         out.append(Finding("COM_RCL_EXCEPT", None, "unknown", "not reported by the autopilot"))
-    elif int(rcl_exc) & 4:
+    elif int(rcl_exc) & 4 and int(rcl_exc) & 2:
         out.append(Finding("COM_RCL_EXCEPT", rcl_exc, "ok",
-                           "offboard (bit 2, value 4) is excepted from the RC-loss failsafe"))
+                           "offboard (4) and hold (2) are excepted from the RC-loss failsafe"))
+    elif int(rcl_exc) & 4:
+        out.append(Finding(
+            "COM_RCL_EXCEPT", rcl_exc, "warn",
+            "offboard (4) is excepted from RC loss, hold (2) is not: when this client holds "
+            "on stale telemetry, PX4 without a radio turns Hold into its RC-loss action "
+            "(NAV_RCL_ACT). Set COM_RCL_EXCEPT 6"))
     else:
         bad = rcl_act is not None and int(rcl_act) != 0
         out.append(Finding(
             "COM_RCL_EXCEPT", rcl_exc, "fail" if bad else "warn",
             "offboard is not excepted from RC loss: without a radio (SITL, bench) PX4 fails "
             "safe with 'Manual control lost' right after arming. Set COM_RCL_EXCEPT to include "
-            "4 (offboard), e.g. `param set COM_RCL_EXCEPT 4`"))
+            "4 (offboard) and 2 (hold, used on stale telemetry): `param set COM_RCL_EXCEPT 6`"))
     if rcl_act is None:
         out.append(Finding("NAV_RCL_ACT", None, "unknown", "not reported by the autopilot"))
     else:

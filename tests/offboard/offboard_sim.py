@@ -1,0 +1,65 @@
+"""Flying against the bundled emulator in lockstep over real UDP (no wall-clock sleeps)."""
+
+from __future__ import annotations
+
+import socket
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+from quadinv_mav.cli.demo import emulator_params
+from quadinv_mav.config.vehicle import load_vehicle, vehicle_path
+from quadinv_mav.control.gains import gains_path, load_gains
+from quadinv_mav.control.limits import load_limits
+from quadinv_mav.control.mission import Mission, load_mission, mission_from_mapping, mission_path
+from quadinv_mav.mavlink.link import MavLink
+from quadinv_mav.offboard.clock import LockstepClock
+from quadinv_mav.offboard.flight import Flight, FlightConfig, FlightResult
+from quadinv_mav.offboard.params import OffboardParams
+from sim_bridge.bridge import SimBridge, SimConfig
+
+
+def free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def mission(name_or_mapping: str | Mapping[str, Any]) -> Mission:
+    if isinstance(name_or_mapping, str):
+        return load_mission(mission_path(name_or_mapping))
+    return mission_from_mapping(name_or_mapping)
+
+
+@dataclass
+class Flown:
+    result: FlightResult
+    flight: Flight
+    sim: SimBridge
+    tlog: list[tuple[str, bytes]] = field(default_factory=list)
+
+
+async def fly_lockstep(vehicle: str, mission_: Mission, *, output: str = "rates",
+                       params: OffboardParams | None = None,
+                       px4_version: tuple[int, int, int] | None = None,
+                       extra_px4_params: tuple[tuple[str, float], ...] = (),
+                       during: Callable[[Flight, SimBridge], Any] | None = None) -> Flown:
+    """Start sim_bridge (lockstep, free port) and fly ``mission_`` with the real flight code."""
+    port = free_udp_port()
+    veh = load_vehicle(vehicle_path(vehicle))
+    version = px4_version or ((1, 13, 3) if output == "actuators" else (1, 14, 3))
+    cfg = SimConfig.from_vehicle_file(vehicle, api_port=0, api_target=("127.0.0.1", port),
+                                      gcs_link=False, lockstep=True, px4_version=version,
+                                      px4_params=emulator_params(veh.name) + extra_px4_params)
+    gp = gains_path(vehicle)
+    fc = FlightConfig(vehicle=veh, gains=load_gains(gp), limits=load_limits(gp),
+                      mission=mission_, params=params or OffboardParams(), output=output)
+    clock = LockstepClock()
+    frames: list[tuple[str, bytes]] = []
+    async with SimBridge(cfg) as sim, MavLink(f"udpin://127.0.0.1:{port}", clock=clock,
+                       tap=lambda d, b: frames.append((d, b))) as link:
+        flight = Flight(link, fc, clock)
+        if during is not None:
+            link.add_listener(lambda m: during(flight, sim))
+        result = await flight.run()
+    return Flown(result, flight, sim, frames)

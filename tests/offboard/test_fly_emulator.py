@@ -1,0 +1,107 @@
+"""End-to-end: the offboard loop flies sim_bridge over real UDP in lockstep."""
+
+from __future__ import annotations
+
+import pytest
+from offboard_sim import fly_lockstep, mission
+from pymavlink.dialects.v20 import common as mavlink2
+
+from quadinv_mav.errors import FlightError
+from quadinv_mav.offboard.flight import Flight
+from quadinv_mav.offboard.params import OffboardParams
+from sim_bridge.bridge import SimBridge
+
+pytestmark = [pytest.mark.io, pytest.mark.slow]
+
+CM = 0.01
+
+
+@pytest.mark.parametrize("output", ["rates", "actuators"])
+async def test_paper_case1_on_the_paper_vehicle_tracks_within_1_cm(output: str) -> None:
+    f = await fly_lockstep("paper", mission("paper_case1"), output=output)
+    r = f.result
+    assert all(e <= 1 * CM for e in r.rms_pos_err_m), r.rms_pos_err_m
+    assert r.mission_completed and r.landed and r.disarmed and not r.failsafe
+    assert r.missed_deadlines == 0
+    assert r.loop_rate_hz == pytest.approx(250.0, rel=0.01)
+    assert f.sim.armed is False and f.sim.landed
+
+
+def _scaled_case1(scale: float) -> dict[str, object]:
+    return {"mission": {"name": f"paper_case1_x{scale:g}", "start_position_ned_m": [0, 0, 0],
+                        "segment": [{"to_position_ned_m": [20 * scale, -5 * scale, -10 * scale],
+                                     "duration_s": 20.0}, {"hover_s": 5.0}]}}
+
+
+@pytest.mark.parametrize("output", ["rates", "actuators"])
+async def test_case1_path_scaled_to_the_sih_quadx_tracks_within_2_cm(output: str) -> None:
+    f = await fly_lockstep("sih_quadx", mission(_scaled_case1(0.5)), output=output)
+    r = f.result
+    assert all(e <= 2 * CM for e in r.rms_pos_err_m), r.rms_pos_err_m
+    assert r.mission_completed and r.landed and r.disarmed
+
+
+async def test_every_flight_streams_setpoints_of_the_chosen_mode_and_records_both_ways() -> None:
+    f = await fly_lockstep("sih_quadx", mission("hover"))
+    out_ids = {b[7] | b[8] << 8 | b[9] << 16 for d, b in f.tlog if d == "out" and b[0] == 0xFD}
+    in_ids = {b[7] | b[8] << 8 | b[9] << 16 for d, b in f.tlog if d == "in" and b[0] == 0xFD}
+    assert mavlink2.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET in out_ids
+    assert mavlink2.MAVLINK_MSG_ID_SET_ACTUATOR_CONTROL_TARGET not in out_ids
+    assert mavlink2.MAVLINK_MSG_ID_HEARTBEAT in out_ids
+    assert {mavlink2.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
+            mavlink2.MAVLINK_MSG_ID_ATTITUDE_QUATERNION} <= in_ids
+    rates = f.result.telemetry_rates_hz
+    assert rates["LOCAL_POSITION_NED"] == pytest.approx(250.0, rel=0.02)
+    assert f.result.landed and f.result.disarmed
+
+
+async def test_offboard_is_refused_without_a_setpoint_stream_of_a_second() -> None:
+    with pytest.raises(FlightError, match=r"switch to offboard refused: TEMPORARILY_REJECTED"):
+        await fly_lockstep("sih_quadx", mission("hover"), params=OffboardParams(prestream_s=0.0))
+
+
+async def test_actuator_output_is_refused_on_px4_1_14() -> None:
+    with pytest.raises(FlightError, match=r"not possible on PX4 1\.14\.3"):
+        await fly_lockstep("sih_quadx", mission("hover"), output="actuators",
+                           px4_version=(1, 14, 3))
+
+
+async def test_telemetry_loss_holds_then_lands_within_its_bound() -> None:
+    p = OffboardParams(telemetry_timeout_s=0.2, stale_land_after_s=1.0)
+    start: list[float] = []
+
+    def cut(flight: Flight, sim: SimBridge) -> None:
+        if not start and flight.phase == "mission" and flight.clock.now() > 8.0:
+            start.append(flight.clock.now() - flight._t_start)
+            sim.params.set("SIM_FI_TLM_OFF", 3.0)
+
+    f = await fly_lockstep("sih_quadx", mission("hover"), params=p, during=cut)
+    ev = dict((what.split(":")[0], t) for t, what in f.result.events)
+    assert start and "hold" in ev and "land" in ev
+    tick = 1 / 250
+    assert 0.2 <= ev["hold"] - start[0] <= 0.2 + 2 * tick
+    assert 1.2 <= ev["land"] - start[0] <= 1.2 + 2 * tick
+    assert f.result.failsafe.startswith("telemetry stale")
+    assert not f.result.mission_completed
+    assert f.result.landed and f.result.disarmed  # PX4 Land on its own estimate
+
+
+async def test_a_land_request_mid_mission_lands_and_disarms() -> None:
+    # what Ctrl-C does (the CLI's SIGINT handler calls request_land; see test_cli)
+    def interrupt(flight: Flight, sim: SimBridge) -> None:
+        if flight.phase == "mission" and flight.clock.now() - flight._t_start > 5.0:
+            flight.request_land("Ctrl-C")
+
+    f = await fly_lockstep("sih_quadx", mission("hover"), during=interrupt)
+    assert f.result.failsafe == "Ctrl-C" and not f.result.mission_completed
+    assert f.result.landed and f.result.disarmed
+    assert f.sim.truth.position_ned_m[2] == pytest.approx(0.0, abs=0.05)
+
+
+async def test_paper_case3_disturbance_is_applied_by_the_emulator() -> None:
+    f = await fly_lockstep("paper", mission("paper_case3"))
+    assert f.sim.params["SIM_DIST_CASE"] == 3
+    r = f.result
+    assert r.mission_completed and r.landed and r.disarmed
+    assert max(r.rms_pos_err_m) > 1e-5  # the disturbance is felt
+    assert all(e <= 5 * CM for e in r.rms_pos_err_m), r.rms_pos_err_m
