@@ -64,7 +64,7 @@ def check_params(values: Mapping[str, float | int | None]) -> list[Finding]:
         out.append(Finding("NAV_RCL_ACT", rcl_act, verdict,
                            f"RC-loss action {act}" + ("" if verdict == "ok" else
                            "; with no radio it triggers as soon as the vehicle arms: set "
-                           "COM_RCL_EXCEPT 4, or NAV_RCL_ACT 0 on a bench only")))
+                           "COM_RCL_EXCEPT 6, or NAV_RCL_ACT 0 on a bench only")))
     dll = values.get("NAV_DLL_ACT")
     if dll is None:
         out.append(Finding("NAV_DLL_ACT", None, "unknown", "not reported by the autopilot"))

@@ -83,4 +83,4 @@ def check_actuator_output_supported(target: Target, version: tuple[int, int, int
         raise FlightError(
             f"--output actuators is not possible on PX4 {v}: since 1.14 PX4 ignores "
             "SET_ACTUATOR_CONTROL_TARGET (direct actuator control moved to the ROS 2 bridge). "
-            "Use --output rates, or PX4 <= 1.13 / the bundled emulator.")
+            "Use --output rates, or PX4 <= 1.13 (the bundled emulator: --px4-version 1.13.3).")
