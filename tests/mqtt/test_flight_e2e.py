@@ -24,6 +24,7 @@ from quadinv_mav.control.mission import mission_from_mapping
 from quadinv_mav.mavlink.link import MavLink
 from quadinv_mav.mqtt.adapter import MqttAdapter
 from quadinv_mav.mqtt.backoff import Backoff
+from quadinv_mav.mqtt.ground_truth import GroundTruthPublisher
 from quadinv_mav.offboard.clock import LockstepClock
 from quadinv_mav.offboard.flight import Flight, FlightConfig, FlightResult
 
@@ -62,21 +63,21 @@ class Flying:
     async def command(self, doc: dict[str, Any] | str) -> dict[str, Any]:
         """Send a command (a dict, or raw JSON text) and wait for the ack of its id."""
         payload = doc if isinstance(doc, str) else json.dumps(doc)
-        await self.client.publish(CMD, payload, qos=1)
-        return await self.obs.ack_for(ACK, json.loads(payload)["id"], timeout_s=30)
+        topics = self.adapter.topics
+        await self.client.publish(topics.cmd, payload, qos=1)
+        return await self.obs.ack_for(topics.ack, json.loads(payload)["id"], timeout_s=30)
 
     async def until(self, pred: Any, timeout_s: float = 60.0) -> None:
         """Wait until ``pred()`` holds, re-checked at every telemetry message."""
         await self.obs.wait_for(lambda m: bool(pred()), timeout_s)
-        self.obs.messages.clear()
 
     def truth_distance_m(self, target: tuple[float, float, float]) -> float:
         return math.dist(self.sim.truth.position_ned_m, target)
 
 
 @contextlib.asynccontextmanager
-async def flying(broker: Broker, *, state_hz: float = 5.0,
-                 backoff: Backoff | None = None) -> AsyncIterator[Flying]:
+async def flying(broker: Broker, *, state_hz: float = 5.0, backoff: Backoff | None = None,
+                 vehicle_id: str = "sys1") -> AsyncIterator[Flying]:
     cfg = sim_bridge.SimConfig.from_vehicle_file(
         "sih_quadx", lockstep=True, api_port=0, gcs_link=False,
         # No RC in these tests: as with PX4 SITL offboard work, RC loss is excepted in offboard.
@@ -88,10 +89,10 @@ async def flying(broker: Broker, *, state_hz: float = 5.0,
         flight = Flight(link, FlightConfig(vehicle=cfg.vehicle,
                                            gains=load_gains(gains_path("sih_quadx")),
                                            mission=mission),
-                        LockstepClock(), vehicle_id="sys1")
-        async with MqttAdapter(broker.url, "sys1", flight, state_hz=state_hz,
+                        LockstepClock(), vehicle_id=vehicle_id)
+        async with MqttAdapter(broker.url, vehicle_id, flight, state_hz=state_hz,
                                backoff=backoff) as adapter, \
-                observer(broker, "quadinv/sys1/+") as (client, obs):
+                observer(broker, f"quadinv/{vehicle_id}/+") as (client, obs):
             flight.sinks = (adapter,)
             task = asyncio.create_task(flight.run(), name="flight")
             f = Flying(sim, flight, adapter, task, client, obs)
@@ -108,7 +109,10 @@ async def flying(broker: Broker, *, state_hz: float = 5.0,
 async def test_goto_over_mqtt_moves_the_emulated_vehicle_and_telemetry_flows(
         broker: Broker) -> None:
     target = (4.0, 2.0, -5.0)
-    async with flying(broker, state_hz=5.0) as f:
+    async with flying(broker, state_hz=5.0) as f, \
+            GroundTruthPublisher(broker.url, "sys1", rate_hz=20.0) as truth, \
+            asyncio.TaskGroup() as tg:
+        feed = tg.create_task(feed_ground_truth(f.sim, truth), name="ground-truth")
         assert f.truth_distance_m(HOVER_NED_M) < 0.3
         ack = await f.command({"id": "g1", "command": "goto", "position_ned_m": list(target),
                                "yaw_deg": 0.0, "speed_m_s": 2.0})
@@ -117,7 +121,10 @@ async def test_goto_over_mqtt_moves_the_emulated_vehicle_and_telemetry_flows(
         f.obs.messages.clear()
         await f.until(lambda: f.sim.time_s - t_cmd > 8.0)
         states = [b for t, b, _ in f.obs.messages if t == STATE]
+        truths = [b for t, b, _ in f.obs.messages if t == "quadinv/sys1/ground_truth"]
         assert f.truth_distance_m(target) < 0.25  # the emulator's true position
+        assert truths and math.dist(truths[-1]["position_ned_m"], target) < 0.3
+        feed.cancel()
         land = await f.command({"id": "l1", "command": "land"})
         assert land["status"] == "accepted"
         async with asyncio.timeout(120):
@@ -126,6 +133,7 @@ async def test_goto_over_mqtt_moves_the_emulated_vehicle_and_telemetry_flows(
     assert math.dist(f.sim.truth.position_ned_m[:2], target[:2]) < 0.3  # landed where it went
     # Telemetry at most at the configured 5 Hz (publisher stamps), and it did flow.
     all_states = [b for b in states if isinstance(b, dict)]
+    assert len(all_states) >= 2
     stamps = [b["sent_unix_s"] for b in all_states]
     assert all(b - a >= 0.2 - 0.005 for a, b in itertools.pairwise(stamps))
     assert all(b["vehicle_id"] == "sys1" for b in all_states)
@@ -190,3 +198,13 @@ async def test_broker_restart_mid_flight_is_survived_and_no_acknowledged_command
         assert f.adapter.link.stats.disconnects == 1 and f.adapter.link.stats.connects == 2
     result = f.task.result()
     assert result.landed and result.disarmed
+
+
+async def feed_ground_truth(sim: Any, truth: GroundTruthPublisher) -> None:
+    """What the emulator would do: offer its true state (sampled here every 20 ms)."""
+    while True:
+        tr = sim.truth
+        truth.publish(t_s=tr.time_s, position_ned_m=tr.position_ned_m,
+                      velocity_ned_m_s=tr.velocity_ned_m_s, q_ned_frd=tr.q_ned_frd,
+                      omega_frd_rad_s=tr.omega_frd_rad_s)
+        await asyncio.sleep(0.02)
