@@ -220,13 +220,14 @@ class MqttLink:
         slots = self._slots
         while True:
             for topic, value, retain in slots.take_due(time.monotonic()):
-                if self._stamp is not None:
-                    value = self._stamp(value)
                 try:
-                    data = encode_json(value)
-                except (TypeError, ValueError) as exc:
+                    data = encode_json(self._stamp(value) if self._stamp else value)
+                except (TypeError, ValueError, KeyError) as exc:
                     self.stats.encode_errors += 1
-                    log.warning("mqtt: dropping %s payload that is not JSON: %s", topic, exc)
+                    n = self.stats.encode_errors
+                    if n in (1, 10, 100) or n % 1000 == 0:  # a bad producer must not flood logs
+                        log.warning("mqtt: dropping %s payload that is not JSON (%d so far): %s",
+                                    topic, n, exc)
                     continue
                 await client.publish(topic, data, qos=0, retain=retain)
                 self.stats.published += 1

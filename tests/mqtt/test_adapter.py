@@ -103,6 +103,19 @@ async def test_non_finite_telemetry_values_are_published_as_null(
     assert body["position_ned_m"] == [1.0, None, None]
 
 
+async def test_a_payload_that_is_not_json_is_dropped_and_the_next_one_sent(
+        broker: Broker, commander: FencedCommander) -> None:
+    async with observer(broker, "quadinv/sys1/state") as (_, obs), \
+            MqttAdapter(broker.url, "sys1", commander, state_hz=1000.0) as adapter:
+        adapter.publish("state", {"position_ned_m": object()})
+        async with asyncio.timeout(10):
+            while adapter.link.stats.encode_errors == 0:  # noqa: ASYNC110 - no message to await
+                await asyncio.sleep(0.01)
+        adapter.publish("state", {"armed": True})
+        _, body, _ = await obs.wait_for(lambda m: m[0] == "quadinv/sys1/state")
+    assert body["armed"] is True and adapter.link.stats.encode_errors == 1
+
+
 async def test_goto_is_validated_applied_once_and_acknowledged(
         broker: Broker, commander: FencedCommander) -> None:
     async with observer(broker, ACK, "quadinv/sys1/status") as (client, obs), \
