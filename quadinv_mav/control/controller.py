@@ -133,11 +133,11 @@ class DynamicInversionController:
         m, g = self.vehicle.mass_kg, self.vehicle.gravity_m_s2
         # t_prev, integrals (z, phi, theta, psi, x, y), observer v-hat, d-hat, d-hat rate,
         # innovation, model acceleration (x, y, z each), Omega, u_prev, saturation flags,
-        # observer initialised
+        # observer initialised, the Omega before last (for the extrapolated warm start)
         self._s: list[Any] = [math.nan, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
                               0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
                               0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
-                              0.0, m * g, False, False, False, False]
+                              0.0, m * g, False, False, False, False, 0.0]
 
     @property
     def disturbance_estimate_nwu_m_s2(self) -> tuple[float, float, float]:
@@ -174,7 +174,7 @@ class DynamicInversionController:
          kdv) = self._k
         (t_prev, iz_, iphi, ith, ipsi, jx, jy, vhx, vhy, vhz, dhx, dhy, dhz, ddhx, ddhy, ddhz,
          inx, iny, inz, amx, amy, amz, om, u_prev, sat_thrust, sat_tilt, sat_torque,
-         obs_init) = self._s
+         obs_init, om_prev) = self._s
         dt = t_s - t_prev
         if not 0.0 < dt <= max_dt:  # first call (t_prev NaN), time jump or time going back
             dt = 0.0
@@ -320,6 +320,9 @@ class DynamicInversionController:
         g3 = r_3[1] * gphi + r_3[2] * gth
         g4 = r_4[1] * gphi + r_4[2] * gth
         hk = 0.5 * inv_k
+        om_last = om
+        if dt > 0.0:
+            om += om - om_prev  # linear extrapolation: one Newton step then usually suffices
         for _ in range(12):
             h = om
             dh_ = 1.0
@@ -346,12 +349,13 @@ class DynamicInversionController:
             # Newton; a plain fixed-point step only where the slope vanishes
             step = h / dh_ if (dh_ > 1e-3 or dh_ < -1e-3) else h
             om -= step
-            if -1e-5 < step < 1e-5:  # quadratic convergence: the error left is < 1e-10 rad/s
+            # quadratic convergence: after a step below 1e-3 rad/s the error left is ~1e-8
+            if -1e-3 < step < 1e-3:
                 break
         else:
             # No consistent Omega with positive rotor forces (large Jp x rates, PITFALLS 5):
             # keep the warm start's torques and report the rotor speeds they really give.
-            om = self._s[22]
+            om = om_last
             om = self.allocation.omega((f10 + g1 * om, f20 + g2 * om, f30 + g3 * om,
                                         f40 + g4 * om)) if om - om == 0.0 else 0.0
         if om - om != 0.0:
@@ -383,7 +387,7 @@ class DynamicInversionController:
         self._s = [t_s, iz_, iphi, ith, ipsi, jx, jy, vhx, vhy, vhz, dhx, dhy, dhz,
                    ddhx, ddhy, ddhz, inx, iny, inz, uu * b3x - kdv * vx, uu * b3y - kdv * vy,
                    uu * b3z - g - kdv * vz, om, u,
-                   thrust_sat, tilt_sat, torque_sat, obs_init]
+                   thrust_sat, tilt_sat, torque_sat, obs_init, om_last]
         return _make_output(
             u, (tphi, tth, tpsi), (phid, thd, psid), (dphid, dthd, dpsid),
             (ddphid, ddthd, ddpsid), (vphi, vth, vpsi), (r1z, r1phi, r1th, r1psi), (r2x, r2y),

@@ -9,13 +9,46 @@ holds the start, after the end the last point.
 from __future__ import annotations
 
 import bisect
+import dataclasses
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 from quadinv_mav import frames
 from quadinv_mav.control import minjerk
 from quadinv_mav.control.types import Reference, Vec3
 from quadinv_mav.errors import QuadinvError
+
+_PI = math.pi
+_TWO_PI = 2.0 * math.pi
+_ZERO3 = (0.0, 0.0, 0.0)
+
+
+def _reference_factory() -> Callable[..., Reference]:
+    """Positional Reference constructor that skips the frozen dataclass ``__init__`` (3x faster)."""
+    setters = [getattr(Reference, f.name).__set__ for f in dataclasses.fields(Reference)]
+    if len(setters) != 8:  # types.py grew fields: use the plain constructor
+        return Reference
+    new = object.__new__
+    s0, s1, s2, s3, s4, s5, s6, s7 = setters
+
+    def make(a: Any, b: Any, c: Any, d: Any, e: Any, f: Any, g: Any, h: Any) -> Reference:
+        o = new(Reference)
+        s0(o, a)
+        s1(o, b)
+        s2(o, c)
+        s3(o, d)
+        s4(o, e)
+        s5(o, f)
+        s6(o, g)
+        s7(o, h)
+        return o
+
+    return make
+
+
+_make_reference = _reference_factory()
 
 
 class TrajectoryError(QuadinvError, ValueError):
@@ -82,24 +115,38 @@ class Trajectory:
 
     def reference_at(self, t_s: float) -> Reference:
         """Reference at time t_s (s from the trajectory start), NWU."""
-        i = self.index_at(t_s)
-        p = self.pieces[i]
+        pieces = self.pieces
+        i = bisect.bisect_right(self._starts, t_s) - 1
+        if i < 0:
+            i = 0
+        p = pieces[i]
         tau = t_s - p.t0_s
         if tau < 0.0:
             tau = 0.0
         elif tau > p.duration_s:
             tau = p.duration_s
-        cx, cy, cz, cp = self._coef[i]
-        x = minjerk.evaluate(cx[0], cx[1], cx[2], cx[3], tau)
-        y = minjerk.evaluate(cy[0], cy[1], cy[2], cy[3], tau)
-        z = minjerk.evaluate(cz[0], cz[1], cz[2], cz[3], tau)
-        w = minjerk.evaluate(cp[0], cp[1], cp[2], cp[3], tau)
+        # minjerk.evaluate, inlined for the four axes (this runs every control step)
+        t2 = tau * tau
+        t3 = t2 * tau
+        out = []
+        for x0, a3, a4, a5 in self._coef[i]:
+            out.append((
+                x0 + t3 * (a3 + tau * (a4 + tau * a5)),
+                t2 * (3.0 * a3 + tau * (4.0 * a4 + tau * 5.0 * a5)),
+                tau * (6.0 * a3 + tau * (12.0 * a4 + tau * 20.0 * a5)),
+                6.0 * a3 + tau * (24.0 * a4 + tau * 60.0 * a5),
+                24.0 * a4 + tau * 120.0 * a5,
+            ))
+        x, y, z, w = out
+        psi = w[0]
+        if psi > _PI or psi < -_PI:
+            psi = (psi + _PI) % _TWO_PI - _PI
         if t_s >= self.duration_s or t_s < 0.0:
-            z0 = (0.0, 0.0, 0.0)
-            return Reference((x[0], y[0], z[0]), z0, z0, z0, z0, frames.wrap_pi(w[0]), 0.0, 0.0)
-        return Reference(
+            z3 = _ZERO3
+            return _make_reference((x[0], y[0], z[0]), z3, z3, z3, z3, psi, 0.0, 0.0)
+        return _make_reference(
             (x[0], y[0], z[0]), (x[1], y[1], z[1]), (x[2], y[2], z[2]),
-            (x[3], y[3], z[3]), (x[4], y[4], z[4]), frames.wrap_pi(w[0]), w[1], w[2],
+            (x[3], y[3], z[3]), (x[4], y[4], z[4]), psi, w[1], w[2],
         )
 
 
