@@ -10,10 +10,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 from quadinv_mav.frames import rotmat_to_quat
 
 Quat = tuple[float, float, float, float]
+if TYPE_CHECKING:
+    from sim_bridge.params import ParamStore
+
 Vec3 = tuple[float, float, float]
 
 
@@ -63,8 +67,8 @@ class AttitudeGains:
     rate_max: Vec3
 
     @classmethod
-    def from_params(cls, prm: object) -> AttitudeGains:
-        g = prm.__getitem__  # type: ignore[attr-defined]
+    def from_params(cls, prm: ParamStore) -> AttitudeGains:
+        g = prm.__getitem__
         return cls(p=(g("MC_ROLL_P"), g("MC_PITCH_P"), g("MC_YAW_P")),
                    yaw_weight=g("MC_YAW_WEIGHT"),
                    rate_max=(math.radians(g("MC_ROLLRATE_MAX")),
@@ -80,10 +84,7 @@ def attitude_rate_setpoint(g: AttitudeGains, q: Quat, qd: Quat,
     ez = dcm_z(q)
     ezd = dcm_z(qd)
     qd_red = quat_between(ez, ezd)
-    if abs(qd_red[1]) > 1 - 1e-5 or abs(qd_red[2]) > 1 - 1e-5:
-        qd_red = qd
-    else:
-        qd_red = qmul(qd_red, q)
+    qd_red = qd if abs(qd_red[1]) > 1 - 1e-05 or abs(qd_red[2]) > 1 - 1e-05 else qmul(qd_red, q)
     q_mix = canonical(qmul(qconj(qd_red), qd))
     w0 = min(max(q_mix[0], -1.0), 1.0)
     w3 = min(max(q_mix[3], -1.0), 1.0)
@@ -113,10 +114,7 @@ def bodyz_to_attitude(body_z_ned: Vec3, yaw_rad: float) -> Quat:
     if bz[2] < 0.0:
         bx = (-bx[0], -bx[1], -bx[2])
     n = math.sqrt(bx[0] ** 2 + bx[1] ** 2 + bx[2] ** 2)
-    if n < 1e-6:
-        bx = (1.0, 0.0, 0.0)
-    else:
-        bx = (bx[0] / n, bx[1] / n, bx[2] / n)
+    bx = (1.0, 0.0, 0.0) if n < 1e-06 else (bx[0] / n, bx[1] / n, bx[2] / n)
     by = (bz[1] * bx[2] - bz[2] * bx[1], bz[2] * bx[0] - bz[0] * bx[2],
           bz[0] * bx[1] - bz[1] * bx[0])
     # R columns = bx, by, bz

@@ -26,19 +26,19 @@ from typing import Any
 
 os.environ.setdefault("MAVLINK20", "1")
 
-from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
+from pymavlink.dialects.v20 import common as mavlink
 
-from quadinv_mav.config.spec import ConfigError, read_toml  # noqa: E402
-from quadinv_mav.config.vehicle import VehicleParams, load_vehicle, vehicle_path  # noqa: E402
-from quadinv_mav.errors import LinkError  # noqa: E402
-from quadinv_mav.mavlink.codec import Codec, frame_length  # noqa: E402
-from sim_bridge.autopilot import Autopilot, Setpoint  # noqa: E402
-from sim_bridge.commander import SEV_CRITICAL, SEV_INFO, Event  # noqa: E402
-from sim_bridge.faults import FaultInjector  # noqa: E402
-from sim_bridge.modes import Mode  # noqa: E402
-from sim_bridge.params import ParamStore, decode_value  # noqa: E402
-from sim_bridge.physics import TruthState  # noqa: E402
-from sim_bridge.telemetry import API_RATES_HZ, GCS_RATES_HZ, STREAMABLE, TelemetryBuilder  # noqa: E402
+from quadinv_mav.config.spec import ConfigError, read_toml
+from quadinv_mav.config.vehicle import VehicleParams, load_vehicle, vehicle_path
+from quadinv_mav.errors import LinkError
+from quadinv_mav.mavlink.codec import Codec, frame_length
+from sim_bridge.autopilot import Autopilot, Setpoint
+from sim_bridge.commander import SEV_CRITICAL, SEV_INFO, Event
+from sim_bridge.faults import FaultInjector
+from sim_bridge.modes import Mode
+from sim_bridge.params import ParamStore, decode_value
+from sim_bridge.physics import TruthState
+from sim_bridge.telemetry import API_RATES_HZ, GCS_RATES_HZ, STREAMABLE, TelemetryBuilder
 
 log = logging.getLogger(__name__)
 
@@ -99,7 +99,7 @@ class SimConfig:
         if not isinstance(table, Mapping):
             raise ConfigError(f"{path}: [px4_params] must be a table")
         probe = ParamStore()
-        for k, v in table.items():
+        for k, _v in table.items():
             if k not in probe:
                 raise ConfigError(f"{path}: px4_params.{k}: unknown parameter")
         extra = tuple(kwargs.pop("px4_params", ()))
@@ -238,7 +238,8 @@ class SimBridge:
         n = c.instance
         api_port = 14580 + n if c.api_port is None else c.api_port
         api_target = c.api_target or ("127.0.0.1", 14540 + n)
-        specs = [("api", api_port, api_target, API_RATES_HZ)]
+        specs: list[tuple[str, int, tuple[str, int] | None, Mapping[int, float]]] = [
+            ("api", api_port, api_target, API_RATES_HZ)]
         if c.gcs_link:
             specs.append(("gcs", 18570 + n if c.gcs_port is None else c.gcs_port, c.gcs_target,
                           GCS_RATES_HZ))
@@ -330,7 +331,7 @@ class SimBridge:
         ap = self.autopilot
         thr = ap.thrust_sp if ap.commander.armed else 0.0
         used = min(0.9, ap.time_s / 3600.0)  # ~1 % per 40 s of flight-ish, simple
-        rem = int(round(100 * (1 - used)))
+        rem = round(100 * (1 - used))
         return int(16800 - 2400 * used - 600 * thr), int(thr * 2500), rem
 
     # --- clocks ----------------------------------------------------------------------------
@@ -512,8 +513,8 @@ class SimBridge:
                 thrust = -tb[2]
             if mask & 64:
                 thrust = nan
-            if not all(math.isfinite(x) for x in (rr, pr, yr)) or not math.isfinite(thrust) \
-                    and not mask & 64:
+            if not all(math.isfinite(x) for x in (rr, pr, yr)) or (not math.isfinite(thrust) \
+                    and not mask & 64):
                 self._reject_setpoint("SET_ATTITUDE_TARGET with non-finite values ignored")
                 return
             if mask & 128:
@@ -525,7 +526,7 @@ class SimBridge:
                     self._reject_setpoint("SET_ATTITUDE_TARGET with an invalid quaternion ignored")
                     return
                 qn = (q[0] / n, q[1] / n, q[2] / n, q[3] / n)
-                ap.setpoint = Setpoint("attitude", q_ned_frd=qn, thrust=thrust,  # type: ignore[arg-type]
+                ap.setpoint = Setpoint("attitude", q_ned_frd=qn, thrust=thrust,
                                        yaw_rate_rad_s=nan if mask & 4 else yr)
         elif mid == 84:  # SET_POSITION_TARGET_LOCAL_NED
             _, _, _, frame, mask, x, y, z, vx, vy, vz, afx, afy, afz, yaw, yaw_rate = v

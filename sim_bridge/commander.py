@@ -95,7 +95,8 @@ class Commander:
         self._emit("arm", "Armed by external command")
         return True, ""
 
-    def disarm(self, t: float, force: bool, reason: str = "Disarmed by external command") -> tuple[bool, str]:
+    def disarm(self, t: float, force: bool,
+               reason: str = "Disarmed by external command") -> tuple[bool, str]:
         if not self.armed:
             return True, "already disarmed"
         if not self.landed and not force:
@@ -171,7 +172,8 @@ class Commander:
         if act and self.failsafe is None and t - self.last_manual_control_s > p["COM_RC_LOSS_T"] \
                 and t - self.arm_time_s > p["COM_RC_LOSS_T"]:
             exc = int(p["COM_RCL_EXCEPT"])
-            excepted = ((self.mode is Mode.MISSION and exc & 1) or (self.mode is Mode.HOLD and exc & 2)
+            excepted = ((self.mode is Mode.MISSION and exc & 1)
+                        or (self.mode is Mode.HOLD and exc & 2)
                         or (self.mode is Mode.OFFBOARD and exc & 4)
                         or self.mode in (Mode.LAND, Mode.RTL, Mode.TAKEOFF))
             if not excepted:

@@ -23,48 +23,49 @@ from sim_bridge.params import ParamStore
 
 Send = Callable[[bytes, Any], None]
 
-_ATTRS = {
-    "loss": "SIM_FI_LOSS", "in_loss": "SIM_FI_IN_LOSS", "latency_ms": "SIM_FI_LAT_MS",
-    "duplication": "SIM_FI_DUP", "reordering": "SIM_FI_REORD",
-    "telemetry_off_s": "SIM_FI_TLM_OFF", "noise_position_m": "SIM_FI_NOISE_P",
-    "noise_velocity_m_s": "SIM_FI_NOISE_V", "noise_attitude_rad": "SIM_FI_NOISE_A",
-    "noise_gyro_rad_s": "SIM_FI_NOISE_G", "seed": "SIM_FI_SEED",
-}
+def _setting(param: str, doc: str) -> property:
+    def get(self: FaultInjector) -> float:
+        return self._params[param]
+
+    def set_(self: FaultInjector, value: float) -> None:
+        self._params.set(param, value)
+
+    return property(get, set_, doc=f"{doc} (parameter {param})")
 
 
 class FaultInjector:
-    """Attribute view of the SIM_FI_* parameters plus the machinery that applies them.
+    """Typed view of the SIM_FI_* parameters plus the machinery that applies them.
 
     ``sim.faults.loss = 0.2`` is the same as PARAM_SET SIM_FI_LOSS 0.2 (validated; a bad value
     raises ConfigError naming the parameter).
     """
 
+    loss = _setting("SIM_FI_LOSS", "outgoing packet loss probability")
+    in_loss = _setting("SIM_FI_IN_LOSS", "incoming packet loss probability")
+    latency_ms = _setting("SIM_FI_LAT_MS", "outgoing latency, simulated ms")
+    duplication = _setting("SIM_FI_DUP", "outgoing duplication probability")
+    reordering = _setting("SIM_FI_REORD", "outgoing reordering probability")
+    telemetry_off_s = _setting("SIM_FI_TLM_OFF", "telemetry dropout from now for this long, s")
+    noise_position_m = _setting("SIM_FI_NOISE_P", "position noise std, m")
+    noise_velocity_m_s = _setting("SIM_FI_NOISE_V", "velocity noise std, m/s")
+    noise_attitude_rad = _setting("SIM_FI_NOISE_A", "attitude noise std, rad")
+    noise_gyro_rad_s = _setting("SIM_FI_NOISE_G", "gyro noise std, rad/s")
+    seed = _setting("SIM_FI_SEED", "random seed")
+
     def __init__(self, params: ParamStore, now_us: Callable[[], int]) -> None:
-        object.__setattr__(self, "_params", params)
-        object.__setattr__(self, "_now_us", now_us)
-        object.__setattr__(self, "rng", random.Random(int(params["SIM_FI_SEED"])))
-        object.__setattr__(self, "_queue", collections.deque())
-        object.__setattr__(self, "_held", None)
-        object.__setattr__(self, "_tlm_off_until_us", 0)
-        object.__setattr__(self, "dropped", 0)
+        self._params = params
+        self._now_us = now_us
+        self.rng = random.Random(int(params["SIM_FI_SEED"]))
+        self._queue: collections.deque[tuple[int, bytes, Any, Send]] = collections.deque()
+        self._held: tuple[bytes, Any, Send] | None = None
+        self._tlm_off_until_us = 0
+        self.dropped = 0
+        """Packets dropped by loss or dropout so far."""
         params.on_change(self._changed)
-
-    def __getattr__(self, name: str) -> float:
-        p = _ATTRS.get(name)
-        if p is None:
-            raise AttributeError(name)
-        return self._params[p]
-
-    def __setattr__(self, name: str, value: Any) -> None:
-        p = _ATTRS.get(name)
-        if p is None:
-            object.__setattr__(self, name, value)
-            return
-        self._params.set(p, value)
 
     def _changed(self, name: str, value: float) -> None:
         if name == "SIM_FI_TLM_OFF":
-            object.__setattr__(self, "_tlm_off_until_us", self._now_us() + int(value * 1e6))
+            self._tlm_off_until_us = self._now_us() + int(value * 1e6)
         elif name == "SIM_FI_SEED":
             self.rng.seed(int(value))
 
@@ -87,20 +88,20 @@ class FaultInjector:
         p = self._params
         rng = self.rng
         if telemetry and self.telemetry_off():
-            object.__setattr__(self, "dropped", self.dropped + 1)
+            self.dropped += 1
             return
         if p["SIM_FI_LOSS"] > 0.0 and rng.random() < p["SIM_FI_LOSS"]:
-            object.__setattr__(self, "dropped", self.dropped + 1)
+            self.dropped += 1
             return
         copies = 2 if p["SIM_FI_DUP"] > 0.0 and rng.random() < p["SIM_FI_DUP"] else 1
         for _ in range(copies):
             if p["SIM_FI_REORD"] > 0.0 and self._held is None and rng.random() < p["SIM_FI_REORD"]:
-                object.__setattr__(self, "_held", (data, addr, send))
+                self._held = (data, addr, send)
                 continue
             self._out(data, addr, send)
             held = self._held
             if held is not None:
-                object.__setattr__(self, "_held", None)
+                self._held = None
                 self._out(*held)
 
     def _out(self, data: bytes, addr: Any, send: Send) -> None:

@@ -192,12 +192,12 @@ class ParamStore:
         d = _BY_NAME.get(name)
         if d is None:
             raise ConfigError(f"{name}: unknown parameter")
-        if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        if isinstance(value, bool) or not isinstance(value, int | float) \
+                or not math.isfinite(value):
             raise ConfigError(f"{name}: expected a finite number, got {value!r}")
         v = float(value)
-        if d.is_int:
-            if not v.is_integer():
-                raise ConfigError(f"{name}: expected an integer, got {value!r}")
+        if d.is_int and not v.is_integer():
+            raise ConfigError(f"{name}: expected an integer, got {value!r}")
         if v < d.min or v > d.max:
             unit = f" {d.unit}" if d.unit else ""
             raise ConfigError(f"{name}: {value!r}{unit} outside [{d.min:g}, {d.max:g}]{unit}")

@@ -14,8 +14,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 from sim_bridge.attitude_control import bodyz_to_attitude
+
+if TYPE_CHECKING:
+    from sim_bridge.params import ParamStore
 
 Vec3 = tuple[float, float, float]
 NAN = float("nan")
@@ -41,8 +45,8 @@ class PositionGains:
     g: float
 
     @classmethod
-    def from_params(cls, prm: object, g: float) -> PositionGains:
-        p = prm.__getitem__  # type: ignore[attr-defined]
+    def from_params(cls, prm: ParamStore, g: float) -> PositionGains:
+        p = prm.__getitem__
         return cls(p("MPC_XY_P"), p("MPC_Z_P"), p("MPC_XY_VEL_P_ACC"), p("MPC_XY_VEL_I_ACC"),
                    p("MPC_XY_VEL_D_ACC"), p("MPC_Z_VEL_P_ACC"), p("MPC_Z_VEL_I_ACC"),
                    p("MPC_Z_VEL_D_ACC"), p("MPC_XY_VEL_MAX"), p("MPC_Z_VEL_MAX_UP"),

@@ -12,6 +12,10 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from sim_bridge.params import ParamStore
 
 Vec3 = tuple[float, float, float]
 
@@ -28,8 +32,8 @@ class RateGains:
     dgyro_cutoff_hz: float
 
     @classmethod
-    def from_params(cls, prm: object) -> RateGains:
-        g = prm.__getitem__  # type: ignore[attr-defined]
+    def from_params(cls, prm: ParamStore) -> RateGains:
+        g = prm.__getitem__
         k = (g("MC_ROLLRATE_K"), g("MC_PITCHRATE_K"), g("MC_YAWRATE_K"))
         ax = ("ROLLRATE", "PITCHRATE", "YAWRATE")
         return cls(

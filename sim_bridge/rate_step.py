@@ -128,8 +128,8 @@ def main(argv: list[str] | None = None) -> int:
     results = [step_response("sih_quadx", 0.5), step_response("paper", 0.01)]
     for r in results:
         bw = closed_loop_bandwidth(r.vehicle, r.step_rad_s)
-        print(f"{r.vehicle:10s} -3 dB bandwidth {bw:5.1f} rad/s")
-        print(f"{r.vehicle:10s} tau {r.tau_s * 1000:6.1f} ms  1/tau {r.bandwidth_rad_s:5.1f} "
+        print(f"{r.vehicle:10s} -3 dB bandwidth {bw:5.1f} rad/s")  # noqa: T201
+        print(f"{r.vehicle:10s} tau {r.tau_s * 1000:6.1f} ms  1/tau {r.bandwidth_rad_s:5.1f} "  # noqa: T201
               f"rad/s  rise 10-90 {r.rise_10_90_s * 1000:6.1f} ms  overshoot "
               f"{r.overshoot * 100:4.1f} %")
     if args.out:
@@ -149,7 +149,7 @@ def main(argv: list[str] | None = None) -> int:
             ax.legend(loc="lower right", fontsize=8)
         fig.tight_layout()
         fig.savefig(args.out, dpi=110)
-        print(f"wrote {args.out}")
+        print(f"wrote {args.out}")  # noqa: T201
     return 0
 
 

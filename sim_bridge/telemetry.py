@@ -163,15 +163,15 @@ class TelemetryBuilder:
         lat0, lon0, _ = self.b.config.home
         lat = lat0 + math.degrees(north / _EARTH_R_M)
         lon = lon0 + math.degrees(east / (_EARTH_R_M * math.cos(math.radians(lat0))))
-        return int(round(lat * 1e7)), int(round(lon * 1e7))
+        return round(lat * 1e7), round(lon * 1e7)
 
     def global_position_int(self) -> list[Any]:
         pos, vel, q, _ = self.estimate()
         lat, lon = self._latlon(pos[0], pos[1])
         alt0 = self.b.config.home[2]
         yaw = math.degrees(q_ned_frd_to_euler_zyx(q)[2]) % 360.0
-        return [self.b.autopilot.time_us // 1000, lat, lon, int(round((alt0 - pos[2]) * 1000)),
-                int(round(-pos[2] * 1000)), _i16(vel[0] * 100), _i16(vel[1] * 100),
+        return [self.b.autopilot.time_us // 1000, lat, lon, round((alt0 - pos[2]) * 1000),
+                round(-pos[2] * 1000), _i16(vel[0] * 100), _i16(vel[1] * 100),
                 _i16(vel[2] * 100), int(yaw * 100) % 36000]
 
     def highres_imu(self) -> list[Any]:
@@ -199,7 +199,7 @@ class TelemetryBuilder:
         pos, vel, q, _ = self.estimate()
         gs = math.hypot(vel[0], vel[1])
         yaw = int(math.degrees(q_ned_frd_to_euler_zyx(q)[2]) % 360)
-        return [gs, gs, yaw, int(round(self.b.autopilot.thrust_sp * 100)),
+        return [gs, gs, yaw, round(self.b.autopilot.thrust_sp * 100),
                 self.b.config.home[2] - pos[2], -vel[2]]
 
     def servo_output_raw(self) -> list[Any]:
@@ -223,7 +223,7 @@ class TelemetryBuilder:
 
     def home_position(self) -> list[Any]:
         lat0, lon0, alt0 = self.b.config.home
-        return [int(round(lat0 * 1e7)), int(round(lon0 * 1e7)), int(round(alt0 * 1000)),
+        return [round(lat0 * 1e7), round(lon0 * 1e7), round(alt0 * 1000),
                 0.0, 0.0, 0.0, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, self.b.autopilot.time_us]
 
     def extended_sys_state(self) -> list[Any]:
@@ -250,4 +250,4 @@ class TelemetryBuilder:
 
 
 def _i16(v: float) -> int:
-    return max(-32768, min(32767, int(round(v))))
+    return max(-32768, min(32767, round(v)))

@@ -95,7 +95,8 @@ class _Client:
             raise RuntimeError("no tick acknowledgement from the emulator")
 
 
-def _law(odom: tuple[Any, ...] | None, z_sp: float, hover: float) -> tuple[tuple[float, ...], float]:
+def _law(odom: tuple[Any, ...] | None, z_sp: float,
+         hover: float) -> tuple[tuple[float, float, float], float]:
     """Tiny hold law: level attitude by rates, altitude by thrust (NED, body FRD)."""
     if odom is None:
         return (0.0, 0.0, 0.0), 0.0
@@ -178,4 +179,4 @@ def run(quick: bool) -> dict[str, object]:
 
 
 if __name__ == "__main__":
-    print(run(quick="--quick" in sys.argv))
+    print(run(quick="--quick" in sys.argv))  # noqa: T201

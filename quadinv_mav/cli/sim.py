@@ -26,7 +26,7 @@ def _version(text: str) -> tuple[int, int, int]:
         raise argparse.ArgumentTypeError(f"--px4-version: expected X.Y.Z, got {text!r}") from None
     if len(parts) != 3:
         raise argparse.ArgumentTypeError(f"--px4-version: expected X.Y.Z, got {text!r}")
-    return parts  # type: ignore[return-value]
+    return parts[0], parts[1], parts[2]
 
 
 def register(sub: Any) -> None:

@@ -23,7 +23,7 @@ matrix is the pseudo-inverse of the rotor effectiveness, roll and pitch columns 
 that collective 1.0 puts every rotor at full thrust. For the quadrotors here this gives
 
 * roll or pitch 1.0 -> ``2 l T_max`` N m (both layouts; ``l`` arm length, ``T_max`` one rotor's
-  maximum thrust): sih_quadx 2.0 N m, paper vehicle 20 N m;
+  maximum thrust): sih_quadx 2.83 N m (l = 0.283 m), paper vehicle 20 N m;
 * yaw 1.0 -> ``4 c T_max`` N m (sih_quadx 0.4 N m, paper 2.0 N m);
 * thrust 1.0 -> ``4 T_max`` N (sih_quadx 20 N, paper 40 N).
 

@@ -20,8 +20,9 @@ def test_sih_quadx_normalisation_matches_px4_quadx_geometry() -> None:
     m = Mixer(SIH)
     e = m.effectiveness
     # roll/pitch 1.0 = 2 l T_max, yaw 1.0 = 4 c T_max, thrust 1.0 = 4 T_max
-    assert e.roll_nm == pytest.approx(2 * 0.2 * 5.0)
-    assert e.pitch_nm == pytest.approx(2.0)
+    l = SIH.arm_length_m
+    assert e.roll_nm == pytest.approx(2 * l * 5.0)
+    assert e.pitch_nm == pytest.approx(2 * l * 5.0)
     assert e.yaw_nm == pytest.approx(4 * 0.02 * 5.0)
     assert e.thrust_n == pytest.approx(20.0)
     # PX4 quadx mix: roll column -0.707, +0.707, +0.707, -0.707; yaw +1 +1 -1 -1
@@ -85,7 +86,7 @@ def test_saturation_at_high_thrust_keeps_roll_and_lowers_thrust() -> None:
     u = m.mix(0.5, 0.0, 0.0, 0.95)
     f = tuple(m.rotor_thrust_n(x) for x in u)
     tx, ty, _, thr = m.wrench_from_rotor_thrusts(f)
-    assert tx == pytest.approx(0.5 * 2.0)  # full roll torque kept
+    assert tx == pytest.approx(0.5 * m.effectiveness.roll_nm)  # full roll torque kept
     assert ty == pytest.approx(0.0, abs=1e-9)
     assert thr < 0.95 * 20.0  # thrust gave way
 
@@ -95,8 +96,8 @@ def test_yaw_is_reduced_before_roll_and_pitch() -> None:
     u = m.mix(0.3, 0.0, 1.0, 0.5)
     f = tuple(m.rotor_thrust_n(x) for x in u)
     tx, _, tz, _ = m.wrench_from_rotor_thrusts(f)
-    assert tx == pytest.approx(0.3 * 2.0)
-    assert 0.0 < tz < 1.0 * 0.4
+    assert tx == pytest.approx(0.3 * m.effectiveness.roll_nm)
+    assert 0.0 < tz < 1.0 * m.effectiveness.yaw_nm
 
 
 def test_low_thrust_never_raises_collective_to_make_room_for_roll() -> None:
