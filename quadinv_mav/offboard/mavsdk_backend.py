@@ -1,0 +1,289 @@
+"""The MAVSDK backend (`fly --backend mavsdk`): the same controller through MAVSDK 4.1.
+
+``mavsdk.asyncio`` (the ctypes binding of MAVSDK's C++ core: ``Mavsdk(Configuration)``,
+``first_autopilot()``, plugins built from the System: ``TelemetryAsync``, ``OffboardAsync``,
+``ActionAsync``, ``ParamAsync``). MAVSDK owns the link, heartbeat and its 20 Hz setpoint
+re-send; we stream ``Offboard.set_attitude_rate`` (deg/s body FRD, normalized thrust) from the
+control loop, on the wall clock (MAVSDK has no lockstep: run the emulator in real time).
+Telemetry comes from the ``position_velocity_ned``, ``attitude_quaternion`` and
+``attitude_angular_velocity_body`` subscriptions, converted by the same tracker code paths
+(``quadinv_mav.frames``). Identity: MAVSDK's companion computer (1/195).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import math
+import time
+from collections.abc import Callable, Mapping
+from typing import Any
+
+from quadinv_mav import frames
+from quadinv_mav.control.controller import DynamicInversionController
+from quadinv_mav.control.trajectory import goto_trajectory
+from quadinv_mav.errors import FlightError, LinkError, QuadinvError
+from quadinv_mav.mavlink.connection import ConnectionSpec
+from quadinv_mav.offboard.clock import WallClock
+from quadinv_mav.offboard.deadline import DeadlineMonitor
+from quadinv_mav.offboard.flight import FlightConfig, FlightResult
+from quadinv_mav.offboard.output import RatesMapper, Setpoint, finite_output
+from quadinv_mav.offboard.rate_loop import rate_loop_bandwidth
+from quadinv_mav.offboard.record import FlightRecord
+from quadinv_mav.offboard.safety import SafetySupervisor
+from quadinv_mav.offboard.telemetry import TelemetryTracker
+
+log = logging.getLogger(__name__)
+
+Progress = Callable[[Mapping[str, Any]], None]
+
+
+class _Telemetry(TelemetryTracker):
+    """The tracker fed from MAVSDK subscription objects instead of MAVLink messages."""
+
+    def position_velocity(self, pv: Any) -> None:
+        p, v = pv.position, pv.velocity
+        if math.isfinite(p.north_m):
+            self.pos_ned_m = (p.north_m, p.east_m, p.down_m)
+            self.vel_ned_m_s = (v.north_m_s, v.east_m_s, v.down_m_s)
+            self.t_pos_s = self._now()
+            self._ready()
+
+    def quaternion(self, q: Any) -> None:
+        if math.isfinite(q.w):
+            self._set_attitude((q.w, q.x, q.y, q.z), self.omega_frd_rad_s)
+            self.t_pacing_mono = time.monotonic()
+            self._ready()
+
+    def angular_velocity(self, w: Any) -> None:
+        if math.isfinite(w.roll_rad_s):
+            self.omega_frd_rad_s = (w.roll_rad_s, w.pitch_rad_s, w.yaw_rad_s)
+
+    def _ready(self) -> None:
+        if self.has_state and not self.state_ready.is_set():
+            self.state_ready.set()
+
+
+async def _bandwidth(param: Any, cfg: FlightConfig) -> tuple[float, float, float]:
+    if cfg.params.rate_loop_bandwidth_rad_s > 0:
+        b = cfg.params.rate_loop_bandwidth_rad_s
+        return (b, b, b)
+    try:
+        vals = {}
+        for axis in ("ROLLRATE", "PITCHRATE", "YAWRATE"):
+            for g in ("P", "D", "K"):
+                vals[f"{axis}_{g}"] = float(await param.get_param_float(f"MC_{axis}_{g}"))
+    except Exception as exc:  # MAVSDK raises its own ParamError
+        f = cfg.params.fallback_bandwidth_rad_s
+        log.warning("rate gains not readable through MAVSDK (%s): assuming %.1f rad/s", exc, f)
+        return (f, f, f)
+
+    def trio(g: str) -> tuple[float, float, float]:
+        return (vals[f"ROLLRATE_{g}"], vals[f"PITCHRATE_{g}"], vals[f"YAWRATE_{g}"])
+
+    return rate_loop_bandwidth(cfg.vehicle, trio("P"), trio("D"), trio("K"))
+
+
+async def fly_mavsdk(spec: ConnectionSpec, cfg: FlightConfig, *, progress: Progress | None = None,
+                     discover_timeout_s: float = 10.0) -> tuple[FlightResult, FlightRecord]:
+    """Fly ``cfg.mission`` through MAVSDK (rates output only)."""
+    if cfg.output != "rates":
+        raise FlightError("--backend mavsdk flies --output rates (Offboard.set_attitude_rate)")
+    from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
+    from mavsdk.asyncio.plugins.action import ActionAsync
+    from mavsdk.asyncio.plugins.offboard import AttitudeRate, OffboardAsync
+    from mavsdk.asyncio.plugins.param import ParamAsync
+    from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
+
+    p = cfg.params
+    clock = WallClock()
+    tr = _Telemetry(clock.now)
+    period = 1.0 / p.rate_hz
+    monitor = DeadlineMonitor(period, p.deadline_factor)
+    record = FlightRecord()
+    mapper = RatesMapper(cfg.vehicle, p)
+    events: list[tuple[float, str]] = []
+    state: dict[str, Any] = {"phase": "connect", "failsafe": "", "completed": False}
+    land = asyncio.Event()
+    stop = asyncio.Event()
+    was_armed = asyncio.Event()
+    disarmed = asyncio.Event()
+
+    def request_land(reason: str) -> None:
+        if not land.is_set():
+            events.append((clock.now(), f"land: {reason}"))
+            if reason != "mission complete":
+                state["failsafe"] = state["failsafe"] or reason
+            land.set()
+
+    conf = Configuration.create_with_component_type(ComponentType.COMPANION_COMPUTER)
+    async with Mavsdk(conf) as sdk:
+        try:
+            await sdk.add_any_connection(spec.mavsdk())
+        except Exception as exc:
+            raise LinkError(f"{spec}: MAVSDK cannot open the connection: {exc}") from None
+        system = await sdk.first_autopilot(timeout_s=discover_timeout_s)
+        if system is None:
+            raise LinkError(f"{spec}: MAVSDK found no autopilot within {discover_timeout_s:g} s")
+        tel, off = TelemetryAsync(system), OffboardAsync(system)
+        act, prm = ActionAsync(system), ParamAsync(system)
+        mapper.set_bandwidth(await _bandwidth(prm, cfg))
+        for setter in (tel.set_rate_position_velocity_ned, tel.set_rate_attitude_quaternion):
+            try:
+                await setter(min(p.rate_hz, 250.0))
+            except Exception as exc:
+                log.warning("MAVSDK set_rate: %s", exc)
+
+        async def follow(gen: Any, fn: Callable[[Any], None]) -> None:
+            async for item in gen:
+                fn(item)
+
+        async def follow_armed() -> None:
+            async for a in tel.subscribe_armed():
+                tr.armed = bool(a)
+                tr.heartbeat_seen = True
+                if tr.armed:
+                    was_armed.set()
+                elif was_armed.is_set():
+                    disarmed.set()
+
+        async def follow_landed() -> None:
+            async for ls in tel.subscribe_landed_state():
+                tr.landed_state = 1 if ls.name == "ON_GROUND" else 2
+
+        ctl = DynamicInversionController(cfg.vehicle, cfg.gains, cfg.limits)
+        idle = mapper.hold(0.0)
+        hover = mapper.hold(mapper.thrust.hover_norm)
+        ctx: dict[str, Any] = {"traj": None, "t0": 0.0, "safety": None, "mission": True}
+
+        async def send(sp: Setpoint, pace: bool) -> None:
+            w = sp.omega_cmd_frd_rad_s
+            await off.set_attitude_rate(AttitudeRate(math.degrees(w[0]), math.degrees(w[1]),
+                                                     math.degrees(w[2]), sp.thrust_norm))
+            now = time.monotonic()
+            lat = now - tr.t_pacing_mono if pace and tr.t_pacing_mono else None
+            monitor.record_send(clock.now(), now, lat, pace=pace)
+
+        def step(t: float) -> Setpoint:
+            if state["phase"] != "mission" or ctx["traj"] is None:
+                return hover if state["phase"] == "landing" and not tr.on_ground else idle
+            v = ctx["safety"].check(t, tr.age_s(t), tr.pos_ned_m, tr.tilt_rad())
+            if v.action != "ok":
+                request_land(v.reason)
+                return hover
+            s = tr.state()
+            tt = t - ctx["t0"]
+            ref = ctx["traj"].reference_at(tt)
+            try:
+                out = ctl.update(t, s, ref)
+            except QuadinvError as exc:
+                request_land(f"controller refused its input: {exc}")
+                return hover
+            if not finite_output(out):
+                request_land("controller output not finite")
+                return hover
+            sp = mapper.map(out, s.eta_rad, tr.omega_frd_rad_s)
+            assert tr.pos_ned_m is not None
+            ref_ned = frames.nwu_to_ned(ref.pos_nwu_m)
+            record.add(t, ref_ned, tr.pos_ned_m, sp, out,
+                       ctx["mission"] and tt <= ctx["traj"].duration_s)
+            if progress is not None and int(t * 2) != int((t - period) * 2):
+                progress({"t_s": t, "phase": state["phase"], "segment": ctx["traj"].phase_at(tt),
+                          "pos_ned_m": tr.pos_ned_m, "err_m": math.dist(tr.pos_ned_m, ref_ned),
+                          "thrust_norm": sp.thrust_norm})
+            return sp
+
+        async def control_loop() -> None:
+            next_t = time.monotonic()
+            while not stop.is_set():
+                await send(step(clock.now()), True)
+                next_t += period
+                delay = next_t - time.monotonic()
+                if delay < -period:
+                    next_t = time.monotonic()  # fell behind: restart the schedule
+                await asyncio.sleep(max(delay, 0.0))
+
+        async def sequence() -> None:
+            try:
+                async with asyncio.timeout(5.0):
+                    await tr.state_ready.wait()
+            except TimeoutError:
+                raise FlightError("no position/attitude telemetry through MAVSDK in 5 s") from None
+            state["phase"] = "prestream"
+            await asyncio.sleep(p.prestream_s)
+            try:
+                await off.start()
+            except Exception as exc:
+                raise FlightError(f"switch to offboard refused (MAVSDK): {exc}") from None
+            try:
+                await act.arm()
+            except Exception as exc:
+                raise FlightError(f"arming refused (MAVSDK): {exc}") from None
+            assert tr.pos_ned_m is not None
+            here = tr.pos_ned_m
+            ctx["safety"] = SafetySupervisor(p, here)
+            ctx["traj"] = cfg.mission.trajectory(here, tr.state().eta_rad[2])
+            ctx["t0"] = clock.now()
+            state["phase"] = "mission"
+            try:
+                while not land.is_set():
+                    if clock.now() - ctx["t0"] >= ctx["traj"].duration_s:
+                        state["completed"] = True
+                        request_land("mission complete")
+                        break
+                    try:
+                        async with asyncio.timeout(0.05):
+                            await land.wait()
+                    except TimeoutError:
+                        pass
+            finally:
+                state["phase"] = "landing"
+                pos = tr.pos_ned_m
+                ground = (pos[0], pos[1], cfg.mission.header.ground_z_ned_m)
+                if ground[2] > pos[2] + 0.05:
+                    ctx["traj"] = goto_trajectory(pos, ground, speed_m_s=0.7)
+                try:
+                    await act.land()
+                except Exception as exc:
+                    log.warning("MAVSDK land: %s", exc)
+                try:
+                    async with asyncio.timeout(p.land_timeout_s):
+                        await disarmed.wait()
+                except TimeoutError:
+                    log.error("not disarmed %.0f s after landing started", p.land_timeout_s)
+                stop.set()
+
+        t_start = clock.now()
+        try:
+            async with asyncio.TaskGroup() as tg:
+                subs = [
+                    tg.create_task(follow(tel.subscribe_position_velocity_ned(),
+                                          tr.position_velocity), name="mavsdk position"),
+                    tg.create_task(follow(tel.subscribe_attitude_quaternion(), tr.quaternion),
+                                   name="mavsdk attitude"),
+                    tg.create_task(follow(tel.subscribe_attitude_angular_velocity_body(),
+                                          tr.angular_velocity), name="mavsdk rates"),
+                    tg.create_task(follow_armed(), name="mavsdk armed"),
+                    tg.create_task(follow_landed(), name="mavsdk landed"),
+                ]
+                loop_task = tg.create_task(control_loop(), name="control loop")
+                try:
+                    await sequence()
+                finally:
+                    stop.set()
+                    await loop_task
+                    for s in subs:
+                        s.cancel()
+        except* FlightError as eg:
+            raise eg.exceptions[0] from None
+    st = monitor.stats()
+    rms, mx = record.errors()
+    return FlightResult(
+        mission=cfg.mission.name, output="rates", lockstep=False, rms_pos_err_m=rms,
+        max_pos_err_m=mx, loop_rate_hz=st.rate_hz, missed_deadlines=st.missed_deadlines,
+        landed=tr.on_ground, disarmed=not tr.armed, mission_completed=state["completed"],
+        failsafe=state["failsafe"], duration_s=clock.now() - t_start,
+        jitter_p50_ms=st.jitter_p50_ms, jitter_p99_ms=st.jitter_p99_ms,
+        latency_p50_us=st.latency_p50_us, latency_p99_us=st.latency_p99_us,
+        watchdog_sends=0, setpoints_sent=st.sent, telemetry_rates_hz={},
+        autopilot_version="unknown", events=events), record

@@ -1,0 +1,48 @@
+"""`--backend mavsdk`: MAVSDK 4.1 (mavsdk.asyncio, Offboard.set_attitude_rate) flies hover.toml
+against sim_bridge in real time (MAVSDK has no lockstep)."""
+
+from __future__ import annotations
+
+import pytest
+from offboard_sim import free_udp_port, mission
+
+from quadinv_mav.cli.demo import emulator_params
+from quadinv_mav.config.vehicle import load_vehicle, vehicle_path
+from quadinv_mav.control.gains import gains_path, load_gains
+from quadinv_mav.control.limits import load_limits
+from quadinv_mav.errors import FlightError
+from quadinv_mav.mavlink.connection import parse_connection
+from quadinv_mav.offboard.flight import FlightConfig
+from quadinv_mav.offboard.mavsdk_backend import fly_mavsdk
+from quadinv_mav.offboard.params import OffboardParams
+from sim_bridge.bridge import SimBridge, SimConfig
+
+pytestmark = [pytest.mark.io, pytest.mark.mavsdk, pytest.mark.slow]
+
+
+def _config(output: str = "rates") -> FlightConfig:
+    v = load_vehicle(vehicle_path("sih_quadx"))
+    gp = gains_path("sih_quadx")
+    return FlightConfig(vehicle=v, gains=load_gains(gp), limits=load_limits(gp),
+                        mission=mission("hover"), params=OffboardParams(rate_hz=100.0),
+                        output=output)
+
+
+async def test_mavsdk_backend_flies_hover_and_lands() -> None:
+    port = free_udp_port()
+    cfg = SimConfig.from_vehicle_file("sih_quadx", api_port=0, api_target=("127.0.0.1", port),
+                                      gcs_link=False, lockstep=False,
+                                      px4_params=emulator_params("sih_quadx"))
+    async with SimBridge(cfg) as sim:
+        res, record = await fly_mavsdk(parse_connection(f"udpin://127.0.0.1:{port}"), _config())
+        assert sim.truth.position_ned_m[2] == pytest.approx(0.0, abs=0.05)
+    assert res.mission_completed and res.landed and res.disarmed and not res.failsafe
+    # wall-clock flight through MAVSDK's thread hops: centimetres, not the lockstep microns
+    assert all(e <= 0.05 for e in res.rms_pos_err_m), res.rms_pos_err_m
+    assert res.loop_rate_hz == pytest.approx(100.0, rel=0.05)
+    assert len(record.rows) > 1000
+
+
+async def test_mavsdk_backend_refuses_the_actuator_output() -> None:
+    with pytest.raises(FlightError, match="flies --output rates"):
+        await fly_mavsdk(parse_connection("udpin://127.0.0.1:1"), _config("actuators"))
