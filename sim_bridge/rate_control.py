@@ -89,16 +89,18 @@ class RateController:
         if landed:
             return out  # PX4 keeps the integrator frozen while landed
         gi, lim = g.i, g.int_lim
-        for i, e in ((0, e0), (1, e1), (2, e2)):
-            if sat_pos[i] and e > 0.0:
-                e = 0.0
-            if sat_neg[i] and e < 0.0:
-                e = 0.0
-            f = e / _I_FADE_RAD_S
-            f = 1.0 - f * f
-            if f < 0.0:
-                f = 0.0
-            v = integ[i] + f * gi[i] * e * dt
-            li = lim[i]
-            integ[i] = -li if v < -li else (li if v > li else v)
+        integ[0] = _integrate(integ[0], e0, gi[0], lim[0], dt, sat_pos[0], sat_neg[0])
+        integ[1] = _integrate(integ[1], e1, gi[1], lim[1], dt, sat_pos[1], sat_neg[1])
+        integ[2] = _integrate(integ[2], e2, gi[2], lim[2], dt, sat_pos[2], sat_neg[2])
         return out
+
+
+def _integrate(v: float, e: float, ki: float, lim: float, dt: float, sat_pos: bool,
+               sat_neg: bool) -> float:
+    """One PX4 integrator update with anti-windup (see the module docstring)."""
+    if (sat_pos and e > 0.0) or (sat_neg and e < 0.0):
+        e = 0.0
+    f = e / _I_FADE_RAD_S
+    f = 1.0 - f * f
+    v += (f if f > 0.0 else 0.0) * ki * e * dt
+    return -lim if v < -lim else (lim if v > lim else v)

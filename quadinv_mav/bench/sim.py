@@ -110,8 +110,15 @@ def _law(odom: tuple[Any, ...] | None, z_sp: float,
     return rates, min(max(thrust, 0.0), 1.0)
 
 
-def fly(pinned: bool, flight_s: float = FLIGHT_S) -> dict[str, float]:
-    """One lockstep flight against a separate emulator process; returns RTF and details."""
+# PX4's default onboard streams other than HEARTBEAT and ODOMETRY (sim_bridge/telemetry.py)
+_OTHER_STREAMS = (30, 31, 33, 105, 32, 111, 141, 83, 85, 74, 1, 245, 242, 147, 36)
+
+
+def fly(pinned: bool, flight_s: float = FLIGHT_S, lean: bool = False) -> dict[str, float]:
+    """One lockstep flight against a separate emulator process; returns RTF and details.
+
+    ``lean``: the client turns off every default stream but HEARTBEAT and ODOMETRY (with
+    SET_MESSAGE_INTERVAL -1, as a bandwidth-conscious offboard client may)."""
     sim_port = _free_port()
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.bind(("127.0.0.1", 0))
@@ -136,6 +143,9 @@ def fly(pinned: bool, flight_s: float = FLIGHT_S) -> dict[str, float]:
             c.pump(until_tick=False, timeout_s=0.2)
         # stream ODOMETRY at the setpoint rate, as an offboard controller does
         c.send(76, [1, 1, 511, 0, 331, 1e6 / RATE_HZ, 0, 0, 0, 0, 0])
+        if lean:
+            for mid in _OTHER_STREAMS:
+                c.send(76, [1, 1, 511, 0, mid, -1, 0, 0, 0, 0, 0])
         hover = 0.4905
         for _ in range(300):  # > 1 s of setpoints before offboard
             c.setpoint((0.0, 0.0, 0.0), 0.0)
@@ -166,13 +176,59 @@ def fly(pinned: bool, flight_s: float = FLIGHT_S) -> dict[str, float]:
             os.sched_setaffinity(0, set(range(os.cpu_count() or 1)))
 
 
+_ECHO = r"""
+import socket
+s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+s.bind(("127.0.0.1", 0))
+print(s.getsockname()[1], flush=True)
+while True:
+    d, a = s.recvfrom(4096)
+    s.sendto(d, a)
+"""
+
+
+def floor_rtf(pinned: bool, n: int = 5000) -> float:
+    """The reference: RTF of a 250 Hz lockstep loop whose "emulator" only echoes the
+    setpoint datagram (no physics, no telemetry) - the machine's UDP round-trip floor."""
+    if pinned and hasattr(os, "sched_setaffinity"):
+        os.sched_setaffinity(0, {0})
+    proc = subprocess.Popen([sys.executable, "-c", _ECHO], stdout=subprocess.PIPE)
+    try:
+        assert proc.stdout is not None
+        port = int(proc.stdout.readline())
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as c:
+            codec = Codec("common")
+            msg = codec.encode(82, [0, 1, 1, 128, [0.0] * 4, 0.0, 0.0, 0.0, 0.5])
+            for _ in range(200):
+                c.sendto(msg, ("127.0.0.1", port))
+                c.recv(4096)
+            t0 = time.perf_counter()
+            for _ in range(n):
+                c.sendto(msg, ("127.0.0.1", port))
+                c.recv(4096)
+            dt = (time.perf_counter() - t0) / n
+    finally:
+        proc.kill()
+        proc.wait()
+        if pinned and hasattr(os, "sched_setaffinity"):
+            os.sched_setaffinity(0, set(range(os.cpu_count() or 1)))
+    return 1.0 / (RATE_HZ * dt)
+
+
 def run(quick: bool) -> dict[str, object]:
     flight = 5.0 if quick else FLIGHT_S
     free = fly(pinned=False, flight_s=flight)
+    ref_free = floor_rtf(pinned=False)
     pinned = fly(pinned=True, flight_s=flight)
+    ref_pinned = floor_rtf(pinned=True)
+    lean = fly(pinned=False, flight_s=flight, lean=True)
     return {
         "sim_lockstep_rtf": round(free["rtf"], 1),
         "sim_lockstep_rtf_pinned": round(pinned["rtf"], 1),
+        "sim_lockstep_floor_rtf": round(ref_free, 1),
+        "sim_lockstep_floor_rtf_pinned": round(ref_pinned, 1),
+        "sim_lockstep_rtf_vs_floor": round(free["rtf"] / ref_free, 3),
+        "sim_lockstep_rtf_lean": round(lean["rtf"], 1),
         "sim_lockstep_flight_s": flight,
         "sim_lockstep_final_z_ned_m": round(pinned["final_z_ned_m"], 2),
     }

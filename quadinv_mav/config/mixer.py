@@ -137,7 +137,14 @@ class Mixer:
         yaw = _clip(yaw, -1.0, 1.0)
         thrust = _clip(thrust, 0.0, 1.0)
         mr, mp, my, mt = self._mix
-        sp = [mr[i] * roll + mp[i] * pitch + mt[i] * thrust + my[i] * yaw for i in range(4)]
+        s0 = mr[0] * roll + mp[0] * pitch + mt[0] * thrust + my[0] * yaw
+        s1 = mr[1] * roll + mp[1] * pitch + mt[1] * thrust + my[1] * yaw
+        s2 = mr[2] * roll + mp[2] * pitch + mt[2] * thrust + my[2] * yaw
+        s3 = mr[3] * roll + mp[3] * pitch + mt[3] * thrust + my[3] * yaw
+        if self._fac <= 1e-9 and 0.0 <= s0 <= 1.0 and 0.0 <= s1 <= 1.0 and 0.0 <= s2 <= 1.0 \
+                and 0.0 <= s3 <= 1.0:
+            return (s0, s1, s2, s3), False  # the common case: nothing saturates
+        sp = [s0, s1, s2, s3]
         saturated = False
         if min(sp) < 0.0 or max(sp) > 1.0:
             # PX4 order: roll/pitch/thrust first, then yaw on its own
