@@ -1,6 +1,8 @@
 """Missions: the shipped files, full validation naming the field, trajectories from them."""
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from quadinv_mav.config.spec import ConfigError
 from quadinv_mav.control.mission import load_mission, mission_from_mapping, mission_path
@@ -74,3 +76,51 @@ def test_invalid_toml_file_is_a_config_error(tmp_path):
     p.write_text("[mission\n")
     with pytest.raises(ConfigError, match="invalid TOML"):
         load_mission(p)
+
+
+json_values = st.recursive(
+    st.none() | st.booleans() | st.floats(allow_nan=True) | st.integers() | st.text(max_size=5),
+    lambda inner: st.lists(inner, max_size=4) | st.dictionaries(
+        st.sampled_from(["name", "segment", "to_position_ned_m", "hover_s", "land", "speed_m_s",
+                         "duration_s", "yaw_deg", "disturbance", "start_position_ned_m", "x"]),
+        inner, max_size=5),
+    max_leaves=20,
+)
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.dictionaries(st.sampled_from(["name", "segment", "description", "start_yaw_deg"]),
+                       json_values, max_size=4))
+def test_any_json_mission_is_accepted_or_refused_with_a_config_error(data):
+    try:
+        m = mission_from_mapping(data)
+    except ConfigError:
+        return
+    tr = m.trajectory((0.0, 0.0, 0.0), 0.0)
+    assert tr.duration_s > 0.0
+
+
+coord = st.floats(-50, 50)
+segment = st.one_of(
+    st.builds(lambda p, d: {"to_position_ned_m": list(p), "duration_s": d},
+              st.tuples(coord, coord, coord), st.floats(0.5, 20)),
+    st.builds(lambda p, v, y: {"to_position_ned_m": list(p), "speed_m_s": v, "yaw_deg": y},
+              st.tuples(coord, coord, coord), st.floats(0.2, 10), st.floats(-360, 360)),
+    st.builds(lambda h: {"hover_s": h}, st.floats(0.1, 10)),
+    st.just({"land": True}),
+)
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.lists(segment, min_size=1, max_size=6))
+def test_random_valid_missions_give_continuous_trajectories(segments):
+    m = mission_from_mapping(_m(*segments, start_position_ned_m=[0.0, 0.0, -1.0]))
+    tr = m.trajectory()
+    assert tr.duration_s == pytest.approx(sum(p.duration_s for p in tr.pieces))
+    for p in tr.pieces[1:]:
+        a, b = tr.reference_at(p.t0_s - 1e-9), tr.reference_at(p.t0_s + 1e-9)
+        assert a.pos_nwu_m == pytest.approx(b.pos_nwu_m, abs=1e-5)
+        assert a.vel_nwu_m_s == pytest.approx(b.vel_nwu_m_s, abs=1e-5)
+    end = tr.reference_at(tr.duration_s)
+    if "land" in segments[-1]:
+        assert end.pos_nwu_m[2] == pytest.approx(0.0, abs=1e-9)
