@@ -37,6 +37,10 @@ def register(sub: Any) -> None:
     p.add_argument("--stream", metavar="URL",
                    help="re-stream the log's vehicle messages to udpout:HOST:PORT")
     p.add_argument("--speed", type=float, default=1.0, help="re-stream speed factor (default 1)")
+    p.add_argument("--reflight", action="store_true",
+                   help="fly the mission of a `fly`/`demo` tlog again against the emulator in "
+                   "lockstep and compare the controller's commands (--mission, --vehicle; "
+                   "default: the mission in summary.json beside the log, sih_quadx)")
     p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
                    help="progress bar on stderr (default: when stderr is a terminal)")
     p.set_defaults(func=run)
@@ -81,6 +85,8 @@ def run(args: argparse.Namespace) -> int:
                             types=_split(args.types), nottypes=_split(args.nottypes))
             print(f"sent {sent} messages to {args.stream}", file=sys.stderr)
             return 0
+        if args.reflight:
+            return _run_reflight(args, path)
         if args.controller:
             return _run_controller(args, path, progress)
         if args.format:
@@ -129,6 +135,43 @@ def _run_controller(args: argparse.Namespace, path: Path, progress: Any) -> int:
         for key, value in result.items():
             print(f"{key:32s} {value}")
     return 0
+
+
+def _run_reflight(args: argparse.Namespace, path: Path) -> int:
+    import asyncio
+    import tempfile
+
+    from quadinv_mav.cli.demo import demo
+    from quadinv_mav.cli.main import build_parser
+    from quadinv_mav.logs.reflight import command_stream, compare_streams
+
+    meta: dict[str, Any] = {}
+    summary = path.with_name("summary.json")
+    if summary.is_file():
+        try:
+            meta = json.loads(summary.read_text())
+        except (OSError, ValueError):
+            meta = {}
+    mission = str(args.mission) if args.mission else meta.get("mission")
+    if not mission:
+        raise QuadinvError(f"--reflight needs --mission (no summary.json beside {path})")
+    vehicle = str(args.vehicle) if args.vehicle else "sih_quadx"
+    recorded = command_stream(path)
+    with tempfile.TemporaryDirectory(prefix="reflight") as tmp:
+        again = Path(tmp) / "flight.tlog"
+        ns = build_parser().parse_args([
+            "demo", "--mission", mission, "--vehicle", vehicle,
+            "--output", str(meta.get("output", "rates")), "--log", str(again), "--no-figure",
+            "--quiet", "--json"])
+        asyncio.run(demo(ns))
+        result = compare_streams(recorded, command_stream(again))
+    result.update({"log": str(path), "mission": mission, "vehicle": vehicle})
+    if args.json:
+        print(json.dumps(result))
+    else:
+        for key, value in result.items():
+            print(f"{key:20s} {value}")
+    return 0 if result["prefix_identical"] else 1
 
 
 def _emit_summary(args: argparse.Namespace, s: dict[str, Any]) -> None:

@@ -1,0 +1,70 @@
+"""Re-flight determinism: a `demo`/`fly` tlog flown again in lockstep gives the same commands."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from quadinv_mav.cli.main import main
+from quadinv_mav.logs.reflight import command_stream, compare_streams
+from quadinv_mav.logs.tlog import LINK_OUTGOING, TlogWriter
+from quadinv_mav.mavlink.codec import Codec
+
+T0 = 1_765_000_000_000_000
+
+
+def _flight(path, thrusts, *, land_after=None):
+    codec = Codec("common")
+    with TlogWriter(path) as log:
+        def out(msgid, values, i):
+            log.write(codec.encode(msgid, values, seq=i), T0 + 4000 * i, LINK_OUTGOING)
+
+        out(82, (0, 1, 1, 128, [0.0] * 4, 0.0, 0.0, 0.0, 0.0), 0)  # idle before arming
+        out(76, (1, 1, 400, 0, 1.0, 0, 0, 0, 0, 0, 0), 1)  # arm
+        for i, thr in enumerate(thrusts):
+            out(82, (i, 1, 1, 128, [0.0] * 4, 0.1, 0.0, 0.0, thr), 2 + i)
+            if land_after == i:
+                out(76, (1, 1, 176, 0, 1.0, 4.0, 6.0, 0, 0, 0, 0), 2 + i)  # AUTO.LAND
+
+
+def test_identical_commands_are_recognised_and_a_changed_one_is_located(tmp_path):
+    a, b, c = tmp_path / "a.tlog", tmp_path / "b.tlog", tmp_path / "c.tlog"
+    thr = [0.5 + 0.001 * i for i in range(20)]
+    _flight(a, thr, land_after=14)
+    _flight(b, thr, land_after=14)
+    _flight(c, [*thr[:9], 0.9, *thr[10:]], land_after=14)
+    same = compare_streams(command_stream(a), command_stream(b))
+    assert same["identical"] and same["mission_setpoints"] == [15, 15]
+    assert same["tail_a"] == 5 and same["mission_start"] == [1, 1]
+    diff = compare_streams(command_stream(a), command_stream(c))
+    assert not diff["identical"] and not diff["prefix_identical"]
+    assert diff["first_difference"] == 9
+
+
+def test_a_mission_that_ends_later_is_prefix_identical_only(tmp_path):
+    a, b = tmp_path / "a.tlog", tmp_path / "b.tlog"
+    thr = [0.5] * 20
+    _flight(a, thr, land_after=10)
+    _flight(b, thr, land_after=12)
+    r = compare_streams(command_stream(a), command_stream(b))
+    assert r["prefix_identical"] and not r["identical"] and r["first_difference"] == 11
+
+
+@pytest.mark.io
+@pytest.mark.slow
+def test_reflying_a_demo_tlog_reproduces_the_controllers_commands(tmp_path, capsys):
+    log = tmp_path / "flight.tlog"
+    assert main(["demo", "--mission", "hover", "--vehicle", "sih_quadx", "--log", str(log),
+                 "--no-figure", "--quiet", "--json"]) == 0
+    capsys.readouterr()
+    rc = main(["replay", str(log), "--reflight", "--vehicle", "sih_quadx", "--json"])
+    r = json.loads(capsys.readouterr().out)
+    assert rc == 0 and r["mission"] == "hover"  # from summary.json beside the tlog
+    assert r["prefix_identical"], r
+    assert r["same_times"]
+    # ~20 s of 250 Hz setpoints, byte-identical (time fields too) over what both flights sent.
+    # Known and not asserted: offboard/flight.py polls mission completion every 50 ms of *wall*
+    # time, so the hand-over to PX4 land comes tens of setpoints apart from run to run
+    # (docs/LOGS.md, "Re-flight").
+    assert min(r["mission_setpoints"]) > 4000
