@@ -138,7 +138,8 @@ class Flight:
         self._vehicle_id = vehicle_id
         self.period_s = 1.0 / self.p.rate_hz
         self.mapper = make_mapper(config.output, config.vehicle, self.p)
-        self.tracker = TelemetryTracker(clock.now, config.target_sysid, on_pacing=clock.trigger)
+        self.tracker = TelemetryTracker(clock.now, config.target_sysid,
+                                        on_pacing=None if clock.lockstep else self._on_pacing)
         self.monitor = DeadlineMonitor(self.period_s, self.p.deadline_factor,
                                        wall_jitter=not clock.lockstep)
         self.record = FlightRecord()
@@ -431,10 +432,24 @@ class Flight:
         self.phase = "done"
 
     # --- the control loop --------------------------------------------------------------------
+    def _on_pacing(self) -> None:
+        """Wall clock: the pacing telemetry message just arrived; step and send right here
+        (no task switch between fresh state and setpoint). At most one step per quarter
+        period; the control loop task covers late or missing telemetry."""
+        if self._stop or self.phase == "connect" or self.target is None:
+            return
+        if time.monotonic() - self._last_send_wall < 0.25 * self.period_s:
+            return
+        t = self.clock.now()
+        self._send(self._step(t), t, pace=True)
+
     async def _control_loop(self) -> None:
+        if not self.clock.lockstep:
+            await self._wall_fallback_loop()
+            return
         clock, period = self.clock, self.period_s
-        lockstep = clock.lockstep
-        tick_timeout = self.p.tick_timeout_s if lockstep else 1.25 * period
+        lockstep = True
+        tick_timeout = self.p.tick_timeout_s
         while not self._stop:
             t = clock.now()
             if lockstep and isinstance(clock, LockstepClock) and clock.acks == 0:
@@ -447,15 +462,22 @@ class Flight:
                 self._send(sp, t, pace=True)
             else:
                 self._send(self._last_sp, t, pace=False)  # lockstep: hold between control steps
-            if lockstep:
-                if not await clock.wait_tick(tick_timeout):
-                    log.debug("no tick acknowledgement within %.2f s: re-sending", tick_timeout)
-            else:
-                elapsed = time.monotonic() - self._last_send_wall
-                if elapsed < 0.5 * period:
-                    await asyncio.sleep(0.5 * period - elapsed)
-                    elapsed = time.monotonic() - self._last_send_wall
-                await clock.wait_tick(tick_timeout - elapsed)
+            if not await clock.wait_tick(tick_timeout):
+                log.debug("no tick acknowledgement within %.2f s: re-sending", tick_timeout)
+
+    async def _wall_fallback_loop(self) -> None:
+        """Wall clock: steps come from :meth:`_on_pacing`; when the pacing telemetry is late
+        by a quarter period, step on the newest (older) state so the stream keeps its rate."""
+        period = self.period_s
+        while not self._stop:
+            due = self._last_send_wall + 1.25 * period
+            wait = due - time.monotonic()
+            if wait > 0:
+                await asyncio.sleep(wait)
+                continue
+            t = self.clock.now()
+            self._send(self._step(t), t, pace=True)
+            await asyncio.sleep(0)
 
     async def _watchdog(self) -> None:
         deadline = self.p.deadline_factor * self.period_s

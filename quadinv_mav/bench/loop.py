@@ -1,0 +1,141 @@
+"""Benchmark `loop`: the offboard loop at 250 Hz in real time against sim_bridge.
+
+The emulator runs as a separate process (``quadinv-mav sim``, real time, SIH quadx); this
+process flies a hover mission with the pymavlink backend on the wall clock, paced by the
+ATTITUDE_QUATERNION stream (250 Hz by SET_MESSAGE_INTERVAL). Figures: achieved loop rate,
+p50/p99 of |setpoint interval - 4 ms|, telemetry-to-setpoint latency (pacing message parsed ->
+setpoint written), missed deadlines, and the CPU share of this process during the flight.
+
+Reference, same run, same emulator: a bare echo loop on the same link layer that answers each
+pacing message with a constant SET_ATTITUDE_TARGET (no controller, mapping, safety or record):
+the ``*_ratio`` keys are ours / reference.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import socket
+import sys
+import time
+from typing import Any
+
+import numpy as np
+
+from quadinv_mav.config.vehicle import load_vehicle, vehicle_path
+from quadinv_mav.control.gains import gains_path, load_gains
+from quadinv_mav.control.limits import load_limits
+from quadinv_mav.control.mission import mission_from_mapping
+from quadinv_mav.mavlink.discovery import discover
+from quadinv_mav.mavlink.intervals import set_message_intervals
+from quadinv_mav.mavlink.link import MavLink
+from quadinv_mav.offboard.clock import WallClock
+from quadinv_mav.offboard.flight import Flight, FlightConfig
+from quadinv_mav.offboard.params import OffboardParams
+
+RATE_HZ = 250.0
+
+
+def _free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def _mission(hover_s: float) -> Any:
+    return mission_from_mapping({"mission": {"name": f"bench_hover_{hover_s:g}s", "segment": [
+        {"to_position_ned_m": [0.0, 0.0, -2.0], "duration_s": 3.0}, {"hover_s": hover_s},
+        {"land": True, "speed_m_s": 1.0}]}})
+
+
+async def _start_sim(api: int, client: int) -> asyncio.subprocess.Process:
+    proc = await asyncio.create_subprocess_exec(
+        sys.executable, "-m", "quadinv_mav.cli.main", "sim", "--vehicle", "sih_quadx",
+        "--api-port", str(api), "--api-target", f"127.0.0.1:{client}", "--no-gcs",
+        "--param", "COM_RCL_EXCEPT=6",
+        stdout=asyncio.subprocess.DEVNULL, stderr=asyncio.subprocess.DEVNULL)
+    await asyncio.sleep(1.5)  # let it bind (a benchmark, not a test: a plain startup delay)
+    return proc
+
+
+async def _fly(client: int, api: int, hover_s: float) -> dict[str, Any]:
+    veh = load_vehicle(vehicle_path("sih_quadx"))
+    gp = gains_path("sih_quadx")
+    cfg = FlightConfig(vehicle=veh, gains=load_gains(gp), limits=load_limits(gp),
+                       mission=_mission(hover_s), params=OffboardParams(rate_hz=RATE_HZ))
+    clock = WallClock()
+    async with MavLink(f"udpout://127.0.0.1:{api}", clock=clock) as link:
+        flight = Flight(link, cfg, clock)
+        cpu0, wall0 = time.process_time(), time.monotonic()
+        res = await flight.run()
+        wall = time.monotonic() - wall0
+        cpu = (time.process_time() - cpu0) / wall
+        n_att = flight.tracker.counts.get("ATTITUDE_QUATERNION", 0)
+    return {"loop_rate_hz": round(res.loop_rate_hz, 2),
+            "loop_jitter_p50_ms": round(res.jitter_p50_ms, 4),
+            "loop_jitter_p99_ms": round(res.jitter_p99_ms, 4),
+            "loop_latency_p50_us": round(res.latency_p50_us, 1),
+            "loop_latency_p99_us": round(res.latency_p99_us, 1),
+            "loop_missed_deadlines": res.missed_deadlines,
+            "loop_cpu_share": round(cpu, 4),
+            "loop_telemetry_arrival_hz": round(n_att / wall, 1),
+            "loop_flight_landed": res.landed and res.disarmed,
+            "loop_rms_pos_err_m": [round(v, 4) for v in res.rms_pos_err_m]}
+
+
+async def _reference(api: int, seconds: float) -> dict[str, Any]:
+    """Bare echo: pacing message -> constant setpoint, same link layer, same emulator."""
+    lat: list[float] = []
+    sends: list[float] = []
+    async with MavLink(f"udpout://127.0.0.1:{api}") as link:
+        target = await discover(link, timeout_s=5.0)
+        await set_message_intervals(link, target, {"ATTITUDE_QUATERNION": RATE_HZ},
+                                    measure_s=0.3)
+        mav = link.mav
+
+        def echo(msg: Any) -> None:
+            if msg.get_type() != "ATTITUDE_QUATERNION":
+                return
+            t_in = time.monotonic()
+            link.send(mav.set_attitude_target_encode(msg.time_boot_ms, target.sysid,
+                                                     target.compid, 0x80, (1.0, 0.0, 0.0, 0.0),
+                                                     0.0, 0.0, 0.0, 0.0))
+            t_out = time.monotonic()
+            lat.append(t_out - t_in + link_parse_s[0])
+            sends.append(t_out)
+
+        link_parse_s = [0.0]
+        link.add_listener(echo)
+        cpu0, wall0 = time.process_time(), time.monotonic()
+        await asyncio.sleep(seconds)
+        cpu = (time.process_time() - cpu0) / (time.monotonic() - wall0)
+    jit = np.abs(np.diff(sends) - 1.0 / RATE_HZ) * 1e3 if len(sends) > 2 else np.zeros(1)
+    return {"loop_ref_rate_hz": round((len(sends) - 1) / (sends[-1] - sends[0]), 2)
+            if len(sends) > 2 else 0.0,
+            "loop_ref_jitter_p99_ms": round(float(np.percentile(jit, 99)), 4),
+            "loop_ref_latency_p50_us": round(float(np.percentile(np.asarray(lat) * 1e6, 50)), 1)
+            if lat else 0.0,
+            "loop_ref_cpu_share": round(cpu, 4)}
+
+
+async def _bench(quick: bool) -> dict[str, Any]:
+    api, client = _free_port(), _free_port()
+    proc = await _start_sim(api, client)
+    try:
+        ours = await _fly(client, api, 2.0 if quick else 10.0)
+        ref = await _reference(api, 2.0 if quick else 8.0)
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            proc.terminate()
+        await proc.wait()
+    out = {**ours, **ref}
+    if ref["loop_ref_latency_p50_us"]:
+        out["loop_latency_p50_ratio"] = round(ours["loop_latency_p50_us"]
+                                              / ref["loop_ref_latency_p50_us"], 2)
+    if ref["loop_ref_cpu_share"]:
+        out["loop_cpu_share_ratio"] = round(ours["loop_cpu_share"] / ref["loop_ref_cpu_share"], 2)
+    return out
+
+
+def run(quick: bool) -> dict[str, Any]:
+    return asyncio.run(_bench(quick))
