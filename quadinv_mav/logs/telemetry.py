@@ -201,12 +201,9 @@ def _topic(ulog: Any, name: str) -> Any:
 
 def telemetry_from_ulog(path: str | Path) -> Telemetry:
     """Extract the vehicle's channels from a PX4 ULog through pyulog."""
-    from pyulog import ULog
+    from quadinv_mav.logs.ulog import open_ulog
 
-    try:
-        ulog = ULog(str(path))
-    except Exception as exc:  # pyulog raises bare exceptions on corrupt files
-        raise LogFormatError(f"cannot read ULog {path}: {exc}") from None
+    ulog = open_ulog(path)
     t0 = ulog.start_timestamp
     tel = Telemetry(source=str(path), vehicle=str(ulog.msg_info_dict.get("ver_hw", "PX4")),
                     t0_unix_s=0.0)

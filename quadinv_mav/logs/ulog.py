@@ -7,12 +7,17 @@ unless pyulog flags file corruption (``{"corrupt": 1}``); logger dropouts are in
 
 from __future__ import annotations
 
+import contextlib
+import io
+import logging
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from quadinv_mav.errors import LogFormatError
+
+log = logging.getLogger(__name__)
 
 # PX4 vehicle_status.nav_state (uORB vehicle_status.msg)
 NAV_STATES = {0: "MANUAL", 1: "ALTCTL", 2: "POSCTL", 3: "AUTO_MISSION", 4: "AUTO_LOITER",
@@ -26,13 +31,26 @@ def _release(v: int) -> str:
     return f"{v >> 24 & 0xFF}.{v >> 16 & 0xFF}.{v >> 8 & 0xFF} {kinds.get(v & 0xFF, v & 0xFF)}"
 
 
-def summarize_ulog(path: str | Path) -> dict[str, Any]:
+def open_ulog(path: str | Path) -> Any:
+    """``pyulog.ULog(path)``; its stdout warnings go to logging, its errors become one
+    LogFormatError line."""
     from pyulog import ULog
 
+    captured = io.StringIO()
     try:
-        ulog = ULog(str(path))
+        with contextlib.redirect_stdout(captured):
+            ulog = ULog(str(path))
     except Exception as exc:  # pyulog raises bare exceptions on corrupt files
         raise LogFormatError(f"cannot read ULog {path}: {exc}") from None
+    finally:
+        for line in captured.getvalue().splitlines():
+            if line.strip():
+                log.warning("pyulog: %s", line.strip())
+    return ulog
+
+
+def summarize_ulog(path: str | Path) -> dict[str, Any]:
+    ulog = open_ulog(path)
     t0 = ulog.start_timestamp
     by_type: dict[str, int] = {}
     rates: dict[str, float | None] = {}

@@ -1,0 +1,75 @@
+"""ULog summary and telemetry through pyulog, on every shared ULog and on damaged copies."""
+
+from __future__ import annotations
+
+import json
+import random
+
+import pytest
+
+from quadinv_mav.cli.main import main
+from quadinv_mav.errors import LogFormatError
+from quadinv_mav.logs.telemetry import telemetry_from_ulog
+from quadinv_mav.logs.ulog import summarize_ulog
+
+# topic sample counts from ../shared/data/ulogs/README.md (pyulog 1.3.0)
+FACTS = {
+    "px4_fmuv5_quad_test_robologs.ulg": {"vehicle_attitude": 113, "vehicle_local_position": 91,
+                                         "vehicle_attitude_setpoint": 107,
+                                         "actuator_outputs": 91},
+    "px4_fmuv4pro_quad_appended_multiple_pyulog.ulg": {"vehicle_attitude": 306,
+                                                       "sensor_combined": 2373},
+    "px4_sitl_quad_events_pyulog.ulg": {"trajectory_setpoint": 157,
+                                        "vehicle_local_position_setpoint": 313,
+                                        "vehicle_attitude_setpoint": 624,
+                                        "vehicle_rates_setpoint": 1548, "actuator_outputs": 313},
+}
+DURATIONS = {"px4_fmuv5_quad_test_robologs.ulg": 9.1,
+             "px4_fmuv4pro_quad_appended_multiple_pyulog.ulg": 9.8,
+             "px4_sitl_quad_events_pyulog.ulg": 31.1}
+
+
+def test_ulog_summary_matches_the_documented_topic_counts(ulog):
+    s = summarize_ulog(ulog)
+    for topic, n in FACTS[ulog.name].items():
+        assert s["by_type"][topic] == n, topic
+    assert s["messages"] == sum(s["by_type"].values())
+    assert s["duration_s"] == pytest.approx(DURATIONS[ulog.name], abs=0.1)
+    assert s["vehicles"][0]["firmware"].startswith(
+        {"px4_fmuv5_quad_test_robologs.ulg": "1.12.3",
+         "px4_fmuv4pro_quad_appended_multiple_pyulog.ulg": "1.6.0",
+         "px4_sitl_quad_events_pyulog.ulg": "1.15.0"}[ulog.name])
+
+
+def test_sitl_flight_timeline_shows_takeoff_and_rtl(capsys, shared_log):
+    rc = main(["replay", str(shared_log("px4_sitl_quad_events_pyulog.ulg")), "--json"])
+    s = json.loads(capsys.readouterr().out)
+    modes = [(e["armed"], e["mode"]) for e in s["timeline"]]
+    assert rc == 0 and (True, "AUTO_TAKEOFF") in modes and (True, "AUTO_RTL") in modes
+    assert modes[-1][0] is False
+
+
+def test_ulog_telemetry_has_the_state_channels(ulog):
+    tel = telemetry_from_ulog(ulog)
+    assert tel.has_state()
+    assert tel.pos_ned_m[1].shape[1] == 3 and tel.att_target_euler_rad is not None
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_a_damaged_ulog_is_summarised_or_refused_in_one_line(tmp_path, shared_log, seed):
+    data = bytearray(shared_log("px4_fmuv4pro_quad_appended_multiple_pyulog.ulg").read_bytes())
+    rng = random.Random(seed)
+    if seed % 3 == 0:
+        data = data[:rng.randrange(len(data))]
+    else:
+        for _ in range(20):
+            i = rng.randrange(len(data))
+            data[i:i + 64] = rng.randbytes(64) if seed % 3 == 1 else bytes(64)
+    bad = tmp_path / "bad.ulg"
+    bad.write_bytes(bytes(data))
+    try:
+        s = summarize_ulog(bad)
+    except LogFormatError as exc:
+        assert "cannot read ULog" in str(exc)
+    else:
+        assert s["messages"] >= 0
