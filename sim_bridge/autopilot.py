@@ -87,6 +87,7 @@ class Autopilot:
         self._armed_seen = False
         self._rtl_phase = 0
         self._tko_z = 0.0
+        self._keep_hold: Vec3 | None = None
         # environment
         self.rng = random.Random(seed)
         self.gust: list[float] = [0.0, 0.0, 0.0]
@@ -217,11 +218,14 @@ class Autopilot:
                 if sp.yaw_rate_rad_s == sp.yaw_rate_rad_s:
                     yaw_ff = sp.yaw_rate_rad_s
             else:  # position / velocity / acceleration
-                yaw = sp.yaw_rad if sp.yaw_rad == sp.yaw_rad else self._hold_yaw
-                if sp.yaw_rate_rad_s == sp.yaw_rate_rad_s:
+                if sp.yaw_rad == sp.yaw_rad:  # yaw wins over yaw rate, as in PX4
+                    yaw = self._hold_yaw = sp.yaw_rad
+                elif sp.yaw_rate_rad_s == sp.yaw_rate_rad_s:
                     self._hold_yaw += sp.yaw_rate_rad_s * dt
                     yaw = self._hold_yaw
                     yaw_ff = sp.yaw_rate_rad_s
+                else:
+                    yaw = self._hold_yaw
                 self.q_sp, self.thrust_sp = self.pos_ctrl.update(
                     dt, pos, vel, acc, sp.position_ned, sp.velocity_ned, sp.accel_ned, yaw)
         elif mode in (Mode.MANUAL, Mode.STABILIZED, Mode.ACRO):
@@ -246,6 +250,9 @@ class Autopilot:
         self._hold_pos = (pos[0] + b.vx * stop, pos[1] + b.vy * stop, pos[2] + b.vz * stop)
         if self.commander.landed:
             self._hold_pos = (pos[0], pos[1], pos[2])
+        if self._keep_hold is not None:  # e.g. Hold after a completed takeoff: its target
+            self._hold_pos = self._keep_hold
+            self._keep_hold = None
         self._hold_yaw = self.yaw()
         self._rtl_phase = 0
         self._tko_z = pos[2]
@@ -265,11 +272,15 @@ class Autopilot:
         if mode is Mode.TAKEOFF:
             target = -p["MIS_TAKEOFF_ALT"]
             v = p["MPC_TKO_SPEED"]
-            self._tko_z = max(target, self._tko_z - v * dt)
-            if abs(pos[2] - target) < 0.1 and self._tko_z == target:
+            # climb at MPC_TKO_SPEED, slowing down over the last metre (PX4 smooths it too)
+            left = self._tko_z - target
+            v_ff = v * min(1.0, max(left, 0.0))
+            self._tko_z = max(target, self._tko_z - v_ff * dt) if left > 0.02 else target
+            if abs(pos[2] - target) < 0.1 and abs(self.body.vz) < 0.2:
                 cmd.set_mode(self.time_s, Mode.HOLD)
                 cmd.announce("Takeoff complete")
-            return (hx, hy, self._tko_z), (0.0, 0.0, -v if self._tko_z > target else 0.0)
+                self._keep_hold = (hx, hy, target)
+            return (hx, hy, self._tko_z), (0.0, 0.0, -v_ff)
         if mode is Mode.LAND:
             return (hx, hy, NAN), (0.0, 0.0, p["MPC_LAND_SPEED"])
         if mode is Mode.RTL:
