@@ -33,7 +33,8 @@ def register(sub: Any) -> None:
     p.add_argument("--vehicle", type=Path, help="vehicle TOML for --controller "
                    "(default: configs/vehicles/sih_quadx.toml)")
     p.add_argument("--rate", type=float, default=50.0, help="timeline rate, Hz (default 50)")
-    p.add_argument("--plot", type=Path, help="write the controller replay figure (PNG) here")
+    p.add_argument("--plot", type=Path, help="write a figure (PNG) here: the log overview, or "
+                   "with --controller the controller replay")
     p.add_argument("--stream", metavar="URL",
                    help="re-stream the log's vehicle messages to udpout:HOST:PORT")
     p.add_argument("--speed", type=float, default=1.0, help="re-stream speed factor (default 1)")
@@ -107,8 +108,18 @@ def run(args: argparse.Namespace) -> int:
         summary = summarize_tlog(reader)
     finally:
         progress.close()
+    if args.plot:
+        _summary_plot(args, path, summary)
     _emit_summary(args, summary)
     return 0
+
+
+def _summary_plot(args: argparse.Namespace, path: Path, summary: dict[str, Any]) -> None:
+    from quadinv_mav.logs.summary_figure import summary_figure
+    from quadinv_mav.logs.telemetry import load_telemetry
+
+    summary_figure(args.plot, load_telemetry(path, dialect=args.dialect), summary)
+    summary["figure"] = str(args.plot)
 
 
 def _run_ulog(args: argparse.Namespace, path: Path, progress: Any) -> int:
@@ -118,7 +129,10 @@ def _run_ulog(args: argparse.Namespace, path: Path, progress: Any) -> int:
         raise QuadinvError("--stream and --format work on .tlog files; a .ulg has no MAVLink")
     if args.controller:
         return _run_controller(args, path, progress)
-    _emit_summary(args, summarize_ulog(path))
+    summary = summarize_ulog(path)
+    if args.plot:
+        _summary_plot(args, path, summary)
+    _emit_summary(args, summary)
     return 0
 
 

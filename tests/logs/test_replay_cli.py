@@ -70,3 +70,11 @@ def test_missing_log_and_unknown_type_are_one_line_errors(capsys, tmp_path, shar
     rc, _, err = _run(capsys, shared_log("px4_quad_bench_2019-11-20_mavometer.tlog"),
                       "--format", "csv", "--types", "NO_SUCH_MSG")
     assert rc == 2 and "matches no message" in err
+
+
+def test_overview_figure_of_a_tlog_and_a_ulog(capsys, tmp_path, shared_log):
+    for name in ("ac_quad_2013-10-13_165851_mavlink-log.tlog", "px4_sitl_quad_events_pyulog.ulg"):
+        fig = tmp_path / f"{name}.png"
+        rc, out, _ = _run(capsys, shared_log(name), "--json", "--plot", fig)
+        assert rc == 0 and json.loads(out)["figure"] == str(fig)
+        assert fig.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
