@@ -16,7 +16,13 @@ from typing import Any
 
 from quadinv_mav import frames
 from quadinv_mav.config.spec import ConfigError, load_dataclass, param, read_toml
-from quadinv_mav.control.trajectory import Piece, Trajectory, unwrap_to
+from quadinv_mav.control.trajectory import (
+    Piece,
+    Trajectory,
+    circle_piece,
+    piece_end_nwu_m,
+    unwrap_to,
+)
 from quadinv_mav.control.types import Vec3
 
 MAX_SEGMENTS = 1000
@@ -72,7 +78,20 @@ class LandSegment:
             raise ConfigError("land: must be true (omit the segment otherwise)")
 
 
-Segment = MoveSegment | HoverSegment | LandSegment
+@dataclass(frozen=True)
+class CircleSegment:
+    circle_radius_m: float = param("Radius of a horizontal circle through the current point "
+                                   "(centre that far south of it)", unit="m", min=0.1, max=1000.0)
+    speed_m_s: float = param("Cruise speed along the circle", unit="m/s", min=0.05, max=50.0)
+    turns: float = param("Number of turns", min=0.0, min_exclusive=True, max=1000.0,
+                         default=1.0)
+    ramp_s: float = param("Time to reach (and to leave) the cruise speed", unit="s", min=0.1,
+                          max=600.0, default=3.0)
+    clockwise: bool = param("Clockwise seen from above (default counter-clockwise)",
+                            default=False)
+
+
+Segment = MoveSegment | HoverSegment | LandSegment | CircleSegment
 
 
 @dataclass(frozen=True)
@@ -122,6 +141,12 @@ class Mission:
                     if dur <= 0.0:
                         dur = max(abs(psi1 - psi) / 0.5, 0.1)  # pure yaw turn at ~0.5 rad/s
                 pieces.append(Piece(f"move{i}", t, dur, pos, target, psi, psi1))
+            elif isinstance(seg, CircleSegment):
+                pieces.append(circle_piece(f"circle{i}", t, pos, psi, seg.circle_radius_m,
+                                           seg.speed_m_s, seg.turns, seg.ramp_s, seg.clockwise))
+                psi1 = psi
+                # a fractional number of turns ends elsewhere on the circle
+                target = piece_end_nwu_m(pieces[-1])
             elif isinstance(seg, HoverSegment):
                 psi1 = psi if seg.yaw_deg is None else unwrap_to(psi, math.radians(seg.yaw_deg))
                 target = pos
@@ -140,14 +165,16 @@ class Mission:
 def _segment(path: str, seg: Any) -> Segment:
     if not isinstance(seg, Mapping):
         raise ConfigError(f"{path}: expected a table, got {type(seg).__name__}")
-    kinds = [k for k in ("to_position_ned_m", "hover_s", "land") if k in seg]
+    kinds = [k for k in ("to_position_ned_m", "hover_s", "land", "circle_radius_m") if k in seg]
     if len(kinds) != 1:
-        raise ConfigError(f"{path}: a segment needs exactly one of to_position_ned_m, hover_s "
-                          f"or land (got {', '.join(kinds) or 'none'})")
+        raise ConfigError(f"{path}: a segment needs exactly one of to_position_ned_m, hover_s, "
+                          f"land or circle_radius_m (got {', '.join(kinds) or 'none'})")
     if kinds[0] == "to_position_ned_m":
         return load_dataclass(MoveSegment, seg, path=path)
     if kinds[0] == "hover_s":
         return load_dataclass(HoverSegment, seg, path=path)
+    if kinds[0] == "circle_radius_m":
+        return load_dataclass(CircleSegment, seg, path=path)
     return load_dataclass(LandSegment, seg, path=path)
 
 

@@ -66,10 +66,86 @@ class Piece:
     p1_nwu_m: Vec3
     psi0_rad: float
     psi1_rad: float
+    circle: Circle | None = None
+    """A circle piece flies this instead of the straight min-jerk move (p1 = p0)."""
 
     @property
     def t1_s(self) -> float:
         return self.t0_s + self.duration_s
+
+
+@dataclass(frozen=True, slots=True)
+class Circle:
+    """Horizontal circle through a piece's start: centre NWU (m), radius (m), peak angular
+    speed (rad/s, signed: > 0 counter-clockwise seen from above), speed ramp time (s).
+
+    The angular speed rises and falls with the min-jerk velocity shape over ``ramp_s``, so the
+    piece starts and ends at rest with zero acceleration and jerk.
+    """
+
+    center_nwu_m: Vec3
+    radius_m: float
+    omega_rad_s: float
+    ramp_s: float
+
+
+def circle_piece(phase: str, t0_s: float, start_nwu_m: Vec3, psi_rad: float, radius_m: float,
+                 speed_m_s: float, turns: float, ramp_s: float, clockwise: bool) -> Piece:
+    """A circle of ``turns`` turns through ``start_nwu_m`` whose centre lies ``radius_m`` to the
+    south of it (the vehicle starts at the circle's north point)."""
+    if not (radius_m > 0.0 and speed_m_s > 0.0 and turns > 0.0 and ramp_s > 0.0):
+        raise TrajectoryError("circle: radius_m, speed_m_s, turns and ramp_s must be > 0")
+    w = speed_m_s / radius_m
+    angle = 2.0 * math.pi * turns
+    cruise = angle / w - ramp_s  # the two ramps together cover w * ramp_s of angle
+    if cruise < 0.0:  # too few turns for the ramps at this speed: slower peak speed
+        w = angle / ramp_s
+        cruise = 0.0
+    c = (start_nwu_m[0] - radius_m, start_nwu_m[1], start_nwu_m[2])
+    circ = Circle(c, radius_m, -w if clockwise else w, ramp_s)
+    return Piece(phase, t0_s, cruise + 2.0 * ramp_s, start_nwu_m, start_nwu_m, psi_rad, psi_rad,
+                 circ)
+
+
+def piece_end_nwu_m(p: Piece) -> Vec3:
+    """Where a piece ends (NWU, m)."""
+    if p.circle is None:
+        return p.p1_nwu_m
+    return _circle_reference(p.circle, p.duration_s, p.duration_s)[0]
+
+
+def _circle_angle(c: Circle, tau: float, dur: float) -> tuple[float, float, float, float, float]:
+    """Angle from north (rad) and its first four derivatives at tau in [0, dur]."""
+    w, tr = c.omega_rad_s, c.ramp_s
+    if tau < tr:
+        x = tau / tr
+        x2 = x * x
+        return (w * tr * x2 * x2 * (2.5 - x * (3.0 - x)),
+                w * x2 * x * (10.0 - x * (15.0 - 6.0 * x)),
+                w * x2 * (30.0 - x * (60.0 - 30.0 * x)) / tr,
+                w * x * (60.0 - x * (180.0 - 120.0 * x)) / (tr * tr),
+                w * (60.0 - x * (360.0 - 360.0 * x)) / (tr * tr * tr))
+    if tau > dur - tr:
+        a, da, dda, d3a, d4a = _circle_angle(c, dur - tau, dur)
+        return (w * (dur - tr) - a, da, -dda, d3a, -d4a)
+    return (w * tr * 0.5 + w * (tau - tr), w, 0.0, 0.0, 0.0)
+
+
+def _circle_reference(c: Circle, tau: float, dur: float) -> tuple[Vec3, Vec3, Vec3, Vec3, Vec3]:
+    """Position, velocity, acceleration, jerk and snap (NWU) of a circle piece."""
+    a, a1, a2, a3, a4 = _circle_angle(c, tau, dur)
+    r = c.radius_m
+    ca, sa = math.cos(a), math.sin(a)
+    p = (c.center_nwu_m[0] + r * ca, c.center_nwu_m[1] + r * sa, c.center_nwu_m[2])
+    v = (-r * sa * a1, r * ca * a1, 0.0)
+    acc = (-r * (ca * a1 * a1 + sa * a2), r * (-sa * a1 * a1 + ca * a2), 0.0)
+    j = (r * (sa * a1**3 - 3.0 * ca * a1 * a2 - sa * a3),
+         r * (-ca * a1**3 - 3.0 * sa * a1 * a2 + ca * a3), 0.0)
+    sn = (r * (ca * a1**4 + 6.0 * sa * a1 * a1 * a2 - 3.0 * ca * a2 * a2 - 4.0 * ca * a1 * a3
+               - sa * a4),
+          r * (sa * a1**4 - 6.0 * ca * a1 * a1 * a2 - 3.0 * sa * a2 * a2 - 4.0 * sa * a1 * a3
+               + ca * a4), 0.0)
+    return p, v, acc, j, sn
 
 
 class Trajectory:
@@ -125,6 +201,14 @@ class Trajectory:
             tau = 0.0
         elif tau > p.duration_s:
             tau = p.duration_s
+        if p.circle is not None:
+            pos, vel, acc, jerk, snap = _circle_reference(p.circle, tau, p.duration_s)
+            psi = p.psi0_rad
+            if psi > _PI or psi < -_PI:
+                psi = (psi + _PI) % _TWO_PI - _PI
+            if t_s >= self.duration_s or t_s < 0.0:
+                return _make_reference(pos, _ZERO3, _ZERO3, _ZERO3, _ZERO3, psi, 0.0, 0.0)
+            return _make_reference(pos, vel, acc, jerk, snap, psi, 0.0, 0.0)
         # minjerk.evaluate, inlined for the four axes (this runs every control step)
         t2 = tau * tau
         t3 = t2 * tau

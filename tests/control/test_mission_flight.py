@@ -1,0 +1,48 @@
+"""The shipped missions flown by the controller on the model (eqs 15-16 with the SIH vehicle:
+5 N rotors, linear drag, rotor lag) at the offboard loop's 250 Hz, from the ground."""
+
+import math
+
+import pytest
+
+from quadinv_mav import frames
+from quadinv_mav.config.vehicle import load_vehicle, vehicle_path
+from quadinv_mav.control.controller import DynamicInversionController
+from quadinv_mav.control.gains import gains_path, load_gains
+from quadinv_mav.control.limits import load_limits
+from quadinv_mav.control.mission import load_mission, mission_path
+from quadinv_mav.model.quadrotor import PaperQuadrotor
+from quadinv_mav.paper.simulate import state_of
+
+SIH = load_vehicle(vehicle_path("sih_quadx"))
+
+
+def fly(mission_name, rate_hz=250.0):
+    gp = gains_path("sih_quadx")
+    ctl = DynamicInversionController(SIH, load_gains(gp), load_limits(gp))
+    model = PaperQuadrotor(SIH)
+    tr = load_mission(mission_path(mission_name)).trajectory((0.0, 0.0, 0.0), 0.0)
+    s = (*tr.start_nwu_m, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    h = 1.0 / rate_hz
+    worst = 0.0
+    for i in range(int((tr.duration_s + 2.0) * rate_hz)):
+        t = i * h
+        ref = tr.reference_at(t)
+        out = ctl.update(t, state_of(s), ref)
+        model.set_command(out.thrust_n, out.tau_nm, h)
+        for k in range(2):
+            s = model.rk4_step(t + k * h / 2, s, h / 2)
+        if s[2] < 0.0:  # the ground (the model has none): stand on it
+            s = (s[0], s[1], 0.0, s[3], s[4], max(s[5], 0.0), *s[6:])
+        worst = max(worst, math.dist(s[:3], ref.pos_nwu_m))
+    return worst, s, tr
+
+
+@pytest.mark.parametrize(("name", "tolerance_m"), [("hover", 0.01), ("square", 0.03),
+                                                  ("circle", 0.03)])
+def test_shipped_mission_is_flown_within_tolerance_and_ends_on_the_ground(name, tolerance_m):
+    worst, s, tr = fly(name)
+    assert worst < tolerance_m
+    end_ned = frames.nwu_to_ned(tr.end_nwu_m)
+    assert end_ned[2] == pytest.approx(0.0, abs=1e-9)
+    assert abs(s[2]) < 0.02 and math.hypot(s[3], s[4]) < 0.02
