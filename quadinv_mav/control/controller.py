@@ -123,7 +123,7 @@ class DynamicInversionController:
             u_max, u_min / m, lim.max_dt_s,
             _clamp_limit(k3[0], ia), _clamp_limit(k3[1], ig), _clamp_limit(k3[2], ig),
             _clamp_limit(k3[3], ig), _clamp_limit(c3[0], ia), _clamp_limit(c3[1], ia),
-            r1, r2, r3, r4, alloc.spins, alloc.f_min_n, alloc.f_max_n,
+            *r1, *r2, *r3, *r4, alloc.spins, alloc.f_min_n, alloc.f_max_n,
             vehicle.linear_drag_n_s_m / m,
         )
         self.reset()
@@ -170,8 +170,8 @@ class DynamicInversionController:
          lz, lphi, lth, lpsi, k1z, k1phi, k1th, k1psi, k2z, k2phi, k2th, k2psi,
          k3z, k3phi, k3th, k3psi, lx, ly, c1x, c1y, c2x, c2y, c3x, c3y,
          p22, p33, q11, q22, eps, ol1, ol2, ol3, dmax, tan_tilt, cos_floor, u_max, fz_min, max_dt,
-         imz, imphi, imth, impsi, imx, imy, r_1, r_2, r_3, r_4, spins, f_lo, f_hi,
-         kdv) = self._k
+         imz, imphi, imth, impsi, imx, imy, m10, m11, m12, m13, m20, m21, m22, m23,
+         m30, m31, m32, m33, m40, m41, m42, m43, spins, f_lo, f_hi, kdv) = self._k
         (t_prev, iz_, iphi, ith, ipsi, jx, jy, vhx, vhy, vhz, dhx, dhy, dhz, ddhx, ddhy, ddhz,
          inx, iny, inz, amx, amy, amz, om, u_prev, sat_thrust, sat_tilt, sat_torque,
          obs_init, om_prev) = self._s
@@ -311,14 +311,14 @@ class DynamicInversionController:
         tpsi = iz * vpsi + (ix - iy) * dphi * dth
         gphi, gth = -jp * dth, jp * dphi
         s1, s2, s3, s4 = spins
-        f10 = r_1[0] * u + r_1[1] * a0 + r_1[2] * b0 + r_1[3] * tpsi
-        f20 = r_2[0] * u + r_2[1] * a0 + r_2[2] * b0 + r_2[3] * tpsi
-        f30 = r_3[0] * u + r_3[1] * a0 + r_3[2] * b0 + r_3[3] * tpsi
-        f40 = r_4[0] * u + r_4[1] * a0 + r_4[2] * b0 + r_4[3] * tpsi
-        g1 = r_1[1] * gphi + r_1[2] * gth
-        g2 = r_2[1] * gphi + r_2[2] * gth
-        g3 = r_3[1] * gphi + r_3[2] * gth
-        g4 = r_4[1] * gphi + r_4[2] * gth
+        f10 = m10 * u + m11 * a0 + m12 * b0 + m13 * tpsi
+        f20 = m20 * u + m21 * a0 + m22 * b0 + m23 * tpsi
+        f30 = m30 * u + m31 * a0 + m32 * b0 + m33 * tpsi
+        f40 = m40 * u + m41 * a0 + m42 * b0 + m43 * tpsi
+        g1 = m11 * gphi + m12 * gth
+        g2 = m21 * gphi + m22 * gth
+        g3 = m31 * gphi + m32 * gth
+        g4 = m41 * gphi + m42 * gth
         hk = 0.5 * inv_k
         om_last = om
         if dt > 0.0:
