@@ -57,7 +57,7 @@ def run_case(number: int, *, rate_hz: float = 1000.0, duration_s: float = 25.0,
     """Simulate one of the paper's cases with the paper vehicle and gains."""
     if number not in CASES:
         raise ConfigError(f"case: {number!r} is not one of 1, 2, 3")
-    if rate_hz < 1000.0:
+    if not rate_hz >= 1000.0:
         raise ConfigError(f"rate_hz: {rate_hz} Hz; the paper's cases run at >= 1000 Hz")
     case = CASES[number]
     v = load_vehicle(vehicle_path(vehicle))

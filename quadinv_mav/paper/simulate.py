@@ -39,11 +39,13 @@ def simulate(controller: DynamicInversionController, model: PaperQuadrotor,
              trajectory: Trajectory, s0: State12, *, rate_hz: float = 1000.0,
              duration_s: float = 25.0, keep_states: bool = False) -> SimResult:
     """Fly ``trajectory`` from ``s0``: controller at ``rate_hz``, one RK4 step per control step."""
-    if not rate_hz >= 1.0:
-        raise ConfigError(f"rate_hz: {rate_hz!r} must be >= 1")
+    if not 1.0 <= rate_hz <= 1e5:
+        raise ConfigError(f"rate_hz: {rate_hz!r} must be in [1, 100000] Hz")
     if not 0.0 < duration_s <= 3600.0:
         raise ConfigError(f"duration_s: {duration_s!r} must be in (0, 3600] s")
     n = round(duration_s * rate_hz) + 1
+    if n > 10_000_000:
+        raise ConfigError(f"duration_s: {duration_s} s at {rate_hz} Hz is more than 1e7 steps")
     h = 1.0 / rate_hz
     rows = np.empty((n, 28))
     states = []

@@ -58,10 +58,15 @@ def test_paper_command_prints_the_json_keys(capsys, tmp_path):
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
-def test_paper_command_refuses_a_slow_rate_with_one_line(capsys):
-    assert main(["paper", "--case", "1", "--rate", "100"]) == 2
+@pytest.mark.parametrize(("args", "field"), [
+    (["--rate", "100"], "rate_hz"), (["--rate", "inf"], "rate_hz"), (["--rate", "nan"], "rate_hz"),
+    (["--duration", "0"], "duration_s"), (["--duration", "nan"], "duration_s"),
+    (["--gains", "no_such_gains"], "no such file"),
+])
+def test_paper_command_refuses_bad_arguments_with_one_line(capsys, args, field):
+    assert main(["paper", "--case", "1", *args]) == 2
     err = capsys.readouterr().err
-    assert "rate_hz" in err and "Traceback" not in err
+    assert field in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
 
 
 def test_unknown_case_is_a_config_error():
