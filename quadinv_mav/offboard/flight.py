@@ -441,7 +441,7 @@ class Flight:
         if time.monotonic() - self._last_send_wall < 0.25 * self.period_s:
             return
         t = self.clock.now()
-        self._send(self._step(t), t, pace=True)
+        self._send(self._step(t), t, pace=True, fresh=True)
 
     async def _control_loop(self) -> None:
         if not self.clock.lockstep:
@@ -494,7 +494,8 @@ class Flight:
                     log.warning("control loop late by %.1f ms: watchdog sent a hold setpoint",
                                 late * 1e3)
 
-    def _send(self, sp: Setpoint, t: float, *, pace: bool) -> None:
+    def _send(self, sp: Setpoint, t: float, *, pace: bool, fresh: bool = False) -> None:
+        """Encode and send; ``fresh``: right after the pacing message (latency sample)."""
         tgt = self.target
         assert tgt is not None
         mav = self.link.mav
@@ -511,8 +512,7 @@ class Flight:
                 (c[0], c[1], c[2], c[3], 0.0, 0.0, 0.0, 0.0))
         self.link.send(msg)
         now_wall = time.monotonic()
-        latency = now_wall - self.tracker.t_pacing_mono if pace and not self.clock.lockstep \
-            and self.tracker.t_pacing_mono else None
+        latency = now_wall - self.tracker.t_pacing_mono if fresh else None
         self.monitor.record_send(t, now_wall, latency, pace=pace)
         self._last_sp = sp
         self._last_send_wall = now_wall
