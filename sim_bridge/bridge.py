@@ -344,7 +344,8 @@ class SimBridge:
             ap.step()
             if ap.time_us >= self._next_due_us:
                 self._send_due()
-            faults.flush()
+            if faults.pending:
+                faults.flush()
         ap.commander.update(ap.time_s, ap.body.on_ground, True)
         if ap.commander.events:
             self._drain_events()

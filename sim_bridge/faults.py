@@ -61,20 +61,28 @@ class FaultInjector:
         self._tlm_off_until_us = 0
         self.dropped = 0
         """Packets dropped by loss or dropout so far."""
+        self._any = False
         params.on_change(self._changed)
+        self._changed("", 0.0)
 
     def _changed(self, name: str, value: float) -> None:
         if name == "SIM_FI_TLM_OFF":
             self._tlm_off_until_us = self._now_us() + int(value * 1e6)
         elif name == "SIM_FI_SEED":
             self.rng.seed(int(value))
+        p = self._params
+        self._any = bool(p["SIM_FI_LOSS"] or p["SIM_FI_LAT_MS"] or p["SIM_FI_DUP"]
+                         or p["SIM_FI_REORD"] or self._tlm_off_until_us)
 
     @property
     def active(self) -> bool:
-        p = self._params
-        return bool(p["SIM_FI_LOSS"] or p["SIM_FI_LAT_MS"] or p["SIM_FI_DUP"]
-                    or p["SIM_FI_REORD"] or self._tlm_off_until_us > self._now_us()
-                    or self._queue or self._held)
+        """Whether outgoing packets must go through :meth:`send` (cheap: checked per packet)."""
+        return self._any or bool(self._queue) or self._held is not None
+
+    @property
+    def pending(self) -> bool:
+        """Delayed packets are waiting for :meth:`flush`."""
+        return bool(self._queue)
 
     def telemetry_off(self) -> bool:
         return self._now_us() < self._tlm_off_until_us

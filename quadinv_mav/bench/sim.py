@@ -215,6 +215,41 @@ def floor_rtf(pinned: bool, n: int = 5000) -> float:
     return 1.0 / (RATE_HZ * dt)
 
 
+def core_rtf(flight_s: float) -> float:
+    """The emulator's own compute, in process and without sockets: quanta (4 physics steps,
+    the cascade, telemetry encoding into the send queue) per wall second, as an RTF."""
+    import asyncio
+
+    from sim_bridge import SimBridge, SimConfig
+    from sim_bridge.autopilot import Setpoint
+    from sim_bridge.modes import Mode
+
+    async def go() -> float:
+        cfg = SimConfig.from_vehicle_file("sih_quadx", api_port=0, api_target=("127.0.0.1", 9),
+                                          gcs_link=False, px4_params=(("NAV_RCL_ACT", 0),))
+        async with SimBridge(cfg) as sim:
+            for link in sim.links:
+                link.set_interval(331, 1_000_000 // RATE_HZ, 0)
+                link.flush = lambda: None  # type: ignore[method-assign]
+                link.out.clear()
+            ap = sim.autopilot
+            ap.body.reset((0.0, 0.0, -5.0))
+            ap.commander.landed = False
+            ap.commander.arm(0.0, 0.0, True)
+            ap.commander.mode = Mode.OFFBOARD
+            ap.setpoint = Setpoint("rates", rates_frd=(0.0, 0.0, 0.0), thrust=0.4905)
+            n = int(flight_s * RATE_HZ)
+            t0 = time.perf_counter()
+            for _ in range(n):
+                ap.commander.setpoint_received(ap.time_s)
+                sim.run_quantum()
+                for link in sim.links:
+                    link.out.clear()
+            return flight_s / (time.perf_counter() - t0)
+
+    return asyncio.run(go())
+
+
 def run(quick: bool) -> dict[str, object]:
     flight = 5.0 if quick else FLIGHT_S
     free = fly(pinned=False, flight_s=flight)
@@ -222,6 +257,7 @@ def run(quick: bool) -> dict[str, object]:
     pinned = fly(pinned=True, flight_s=flight)
     ref_pinned = floor_rtf(pinned=True)
     lean = fly(pinned=False, flight_s=flight, lean=True)
+    core = core_rtf(flight)
     return {
         "sim_lockstep_rtf": round(free["rtf"], 1),
         "sim_lockstep_rtf_pinned": round(pinned["rtf"], 1),
@@ -229,6 +265,7 @@ def run(quick: bool) -> dict[str, object]:
         "sim_lockstep_floor_rtf_pinned": round(ref_pinned, 1),
         "sim_lockstep_rtf_vs_floor": round(free["rtf"] / ref_free, 3),
         "sim_lockstep_rtf_lean": round(lean["rtf"], 1),
+        "sim_core_rtf": round(core, 1),
         "sim_lockstep_flight_s": flight,
         "sim_lockstep_final_z_ned_m": round(pinned["final_z_ned_m"], 2),
     }
