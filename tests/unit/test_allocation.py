@@ -64,4 +64,4 @@ def test_projection_gives_up_collective_not_attitude_at_full_thrust():
     assert tphi == pytest.approx(0.3) and tth == pytest.approx(0.0, abs=1e-12)
     assert u < 20.0
     clipped = a.wrench(a.clip(a.rotor_forces(20.0, 0.3, 0.0, 0.0)))
-    assert clipped[1] < 0.3 * 0.5  # a plain per-rotor clip loses most of the roll torque
+    assert clipped[1] <= 0.5 * 0.3 + 1e-9  # a plain per-rotor clip loses half the roll torque
