@@ -9,7 +9,7 @@ from hypothesis import strategies as st
 from quadinv_mav.config.vehicle import load_vehicle, vehicle_path
 from quadinv_mav.control.controller import ControlInputError, DynamicInversionController
 from quadinv_mav.control.gains import Gains, gains_path, load_gains
-from quadinv_mav.control.limits import Limits
+from quadinv_mav.control.limits import Limits, load_limits
 from quadinv_mav.control.types import Reference, State
 from quadinv_mav.model.quadrotor import PaperQuadrotor
 
@@ -176,3 +176,31 @@ def test_time_going_backwards_does_not_integrate():
     ctl.update(5.0, _hover(0.3), ref)
     ctl.update(5.0, _hover(0.3), ref)
     assert ctl.integrals == (0.0,) * 6
+
+
+big = st.floats(-1e4, 1e4)
+any_angle = st.floats(-1.49, 1.49)
+any_yaw = st.floats(-10.0, 10.0)
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.tuples(big, big, big), st.tuples(big, big, big), any_angle, any_angle, any_yaw,
+       st.tuples(st.floats(-50, 50), st.floats(-50, 50), st.floats(-50, 50)),
+       st.tuples(big, big, big), st.tuples(big, big, big), st.tuples(big, big, big),
+       st.sampled_from(["paper", "sih_quadx"]))
+def test_any_finite_input_gives_a_command_the_rotors_can_produce(p, v, phi, th, psi, rates, rp,
+                                                                   rv, ra, name):
+    vehicle = load_vehicle(vehicle_path(name))
+    gp = gains_path(name)
+    ctl = DynamicInversionController(vehicle, load_gains(gp), load_limits(gp))
+    s = State(p, v, (phi, th, psi), rates)
+    ref = Reference(rp, rv, ra, ra, rv, psi + 3.0, 1.0, -1.0)
+    for k in range(3):
+        out = ctl.update(0.01 * k, s, ref)
+    values = (out.thrust_n, *out.tau_nm, *out.eta_d_rad, out.rotor_speed_sum_rad_s)
+    assert all(math.isfinite(x) for x in values)
+    a = ctl.allocation
+    f = a.rotor_forces(out.thrust_n, *out.tau_nm)
+    assert all(a.f_min_n - 1e-6 <= x <= a.f_max_n + 1e-6 for x in f)
+    tilt_d = math.degrees(math.acos(math.cos(out.eta_d_rad[0]) * math.cos(out.eta_d_rad[1])))
+    assert tilt_d <= ctl.limits.max_tilt_deg + 1e-6
