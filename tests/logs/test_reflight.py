@@ -62,9 +62,8 @@ def test_reflying_a_demo_tlog_reproduces_the_controllers_commands(tmp_path, caps
     r = json.loads(capsys.readouterr().out)
     assert rc == 0 and r["mission"] == "hover"  # from summary.json beside the tlog
     assert r["prefix_identical"], r
-    assert r["same_times"]
-    # ~20 s of 250 Hz setpoints, byte-identical (time fields too) over what both flights sent.
-    # Known and not asserted: offboard/flight.py polls mission completion every 50 ms of *wall*
-    # time, so the hand-over to PX4 land comes tens of setpoints apart from run to run
-    # (docs/LOGS.md, "Re-flight").
+    # ~20 s of 250 Hz setpoints, identical over what both flights sent.
+    # Known and not asserted (docs/LOGS.md, "Re-flight"): the sequencing around the mission is
+    # wall-clock dependent, so the mission may start a lockstep quantum (4 ms) later
+    # (`same_times` false) and the hand-over to PX4 land comes tens of setpoints apart.
     assert min(r["mission_setpoints"]) > 4000
