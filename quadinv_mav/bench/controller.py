@@ -5,13 +5,15 @@ disturbance keeps every quantity moving) and references; they are timed in inter
 in the same process with the garbage collector off (as ``timeit`` does), one
 ``perf_counter_ns`` pair per call. Keys: ``controller_step_us`` and ``rotorpy_se3_step_us``
 ({median, p99}), ``controller_vs_rotorpy_ratio`` (rotorpy median / ours) and
-``reference_eval_us`` (one min-jerk ``reference_at``).
+``reference_eval_us`` (one min-jerk ``reference_at``) and ``python_float_op_ns`` (one scalar
+float operation in a Python function, to compare absolute figures across machine loads).
 """
 
 from __future__ import annotations
 
 import gc
 import importlib
+import math
 import time
 from typing import Any
 
@@ -22,6 +24,34 @@ from quadinv_mav.control.gains import gains_path, load_gains
 from quadinv_mav.control.limits import load_limits
 from quadinv_mav.control.types import Reference, State
 from quadinv_mav.paper.cases import CASES, case_trajectory, run_case
+
+
+def _float_op_ns() -> float:
+    """Cost of one scalar float multiply-add in a Python function here (ns), to normalise the
+    absolute figures of a loaded shared machine (min of 5 repeats)."""
+    def chain(a: float, b: float, c: float) -> float:
+        x = a * b + c
+        y = x * a - b
+        z = y * c + x
+        w = z * b - y
+        x = w * a + z
+        y = x * c - w
+        z = y * b + x
+        w = z * a - y
+        x = w * c + z
+        return x * b - w
+
+    pc = time.perf_counter_ns
+    best = math.inf
+    for _ in range(5):
+        t0 = pc()
+        for _ in range(20_000):
+            chain(1.0001, 0.9999, 0.5)
+        t1 = pc()
+        for _ in range(20_000):
+            pass
+        best = min(best, (t1 - t0 - (pc() - t1)) / 20_000 / 20)
+    return round(best, 2)
 
 
 def _stats(ns: list[int]) -> dict[str, float]:
@@ -99,7 +129,8 @@ def run(quick: bool) -> dict[str, Any]:
         if gc_was:
             gc.enable()
     out: dict[str, Any] = {"controller_step_us": {**_stats(ours), "calls": len(ours)},
-                           "reference_eval_us": _stats(ref_ns)}
+                           "reference_eval_us": _stats(ref_ns),
+                           "python_float_op_ns": _float_op_ns()}
     if theirs:
         out["rotorpy_se3_step_us"] = {**_stats(theirs), "calls": len(theirs)}
         out["controller_vs_rotorpy_ratio"] = round(
