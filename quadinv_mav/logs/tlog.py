@@ -16,6 +16,7 @@ import datetime as _dt
 import os
 import struct
 import time
+from collections.abc import Callable
 from pathlib import Path
 from types import TracebackType
 
@@ -118,3 +119,18 @@ class TlogWriter:
     async def __aexit__(self, et: type[BaseException] | None, ev: BaseException | None,
                         tb: TracebackType | None) -> None:
         self.close()
+
+
+def direction_tap(writer: TlogWriter, *, sent_by_recorder: str = "out"
+                  ) -> Callable[[str, bytes], None]:
+    """``tap(direction, frame)`` for a link's frame tap: frames of direction
+    ``sent_by_recorder`` get link id 3 (sent), the others link 0 (from the vehicle).
+
+    A client (``fly``) taps with the default; an emulator recording its own link taps with
+    ``sent_by_recorder="in"``, so that its tlog reads like a client's (vehicle frames on link 0,
+    the client's setpoints on link 3) and the replay tools treat both alike.
+    """
+    def tap(direction: str, frame: bytes) -> None:
+        writer.write(frame, link_id=LINK_OUTGOING if direction == sent_by_recorder
+                     else LINK_VEHICLE)
+    return tap

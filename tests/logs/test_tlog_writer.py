@@ -139,3 +139,17 @@ def test_writing_a_partial_frame_or_after_close_is_a_clear_error(tmp_path):
         log.write(_heartbeat(codec, 0))
     with pytest.raises(QuadinvError, match="cannot open tlog"):
         TlogWriter(tmp_path / "d.tlog" / "sub" / "x.tlog")
+
+
+def test_direction_tap_marks_the_recorders_own_frames_as_sent(tmp_path):
+    from quadinv_mav.logs.tlog import direction_tap
+
+    codec = Codec("common")
+    hb = _heartbeat(codec, 1)
+    for sent_by, links in (("out", [3, 0]), ("in", [0, 3])):
+        path = tmp_path / f"{sent_by}.tlog"
+        with TlogWriter(path) as log:
+            tap = direction_tap(log, sent_by_recorder=sent_by)
+            tap("out", hb)
+            tap("in", hb)
+        assert [m._link for m in _read_pymavlink(path)] == links
