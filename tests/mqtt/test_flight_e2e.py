@@ -12,6 +12,7 @@ import contextlib
 import itertools
 import json
 import math
+import socket
 from collections.abc import AsyncIterator
 from dataclasses import dataclass
 from typing import Any
@@ -19,7 +20,10 @@ from typing import Any
 import pytest
 from mqtt_testkit import AckWaiter, Broker, observer
 
+from quadinv_mav.cli.demo import emulator_params
+from quadinv_mav.config.vehicle import load_vehicle, vehicle_path
 from quadinv_mav.control.gains import gains_path, load_gains
+from quadinv_mav.control.limits import load_limits
 from quadinv_mav.control.mission import mission_from_mapping
 from quadinv_mav.mavlink.link import MavLink
 from quadinv_mav.mqtt.adapter import MqttAdapter
@@ -34,6 +38,12 @@ sim_bridge = pytest.importorskip("sim_bridge")
 
 CMD, ACK, STATE = "quadinv/sys1/cmd", "quadinv/sys1/ack", "quadinv/sys1/state"
 HOVER_NED_M = (0.0, 0.0, -3.0)
+
+
+def free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
 
 
 class GatedBackoff(Backoff):
@@ -78,18 +88,22 @@ class Flying:
 @contextlib.asynccontextmanager
 async def flying(broker: Broker, *, state_hz: float = 5.0, backoff: Backoff | None = None,
                  vehicle_id: str = "sys1") -> AsyncIterator[Flying]:
+    # The same set-up as `quadinv-mav demo`: emulator parameters for flying without a radio,
+    # the flight listening on a free port, its link on the lockstep clock.
+    port = free_udp_port()
+    vehicle = load_vehicle(vehicle_path("sih_quadx"))
     cfg = sim_bridge.SimConfig.from_vehicle_file(
-        "sih_quadx", lockstep=True, api_port=0, gcs_link=False,
-        # No RC in these tests: as with PX4 SITL offboard work, RC loss is excepted in offboard.
-        px4_params=(("COM_RCL_EXCEPT", 4.0),))
+        "sih_quadx", lockstep=True, api_port=0, api_target=("127.0.0.1", port), gcs_link=False,
+        px4_params=emulator_params(vehicle.name))
     mission = mission_from_mapping({"mission": {"name": "hover", "segment": [
         {"to_position_ned_m": list(HOVER_NED_M), "duration_s": 3.0}, {"hover_s": 600.0}]}})
+    gains = gains_path("sih_quadx")
+    clock = LockstepClock()
     async with sim_bridge.SimBridge(cfg) as sim, \
-            MavLink(f"udpout:127.0.0.1:{sim.api_port}") as link:
-        flight = Flight(link, FlightConfig(vehicle=cfg.vehicle,
-                                           gains=load_gains(gains_path("sih_quadx")),
-                                           mission=mission),
-                        LockstepClock(), vehicle_id=vehicle_id)
+            MavLink(f"udpin://127.0.0.1:{port}", clock=clock) as link:
+        flight = Flight(link, FlightConfig(vehicle=vehicle, gains=load_gains(gains),
+                                           limits=load_limits(gains), mission=mission),
+                        clock, vehicle_id=vehicle_id)
         async with MqttAdapter(broker.url, vehicle_id, flight, state_hz=state_hz,
                                backoff=backoff) as adapter, \
                 observer(broker, f"quadinv/{vehicle_id}/+") as (client, obs):
@@ -131,11 +145,14 @@ async def test_goto_over_mqtt_moves_the_emulated_vehicle_and_telemetry_flows(
             result = await f.task
     assert result.landed and result.disarmed and result.failsafe == "remote land"
     assert math.dist(f.sim.truth.position_ned_m[:2], target[:2]) < 0.3  # landed where it went
-    # Telemetry at most at the configured 5 Hz (publisher stamps), and it did flow.
+    # Telemetry at most at the configured 5 Hz, and it did flow. The publisher keeps a 0.2 s
+    # grid (one late send may be followed by an on-time one), so the bound is on counts:
+    # n + 1 messages span at least (n - 1) periods (publisher stamps, ms resolution).
     all_states = [b for b in states if isinstance(b, dict)]
     assert len(all_states) >= 2
     stamps = [b["sent_unix_s"] for b in all_states]
-    assert all(b - a >= 0.2 - 0.005 for a, b in itertools.pairwise(stamps))
+    assert all(stamps[j] - stamps[i] >= (j - i - 1) * 0.2 - 0.005
+               for i, j in itertools.combinations(range(len(stamps)), 2))
     assert all(b["vehicle_id"] == "sys1" for b in all_states)
 
 
