@@ -28,10 +28,10 @@ def register(sub: Any) -> None:
                    help="pymavlink dialect for .tlog decoding (default: all)")
     p.add_argument("--controller", action="store_true",
                    help="rebuild the state timeline and run the controller offline against it")
-    p.add_argument("--mission", type=Path, help="reference mission TOML for --controller "
-                   "(default: the recorded trajectory, smoothed)")
-    p.add_argument("--vehicle", type=Path, help="vehicle TOML for --controller "
-                   "(default: configs/vehicles/sih_quadx.toml)")
+    p.add_argument("--mission", help="mission name or TOML: the reference for --controller "
+                   "(default: the recorded trajectory, smoothed), the mission for --reflight")
+    p.add_argument("--vehicle", help="vehicle name or TOML for --controller / --reflight "
+                   "(default: sih_quadx)")
     p.add_argument("--rate", type=float, default=50.0, help="timeline rate, Hz (default 50)")
     p.add_argument("--plot", type=Path, help="write a figure (PNG) here: the log overview, or "
                    "with --controller the controller replay")

@@ -195,22 +195,24 @@ def _limits(path: Path) -> Any:
     return load_limits(path) if has else Limits()
 
 
-def replay_controller(path: str | Path, *, rate_hz: float = 50.0, mission: Path | None = None,
-                      vehicle: Path | None = None, gains: Path | None = None,
+def replay_controller(path: str | Path, *, rate_hz: float = 50.0,
+                      mission: str | Path | None = None, vehicle: str | Path | None = None,
+                      gains: str | Path | None = None,
                       plot: Path | None = None, dialect: str = "all",
                       progress: Any = None) -> dict[str, Any]:
     """Load a log, rebuild its state, run the controller, compare; optionally draw ``plot``."""
     from quadinv_mav.config.vehicle import load_vehicle, vehicle_path
     from quadinv_mav.control.gains import gains_path, load_gains
-    from quadinv_mav.control.mission import load_mission
+    from quadinv_mav.control.mission import load_mission, mission_path
 
-    veh = load_vehicle(vehicle or vehicle_path("sih_quadx"))
-    g_path = gains or gains_path(veh.name if gains_path(veh.name).is_file() else "sih_quadx")
+    veh = load_vehicle(vehicle_path(vehicle or "sih_quadx"))
+    g_path = gains_path(gains) if gains else gains_path(
+        veh.name if gains_path(veh.name).is_file() else "sih_quadx")
     # Open loop, the observer would read the gap between the controller's (unapplied) thrust and
     # the recorded acceleration as a disturbance and run away: it is switched off here.
     gns = dataclasses.replace(load_gains(g_path), observer_bandwidth_rad_s=0.0)
     lim = _limits(g_path)
-    mis = load_mission(mission) if mission is not None else None
+    mis = load_mission(mission_path(mission)) if mission is not None else None
     tel = load_telemetry(path, dialect=dialect, progress=progress)
     tl = state_timeline(tel, rate_hz)
     out = run_controller(tl, vehicle=veh, gains=gns, limits=lim, mission=mis)
