@@ -661,6 +661,8 @@ class SimBridge:
     def _set_interval(self, link: _Link, msgid: int, interval_us: float) -> int:
         if msgid not in STREAMABLE:
             return DENIED
+        if msgid == 2 and self.config.lockstep:
+            return DENIED  # in lockstep every SYSTEM_TIME is a tick acknowledgement
         if interval_us == 0:  # default rate
             hz = (API_RATES_HZ if link is self.api else GCS_RATES_HZ).get(msgid)
             iv = int(1e6 / hz) if hz else -1

@@ -26,6 +26,7 @@ async def test_heartbeat_reports_px4_identity_and_standby(lockstep) -> None:
 async def test_each_setpoint_grants_one_quantum_and_is_acknowledged(lockstep) -> None:
     sim, client = lockstep
     await client.rates(n=1)
+    assert (await client.command(400, 1)).result == 0  # armed: no idle self-advance
     t0 = client.time_ms
     await client.rates(n=25)
     assert client.time_ms - t0 == 100  # 25 x 4 ms
@@ -238,3 +239,77 @@ async def test_garbage_datagrams_do_not_break_the_link(lockstep) -> None:
     client.transport.sendto(b"", client.dst)
     await client.rates(n=3)
     assert math.isfinite(sim.truth.position_ned_m[2])
+
+
+async def test_attitude_setpoints_tilt_the_vehicle(lockstep) -> None:
+    sim, client = lockstep
+    await arm_offboard(client)
+    await client.position((0.0, 0.0, -5.0), n=250 * 4)
+    q_sp = (math.cos(0.1), math.sin(0.1), 0.0, 0.0)  # 0.2 rad roll
+    for _ in range(250):
+        client.tick.clear()
+        client.send(mavlink.MAVLink_set_attitude_target_message(
+            client.time_ms, 1, 1, 0b0000_0111, list(q_sp), 0, 0, 0, 0.5))
+        await client.tick.wait()
+    roll = sim.autopilot.euler()[0]
+    assert roll == pytest.approx(0.2, abs=0.02)
+
+
+async def test_thrust_body_extension_sets_the_collective_thrust(lockstep) -> None:
+    sim, client = lockstep
+    await arm_offboard(client)
+    msg = mavlink.MAVLink_set_attitude_target_message(client.time_ms, 1, 1, 128 | 32,
+                                                      [0.0] * 4, 0, 0, 0, 0.0)
+    frame = bytearray(msg.pack(client.mav))
+    # append thrust_body = (0, 0, -0.7) (normalized, body FRD) as the payload extension
+    plen = frame[1]
+    payload = bytes(frame[10:10 + plen]).ljust(39, b"\0") + struct.pack("<3f", 0.0, 0.0, -0.7)
+    from quadinv_mav.mavlink.codec import Codec
+    codec = Codec("common")
+    raw = codec.frame(82, payload, sysid=255, compid=190)
+    for _ in range(250):
+        client.tick.clear()
+        assert client.transport is not None
+        client.transport.sendto(raw, client.dst)
+        await client.tick.wait()
+    assert sim.autopilot.thrust_sp == pytest.approx(0.7)
+    assert sim.truth.position_ned_m[2] < -0.5
+
+
+async def test_global_position_setpoints_fly_to_a_lat_lon_alt() -> None:
+    sim, client, tr = await start()
+    try:
+        await arm_offboard(client)
+        lat0, lon0, _alt0 = sim.config.home
+        north = 3.0
+        lat = round((lat0 + math.degrees(north / 6371000.0)) * 1e7)
+        for _ in range(250 * 8):
+            client.tick.clear()
+            client.send(mavlink.MAVLink_set_position_target_global_int_message(
+                client.time_ms, 1, 1, 6, 0b0000_1111_1111_1000, lat, round(lon0 * 1e7),
+                4.0, 0, 0, 0, 0, 0, 0, 0, 0))  # frame 6: GLOBAL_RELATIVE_ALT_INT
+            await client.tick.wait()
+        x, y, z = sim.truth.position_ned_m
+        assert x == pytest.approx(north, abs=0.3) and abs(y) < 0.3
+        assert z == pytest.approx(-4.0, abs=0.3)
+    finally:
+        await sim.aclose()
+        tr.close()
+
+
+async def test_paper_vehicle_takes_off_and_holds_position() -> None:
+    sim, client, tr = await start("paper")
+    try:
+        assert sim.params["MC_ROLLRATE_P"] == 10.0  # from configs/vehicles/paper.toml
+        await arm_offboard(client)
+        await client.position((1.0, 0.5, -3.0), n=250 * 15)
+        x, y, z = sim.truth.position_ned_m
+        assert (x, y, z) == pytest.approx((1.0, 0.5, -3.0), abs=0.15)
+    finally:
+        await sim.aclose()
+        tr.close()
+
+
+async def test_system_time_stream_cannot_be_enabled_in_lockstep(lockstep) -> None:
+    _, client = lockstep
+    assert (await client.command(511, 2, 1e5)).result == mavlink.MAV_RESULT_DENIED
