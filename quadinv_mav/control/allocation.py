@@ -68,23 +68,29 @@ class Allocation:
 
     def rotor_forces(self, u: float, tau_phi: float, tau_theta: float, tau_psi: float) -> Vec4:
         """Rotor thrusts f_1..f_4 in N (unbounded) for a wrench."""
-        m = self.inverse
-        return tuple(  # type: ignore[return-value]
-            r[0] * u + r[1] * tau_phi + r[2] * tau_theta + r[3] * tau_psi for r in m
-        )
+        r1, r2, r3, r4 = self.inverse
+        return (r1[0] * u + r1[1] * tau_phi + r1[2] * tau_theta + r1[3] * tau_psi,
+                r2[0] * u + r2[1] * tau_phi + r2[2] * tau_theta + r2[3] * tau_psi,
+                r3[0] * u + r3[1] * tau_phi + r3[2] * tau_theta + r3[3] * tau_psi,
+                r4[0] * u + r4[1] * tau_phi + r4[2] * tau_theta + r4[3] * tau_psi)
 
     def wrench(self, f: Vec4) -> Vec4:
         """(u N, tau_phi, tau_theta, tau_psi N m) of rotor thrusts f_i in N."""
-        a = self.matrix
-        return tuple(  # type: ignore[return-value]
-            r[0] * f[0] + r[1] * f[1] + r[2] * f[2] + r[3] * f[3] for r in a
-        )
+        f1, f2, f3, f4 = f
+        a1, a2, a3, a4 = self.matrix
+        return (a1[0] * f1 + a1[1] * f2 + a1[2] * f3 + a1[3] * f4,
+                a2[0] * f1 + a2[1] * f2 + a2[2] * f3 + a2[3] * f4,
+                a3[0] * f1 + a3[1] * f2 + a3[2] * f3 + a3[3] * f4,
+                a4[0] * f1 + a4[1] * f2 + a4[2] * f3 + a4[3] * f4)
 
     def omega(self, f: Vec4) -> float:
         """Omega = -sum s_i w_i (rad/s) with w_i = sqrt(max(f_i, 0) / k)."""
         k = self.k
-        s = self.spins
-        return -sum(s[i] * math.sqrt(f[i] / k) if f[i] > 0.0 else 0.0 for i in range(4))
+        total = 0.0
+        for si, fi in zip(self.spins, f, strict=True):
+            if fi > 0.0:
+                total += si * math.sqrt(fi / k)
+        return -total
 
     def project(self, u: float, tau_phi: float, tau_theta: float,
                 tau_psi: float) -> tuple[Vec4, bool, bool]:

@@ -20,6 +20,7 @@ rotor lag (``motor_time_constant_s``, applied exactly per command hold).
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 from quadinv_mav.config.vehicle import VehicleParams
 from quadinv_mav.control.allocation import Allocation
@@ -65,7 +66,7 @@ class PaperQuadrotor:
         self.applied_wrench = a.wrench(f4)
         self.omega_rad_s = a.omega(f4)
 
-    def derivative(self, t: float, s: State12) -> State12:
+    def derivative(self, t: float, s: Sequence[float]) -> State12:
         """ds/dt at time t under the held command and the disturbance."""
         u, tphi, tth, tpsi = self.applied_wrench
         du, dphi_t, dth_t, dpsi_t = self.disturbance(t)
@@ -92,13 +93,11 @@ class PaperQuadrotor:
     def rk4_step(self, t: float, s: State12, h: float) -> State12:
         """One classical Runge-Kutta step of length h (s) with the command held."""
         f = self.derivative
-        k1 = f(t, s)
         hh = 0.5 * h
-        k2 = f(t + hh, tuple(a + hh * b for a, b in zip(s, k1, strict=True)))
-        k3 = f(t + hh, tuple(a + hh * b for a, b in zip(s, k2, strict=True)))
-        k4 = f(t + h, tuple(a + h * b for a, b in zip(s, k3, strict=True)))
+        k1 = f(t, s)
+        k2 = f(t + hh, [a + hh * b for a, b in zip(s, k1, strict=True)])
+        k3 = f(t + hh, [a + hh * b for a, b in zip(s, k2, strict=True)])
+        k4 = f(t + h, [a + h * b for a, b in zip(s, k3, strict=True)])
         h6 = h / 6.0
-        return tuple(
-            a + h6 * (b + 2.0 * c + 2.0 * d + e)
-            for a, b, c, d, e in zip(s, k1, k2, k3, k4, strict=True)
-        )
+        return tuple([a + h6 * (b + 2.0 * (c + d) + e)
+                      for a, b, c, d, e in zip(s, k1, k2, k3, k4, strict=True)])
