@@ -8,7 +8,8 @@ read as N and N m because eq 16's tau is a torque here (PITFALLS 4).
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
+from types import MappingProxyType
 
 from quadinv_mav.config.spec import ConfigError
 
@@ -26,7 +27,8 @@ def paper_case3(t_s: float) -> Wrench:
     return (s, 0.01 * s, 0.01 * s, 0.01 * s)
 
 
-DISTURBANCES: dict[str, Disturbance] = {"none": no_disturbance, "paper_case3": paper_case3}
+DISTURBANCES: Mapping[str, Disturbance] = MappingProxyType(
+    {"none": no_disturbance, "paper_case3": paper_case3})
 
 
 def disturbance(name: str | None) -> Disturbance:

@@ -6,8 +6,10 @@ Positions in the paper's frame are z-up = NWU here (paper (20, 5, 10) = NED (20,
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
+from types import MappingProxyType
 from typing import Any
 
 import numpy as np
@@ -33,14 +35,14 @@ class Case:
     disturbance: str | None
 
 
-CASES = {
+CASES: Mapping[int, Case] = MappingProxyType({
     1: Case(1, "Case 1: (0,0,0) -> (20,5,10) in 20 s", (0.0, 0.0, 0.0), (20.0, 5.0, 10.0),
             20.0, None),
     2: Case(2, "Case 2: (0,5,10) -> (20,5,10) in 20 s (x only: decoupling)", (0.0, 5.0, 10.0),
             (20.0, 5.0, 10.0), 20.0, None),
     3: Case(3, "Case 3: Case 1 + input disturbances sin(5t) N, 0.01 sin(5t) N m",
             (0.0, 0.0, 0.0), (20.0, 5.0, 10.0), 20.0, "paper_case3"),
-}
+})
 
 
 def case_trajectory(case: Case, duration_s: float) -> Trajectory:
