@@ -83,6 +83,7 @@ def test_controller_replay_of_every_ulog(ulog, tmp_path):
     assert fig.read_bytes()[:8] == PNG
 
 
+@pytest.mark.shared_data
 def test_px4_log_compares_controller_with_attitude_target(shared_log):
     res = replay_controller(shared_log("px4_hexa_2022-06-02_drone_scripts.tlog"), rate_hz=20.0)
     assert res["window"].startswith("longest armed span")

@@ -99,6 +99,7 @@ def test_decoded_values_are_identical_to_pymavlink_for_every_message(tlog):
     assert replay_types, "a log without any message the replay uses"
 
 
+@pytest.mark.shared_data
 def test_the_known_oddities_of_the_shared_logs_are_reported(shared_log):
     zero = TlogReader(shared_log("ac411_quad_2021-12-02_132613_zeroblocks_mavlink-logs.tlog"))
     list(zero.records())
