@@ -120,6 +120,9 @@ def compare(tel: Telemetry, tl: StateTimeline, out: dict[str, np.ndarray]) -> di
             _r(_rms(out["omega_cmd_frd_rad_s"][:, i] - rates[:, i])) for i in range(3)]
     if tel.att_target_thrust is not None:
         thr = interp(tel.att_target_thrust, t)[:, 0]
+        if not np.any(thr):
+            res["autopilot_thrust_note"] = ("the autopilot's thrust target is 0 throughout the "
+                                            "window (not filled in by this autopilot)")
         res["autopilot_thrust_mean"] = _r(float(np.mean(thr)))
         ok = np.isfinite(out["thrust_norm"][:, 0])
         if ok.sum() > 2 and np.std(thr[ok]) > 0 and np.std(out["thrust_norm"][ok, 0]) > 0:
