@@ -1,18 +1,26 @@
 """Broker connection settings: `mqtt://` / `mqtts://` URLs, credentials, TLS, topic names.
 
 ``mqtt://[user[:password]@]host[:port]`` (default port 1883) or ``mqtts://...`` (TLS, default
-port 8883). Explicit keyword options override what the URL says. Vehicle ids and prefixes are
+port 8883). Explicit keyword options override what the URL says; a user name without a
+password takes ``$QUADINV_MQTT_PASSWORD``, and ``mqtts://`` without TLS options trusts
+``$QUADINV_MQTT_CA_FILE`` (else the system store). Vehicle ids and prefixes are
 validated so that they are one literal MQTT topic level each (no ``/``, ``+``, ``#``).
 """
 
 from __future__ import annotations
 
+import os
 import re
 import ssl
 from dataclasses import dataclass
 from urllib.parse import unquote, urlsplit
 
 from quadinv_mav.config.spec import ConfigError
+
+PASSWORD_ENV = "QUADINV_MQTT_PASSWORD"
+"""Password used when a user name is given without one (keeps it out of argv and URLs)."""
+CA_FILE_ENV = "QUADINV_MQTT_CA_FILE"
+"""CA certificate file for ``mqtts://`` when no TlsOptions are given."""
 
 _LEVEL_RE = re.compile(r"^[A-Za-z0-9_.\-]{1,64}$")
 
@@ -112,6 +120,10 @@ def parse_broker_url(
     url_pw = unquote(parts.password) if parts.password else None
     user = username if username is not None else url_user
     pw = password if password is not None else url_pw
+    if pw is None and user is not None:
+        pw = os.environ.get(PASSWORD_ENV) or None
     if pw is not None and user is None:
         raise ConfigError("mqtt password: given without a username")
-    return BrokerSettings(host, port, user, pw, (tls or TlsOptions()) if use_tls else None)
+    if use_tls and tls is None:
+        tls = TlsOptions(ca_file=os.environ.get(CA_FILE_ENV) or None)
+    return BrokerSettings(host, port, user, pw, tls if use_tls else None)

@@ -25,3 +25,10 @@ def broker(tmp_path: Path) -> Iterator[Broker]:
 @pytest.fixture
 def commander() -> FencedCommander:
     return FencedCommander()
+
+
+@pytest.fixture(autouse=True)
+def _no_mqtt_credentials_from_the_environment(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Tests say what they connect with; a developer's own settings must not leak in."""
+    monkeypatch.delenv("QUADINV_MQTT_PASSWORD", raising=False)
+    monkeypatch.delenv("QUADINV_MQTT_CA_FILE", raising=False)

@@ -32,6 +32,18 @@ def test_broker_urls_give_host_port_credentials_and_tls() -> None:
     assert (b.username, b.password, b.tls) == ("v", "q", TlsOptions(insecure=True))
 
 
+def test_password_and_ca_file_can_come_from_the_environment(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("QUADINV_MQTT_PASSWORD", "from env")
+    monkeypatch.setenv("QUADINV_MQTT_CA_FILE", "/etc/ca.pem")
+    b = parse_broker_url("mqtts://pilot@h")
+    assert (b.username, b.password, b.tls) == ("pilot", "from env", TlsOptions("/etc/ca.pem"))
+    assert parse_broker_url("mqtt://h").password is None  # no user: no password
+    assert parse_broker_url("mqtt://pilot:url@h").password == "url"
+    assert parse_broker_url("mqtts://h", tls=TlsOptions(insecure=True)).tls == \
+        TlsOptions(insecure=True)
+
+
 @pytest.mark.parametrize(("url", "msg"), [
     ("localhost:1883", "is not mqtt://"), ("http://h", "scheme 'http'"),
     ("mqtt://h:99999", "invalid port"), ("mqtt://:1883", "no host"),

@@ -42,6 +42,15 @@ async def test_commands_work_over_tls_with_a_password(secure_broker: Broker,
     assert ack["status"] == "accepted" and commander.applied == [HoldCommand()]
 
 
+async def test_the_password_and_ca_can_come_from_the_environment(
+        secure_broker: Broker, commander: FencedCommander, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("QUADINV_MQTT_PASSWORD", "s3cret pass")
+    monkeypatch.setenv("QUADINV_MQTT_CA_FILE", str(secure_broker.ca_file))
+    url = f"mqtts://pilot@127.0.0.1:{secure_broker.port}"  # what `fly --mqtt` is given
+    async with MqttAdapter(url, "sys1", commander, connect_timeout_s=5.0) as adapter:
+        assert adapter.link.connected.is_set()
+
+
 async def test_a_wrong_password_is_a_clear_connect_error(secure_broker: Broker,
                                                          commander: FencedCommander) -> None:
     tls = TlsOptions(ca_file=str(secure_broker.ca_file))
