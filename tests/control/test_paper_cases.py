@@ -8,6 +8,8 @@ from quadinv_mav.cli.main import main
 from quadinv_mav.config.spec import ConfigError
 from quadinv_mav.paper.cases import metrics, run_case
 
+pytestmark = pytest.mark.slow  # each case is 25 000 RK4 steps under the controller (2-4 s)
+
 
 @pytest.fixture(scope="module")
 def case_metrics():
