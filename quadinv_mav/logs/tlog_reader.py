@@ -39,6 +39,7 @@ T_MIN_US = 946_684_800_000_000
 T_MAX_US = 4_102_444_800_000_000
 """... and before 2100-01-01."""
 JUMP_REPORT_US = 1_000_000
+NEAR_US = 3 * 86_400_000_000
 ZERO_RUN_MIN = 64
 
 _TS = struct.Struct(">Q")
@@ -123,14 +124,15 @@ class TlogReader:
 
     # --- helpers -------------------------------------------------------------------------------
 
-    def _frame_ok(self, q: int) -> int:
-        """Length of the good record at ``q`` (plausible time, known msgid, CRC), else 0."""
+    def _frame_ok(self, q: int, last_t: int = -1) -> int:
+        """Length of the good record at ``q`` (plausible time: 2000-2100 or within 3 days of
+        the last good record, as pymavlink; known msgid; CRC), else 0."""
         data = self.data
         n = len(data)
         if n - q < 16:
             return 0
         t = _TS.unpack_from(data, q)[0]
-        if not T_MIN_US <= t <= T_MAX_US:
+        if not (T_MIN_US <= t <= T_MAX_US or (last_t >= 0 and abs(t - last_t) <= NEAR_US)):
             return 0
         m = data[q + 8]
         if m == 0xFD:
@@ -155,7 +157,7 @@ class TlogReader:
         ok = crc_x25(xb, crc_x25(data[q + 9:ce])) == (data[ce] | data[ce + 1] << 8)
         return rec if ok else 0
 
-    def _resync(self, p: int, reason: str) -> int:
+    def _resync(self, p: int, reason: str, last_t: int = -1) -> int:
         """Skip from ``p`` to the next good record (or the end); account the bytes; return it."""
         data = self.data
         n = len(data)
@@ -168,7 +170,7 @@ class TlogReader:
                 q = n
                 break
             q = c - 8
-            if self._frame_ok(q):
+            if self._frame_ok(q, last_t):
                 break
             q += 1
         run = data[p:q]
@@ -231,7 +233,7 @@ class TlogReader:
             m = data[p + 8]
             if m == 0xFD:
                 if n - p < 20:
-                    p = self._resync(p, "truncated")
+                    p = self._resync(p, "truncated", last_t)
                     continue
                 # one call for the record head: time (big-endian) + single-byte header fields
                 t, _m, plen, inc, _c, seq, sysid, compid, m0, m1, m2 = head2(data, p)
@@ -239,7 +241,7 @@ class TlogReader:
                 end = start + plen + 2
                 if inc:
                     if inc & 0xFE:
-                        p = self._resync(p, "bad_header")
+                        p = self._resync(p, "bad_header", last_t)
                         continue
                     end += 13
                 msgid = m0 | m1 << 8 | m2 << 16
@@ -251,10 +253,10 @@ class TlogReader:
                 version = 1
                 inc = 0
             else:
-                p = self._resync(p, "garbage")
+                p = self._resync(p, "garbage", last_t)
                 continue
             if end > n:
-                p = self._resync(p, "truncated")
+                p = self._resync(p, "truncated", last_t)
                 continue
             e = tget(msgid)
             ce = start + plen
@@ -264,11 +266,11 @@ class TlogReader:
                     st.skipped["unknown_msgid"] += end - p
                     p = end
                 else:
-                    p = self._resync(p, "garbage")
+                    p = self._resync(p, "garbage", last_t)
                 continue
             if crc(e[0], crc(data[p + 9:ce])) != (data[ce] | data[ce + 1] << 8):
                 st.bad_crc_by_msgid[msgid] += 1
-                p = self._resync(p, "bad_crc")
+                p = self._resync(p, "bad_crc", last_t)
                 continue
             if t < last_t:
                 st.time_backwards += 1

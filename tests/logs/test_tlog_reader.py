@@ -203,3 +203,16 @@ def test_mutated_real_log_never_crashes_and_keeps_most_messages(shared_log, seed
     good = _record_bytes(bytes(data), reader)
     assert good + reader.stats.skipped_bytes() == len(data)
     assert reader.stats.messages >= 2115 - 5 * 12
+
+
+def test_resync_works_on_a_log_with_boot_relative_timestamps(tmp_path):
+    codec = Codec("common")
+    path = tmp_path / "boot.tlog"
+    with TlogWriter(path) as log:
+        for i in range(20):
+            log.write(codec.encode(30, (i, 0.1, 0.2, 0.3, 0.0, 0.0, 0.0), seq=i), 4 * i * 1000)
+    data = path.read_bytes()
+    rec = len(data) // 20
+    damaged = data[:5 * rec] + b"\x01\xfd\x07" * 30 + data[5 * rec:]
+    reader = TlogReader(damaged, dialect="common")
+    assert len(list(reader)) == 20 and reader.stats.skipped == {"garbage": 90}
