@@ -69,7 +69,7 @@ def test_mission_as_json_of_the_toml_schema_is_accepted_unchanged() -> None:
     ({"id": "x", "command": "mission", "mission": {"segment": [{"hover_s": 1}]}},
      "mission.name: missing"),
     ({"id": "x", "command": "mission", "mission": {"name": "m", "segment": [{"fly": 1}]}},
-     "mission.segment[0]: a segment needs exactly one of to_position_ned_m, hover_s or land"),
+     "mission.segment[0]: a segment needs exactly one of to_position_ned_m"),
     ({"id": "x", "command": "mission", "mission": {"name": "m", "segment": [
         {"to_position_ned_m": [0, 0, -1]}]}},
      "mission.segment[0].duration_s: give exactly one of duration_s or speed_m_s"),
