@@ -204,3 +204,15 @@ def test_any_finite_input_gives_a_command_the_rotors_can_produce(p, v, phi, th, 
     assert all(a.f_min_n - 1e-6 <= x <= a.f_max_n + 1e-6 for x in f)
     tilt_d = math.degrees(math.acos(math.cos(out.eta_d_rad[0]) * math.cos(out.eta_d_rad[1])))
     assert tilt_d <= ctl.limits.max_tilt_deg + 1e-6
+
+
+def test_reset_makes_a_run_repeat_exactly():
+    ctl = DynamicInversionController(SIH, SIH_GAINS, load_limits(gains_path("sih_quadx")))
+    ref = Reference((1.0, -1.0, 3.0), (0.2, 0.0, 0.1))
+
+    def run():
+        return [ctl.update(i * 0.004, _hover(0.1 * math.sin(i)), ref) for i in range(200)]
+
+    first = run()
+    ctl.reset()
+    assert run() == first
