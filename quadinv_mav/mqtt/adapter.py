@@ -120,6 +120,12 @@ class MqttAdapter:
         return self
 
     async def __aexit__(self, *exc: object) -> None:
+        # Commands taken from the broker but not handled yet are answered, not dropped.
+        while not self._inbox.empty():
+            self._inbox.get_nowait()
+            self.link.enqueue(self.topics.ack, encode_json(ack_payload(
+                None, False, "not applied: the flight has ended")))
+        await self.link.flush(timeout_s=2.0)
         await self.link.say_goodbye(self._offline)
         await self._stop()
 

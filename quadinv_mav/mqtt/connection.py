@@ -253,6 +253,19 @@ class MqttLink:
             self._outbox_wake.clear()
             await self._outbox_wake.wait()
 
+    async def flush(self, timeout_s: float) -> bool:
+        """Wait until the outbox is empty (broker acknowledged all); False on timeout."""
+        if not self._outbox:
+            return True
+        last = self._outbox[-1].done
+        try:
+            async with asyncio.timeout(timeout_s):
+                await last.wait()
+        except TimeoutError:
+            log.warning("mqtt: %d message(s) not delivered before closing", len(self._outbox))
+            return False
+        return True
+
     async def wait_connected(self, timeout_s: float) -> None:
         """Wait for the first connection; MqttConnectError with the broker's reason if none."""
         try:

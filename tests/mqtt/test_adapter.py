@@ -223,6 +223,32 @@ async def test_a_command_flood_is_bounded_and_the_excess_rejected_as_busy(
     assert len(commander.applied) == n - 40
 
 
+async def test_commands_still_queued_at_exit_are_answered_and_acks_flushed(
+        broker: Broker) -> None:
+    class StuckCommander(FencedCommander):
+        entered = asyncio.Event()
+
+        async def submit(self, command: Command) -> CommandResult:
+            self.entered.set()
+            await asyncio.Event().wait()  # never returns: the flight is busy, then ends
+            raise AssertionError
+
+    commander = StuckCommander()
+    async with observer(broker, ACK) as (client, obs):
+        async with MqttAdapter(broker.url, "sys1", commander) as adapter:
+            await send(client, {"id": "first", "command": "hold"})
+            async with asyncio.timeout(10):
+                await commander.entered.wait()
+            for i in range(3):
+                await send(client, {"id": i, "command": "land"})
+            async with asyncio.timeout(10):
+                while adapter._inbox.qsize() < 3:  # noqa: ASYNC110 - no message to await
+                    await asyncio.sleep(0.01)
+        await obs.wait_for(lambda m: len(obs.acks(ACK)) == 3)
+    assert obs.acks(ACK) == [{"id": None, "status": "rejected",
+                              "reason": "not applied: the flight has ended"}] * 3
+
+
 async def test_mission_within_the_fence_is_accepted_and_one_leaving_it_is_refused(
         broker: Broker, commander: FencedCommander) -> None:
     mission = {"name": "box", "segment": [
