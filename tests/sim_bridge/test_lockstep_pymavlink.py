@@ -27,6 +27,7 @@ async def test_each_setpoint_grants_one_quantum_and_is_acknowledged(lockstep) ->
     sim, client = lockstep
     await client.rates(n=1)
     assert (await client.command(400, 1)).result == 0  # armed: no idle self-advance
+    await client.rates(n=1)
     t0 = client.time_ms
     await client.rates(n=25)
     assert client.time_ms - t0 == 100  # 25 x 4 ms
