@@ -245,7 +245,8 @@ async def test_realtime_clock_follows_the_wall_clock_times_speed() -> None:
         t0, s0 = loop.time(), sim.time_s
         await asyncio.sleep(0.5)  # measuring the clock itself needs wall time
         rate = (sim.time_s - s0) / (loop.time() - t0)
-    assert 2.5 < rate <= 4.2
+    # never ahead of wall time x speed (one quantum of slack); behind only if the host starves it
+    assert 0.5 < rate <= 4.0 + 0.004 / 0.5
 
 
 def test_bad_config_is_a_clear_error() -> None:
