@@ -91,7 +91,44 @@ class PaperQuadrotor:
         )
 
     def rk4_step(self, t: float, s: State12, h: float) -> State12:
-        """One classical Runge-Kutta step of length h (s) with the command held."""
+        """One classical Runge-Kutta step of length h (s) with the command held.
+
+        Scalar and unrolled (the paper's cases take 25 000 of these); equal to RK4 on
+        :meth:`derivative` (tests/control/test_model.py).
+        """
+        u0, tphi0, tth0, tpsi0 = self.applied_wrench
+        dist = self.disturbance
+        c0, c1, c2, c3, c4, c5, c6, c7 = self._c
+        om = self.omega_rad_s
+        inv_m, g, kd = self._inv_m, self._g, self._kdv
+        sin, cos = math.sin, math.cos
+        _, _, _, vx, vy, vz, ph, th, _, dph, dth, dps = s
+        hh = 0.5 * h
+        acc = []  # (k_v, k_eta_dd) of each stage
+        # the derivative does not depend on position or psi: only these stage values are needed
+        svx, svy, svz, sph, sth, sdph, sdth, sdps = vx, vy, vz, ph, th, dph, dth, dps
+        for tt, step in ((t, hh), (t + hh, hh), (t + hh, h), (t + h, 0.0)):
+            du, d1, d2, d3 = dist(tt)
+            um = (u0 + du) * inv_m
+            cth = cos(sth)
+            ax = -um * sin(sth) - kd * svx
+            ay = um * cth * sin(sph) - kd * svy
+            az = um * cth * cos(sph) - g - kd * svz
+            aph = -c0 * sdth * sdps + c1 * sdth * om + c2 * (tphi0 + d1)
+            ath = -c3 * sdph * sdps - c4 * sdph * om + c5 * (tth0 + d2)
+            aps = -c6 * sdph * sdth + c7 * (tpsi0 + d3)
+            acc.append((svx, svy, svz, ax, ay, az, sdph, sdth, sdps, aph, ath, aps))
+            if step:
+                sph, sth = ph + step * sdph, th + step * sdth
+                svx, svy, svz = vx + step * ax, vy + step * ay, vz + step * az
+                sdph, sdth, sdps = dph + step * aph, dth + step * ath, dps + step * aps
+        k1, k2, k3, k4 = acc
+        h6 = h / 6.0
+        return tuple([a + h6 * (b + 2.0 * (c + d) + e)
+                      for a, b, c, d, e in zip(s, k1, k2, k3, k4, strict=True)])
+
+    def rk4_step_reference(self, t: float, s: State12, h: float) -> State12:
+        """Textbook RK4 on :meth:`derivative` (the check for :meth:`rk4_step`)."""
         f = self.derivative
         hh = 0.5 * h
         k1 = f(t, s)
