@@ -74,3 +74,24 @@ def test_paper_command_refuses_bad_arguments_with_one_line(capsys, args, field):
 def test_unknown_case_is_a_config_error():
     with pytest.raises(ConfigError, match="case"):
         run_case(4)
+
+
+@pytest.mark.parametrize("rate_hz", [250.0, 50.0])
+def test_paper_gains_keep_case3_within_spec_at_offboard_loop_rates(rate_hz):
+    """The same controller sampled like the offboard loop (the plant still integrates the
+    disturbance continuously, RK4 over each held command)."""
+    from quadinv_mav.config.vehicle import load_vehicle, vehicle_path
+    from quadinv_mav.control.controller import DynamicInversionController
+    from quadinv_mav.control.gains import gains_path, load_gains
+    from quadinv_mav.control.limits import load_limits
+    from quadinv_mav.model.disturbance import paper_case3
+    from quadinv_mav.model.quadrotor import PaperQuadrotor
+    from quadinv_mav.paper.cases import CASES, case_trajectory
+    from quadinv_mav.paper.simulate import simulate
+
+    v, gp = load_vehicle(vehicle_path("paper")), gains_path("paper")
+    ctl = DynamicInversionController(v, load_gains(gp), load_limits(gp))
+    r = simulate(ctl, PaperQuadrotor(v, paper_case3), case_trajectory(CASES[3], 25.0),
+                 (0.0,) * 12, rate_hz=rate_hz, duration_s=25.0)
+    m = metrics(3, r)
+    assert max(m["max_pos_err_m"]) <= 2e-3 and max(m["max_abs_tau_nm"]) <= 3.0
