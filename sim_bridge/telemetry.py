@@ -2,9 +2,10 @@
 
 Values are returned in pymavlink's field order (``fieldnames``) for the codec. Positions are
 local NED around home (z = 0 at home), GLOBAL_POSITION_INT uses a flat-earth offset from the
-configured home. ODOMETRY follows PX4: frame_id LOCAL_NED, child_frame_id BODY_FRD, pose in
-NED, **velocity in body FRD**, rates FRD. The reported state is the truth plus the optional
-fault-injection noise (the "estimate").
+configured home. ODOMETRY follows PX4's mavlink stream: frame_id LOCAL_NED, pose in NED, rates
+FRD; velocity in NED with child_frame_id LOCAL_NED on PX4 >= 1.14 (EKF2 publishes NED
+velocity), in body FRD with child_frame_id BODY_FRD on older versions. The reported state is
+the truth plus the optional fault-injection noise (the "estimate").
 """
 
 from __future__ import annotations
@@ -147,6 +148,12 @@ class TelemetryBuilder:
 
     def odometry(self) -> list[Any]:
         pos, vel, q, om = self.estimate()
+        cov = [_NAN] + [0.0] * 20
+        t = self.b.autopilot.time_us
+        if self.b.config.px4_version >= (1, 14, 0):
+            # PX4 >= 1.14 forwards EKF2's odometry: velocity in NED, child frame LOCAL_NED
+            return [t, 1, 1, pos[0], pos[1], pos[2], list(q), vel[0], vel[1], vel[2],
+                    om[0], om[1], om[2], cov, cov, 0, 8, 100]
         w, x, y, z = q
         # velocity NED -> body FRD: R^T v
         vb = ((1 - 2 * (y * y + z * z)) * vel[0] + 2 * (x * y + w * z) * vel[1]
@@ -155,9 +162,8 @@ class TelemetryBuilder:
               + 2 * (y * z + w * x) * vel[2],
               2 * (x * z + w * y) * vel[0] + 2 * (y * z - w * x) * vel[1]
               + (1 - 2 * (x * x + y * y)) * vel[2])
-        cov = [_NAN] + [0.0] * 20
-        return [self.b.autopilot.time_us, 1, 12, pos[0], pos[1], pos[2], [w, x, y, z],
-                vb[0], vb[1], vb[2], om[0], om[1], om[2], cov, cov, 0, 0, 100]
+        return [t, 1, 12, pos[0], pos[1], pos[2], [w, x, y, z],
+                vb[0], vb[1], vb[2], om[0], om[1], om[2], cov, cov, 0, 8, 100]
 
     def _latlon(self, north: float, east: float) -> tuple[int, int]:
         lat0, lon0, _ = self.b.config.home

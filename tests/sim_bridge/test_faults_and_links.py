@@ -144,8 +144,26 @@ async def test_wind_pushes_a_hovering_vehicle_downwind(lockstep) -> None:
     assert sim.truth.velocity_ned_m_s[1] > 1.0
 
 
-async def test_odometry_velocity_is_body_frd_and_local_position_ned(lockstep) -> None:
-    _sim, client = lockstep
+@pytest.mark.parametrize(("version", "child_frame"), [((1, 14, 3), 1), ((1, 13, 3), 12)])
+async def test_odometry_velocity_frame_follows_the_px4_version(version, child_frame) -> None:
+    sim, client, tr = await start(px4_version=version)
+    try:
+        await _fly_east_facing_east(client)
+        lp = client.last["LOCAL_POSITION_NED"]
+        od = client.last["ODOMETRY"]
+        assert lp.vy > 1.0
+        assert od.child_frame_id == child_frame and od.frame_id == 1
+        if child_frame == 1:  # NED velocity
+            assert (od.vx, od.vy) == pytest.approx((lp.vx, lp.vy), abs=0.05)
+        else:  # body FRD, facing east: body x = east
+            assert od.vx == pytest.approx(lp.vy, abs=0.05)
+            assert abs(od.vy) < 0.1
+    finally:
+        await sim.aclose()
+        tr.close()
+
+
+async def _fly_east_facing_east(client: LockstepClient) -> None:
     for mid in (331, 32):
         assert (await client.command(511, mid, 4000)).result == 0
     await arm_offboard(client)
@@ -158,12 +176,6 @@ async def test_odometry_velocity_is_body_frd_and_local_position_ned(lockstep) ->
             client.time_ms, 1, 1, 1, ignore_xy_and_accel, 0, 0, -3.0, 0.0, 2.0, 0.0, 0, 0, 0,
             math.pi / 2, 0))
         await asyncio.wait_for(client.tick.wait(), 2.0)
-    lp = client.last["LOCAL_POSITION_NED"]
-    od = client.last["ODOMETRY"]
-    assert lp.vy > 1.0  # PX4's velocity loop against SIH's 1 N s/m drag: not quite 2 m/s yet
-    assert od.vx == pytest.approx(lp.vy, abs=0.05)
-    assert abs(od.vy) < 0.1
-    assert (od.frame_id, od.child_frame_id) == (1, 12)
 
 
 async def test_global_position_is_around_the_configured_home() -> None:
