@@ -17,6 +17,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
+import math
 import socket
 import time
 from collections import deque
@@ -37,6 +38,8 @@ from quadinv_mav.mqtt.slots import LatestSlots
 log = logging.getLogger(__name__)
 
 PUBLISH_TIMEOUT_S = 5.0
+STABLE_CONNECTION_S = 5.0
+"""A connection that lasted this long resets the reconnect backoff."""
 
 
 class MqttConnectError(QuadinvError):
@@ -113,6 +116,8 @@ class MqttLink:
         self.connected = asyncio.Event()
         self.stats = LinkStats()
         self._client: aiomqtt.Client | None = None
+        self._connected_at_s = -math.inf
+        self._short_lived = 0
 
     # --- the owner's side: never blocks ---------------------------------------------------
 
@@ -170,7 +175,8 @@ class MqttLink:
                     await self._serve(client)
             except* (aiomqtt.MqttError, OSError) as group:
                 first = group.exceptions[0]
-                self.stats.last_error = str(first) or type(first).__name__
+                cause = f" ({first.__cause__})" if first.__cause__ is not None else ""
+                self.stats.last_error = (str(first) or type(first).__name__) + cause
             except* Exception as group:  # a bug here must not take the flight down
                 self.stats.last_error = f"internal error: {group.exceptions[0]!r}"
                 log.error("mqtt: link failed, restarting it", exc_info=group.exceptions[0])
@@ -179,6 +185,18 @@ class MqttLink:
                 self.stats.disconnects += 1
                 log.warning("mqtt %s: connection lost (%s); reconnecting",
                             self.broker.describe(), self.stats.last_error)
+                # Only a connection that lasted resets the backoff: one dropped at once (e.g.
+                # two processes with the same client id taking the session from each other)
+                # must not turn into a reconnect storm.
+                if time.monotonic() - self._connected_at_s >= STABLE_CONNECTION_S:
+                    self._backoff.reset()
+                    self._short_lived = 0
+                else:
+                    self._short_lived += 1
+                    if self._short_lived == 3:
+                        log.error("mqtt %s: the connection keeps dropping right after it is "
+                                  "made; is another process connected as %s (the same "
+                                  "vehicle id)?", self.broker.describe(), self.client_id)
             delay = self._backoff.next_delay_s()
             log.info("mqtt %s: not connected (%s); retry in %.2f s",
                      self.broker.describe(), self.stats.last_error, delay)
@@ -195,7 +213,7 @@ class MqttLink:
                           self.broker.describe(), topic, failed[0])
         if self._online is not None:
             await client.publish(self._online.topic, self._online.payload, qos=1, retain=True)
-        self._backoff.reset()
+        self._connected_at_s = time.monotonic()
         self.stats.connects += 1
         self.connected.set()
         log.info("mqtt %s: connected as %s", self.broker.describe(), self.client_id)

@@ -106,3 +106,21 @@ async def test_a_vehicle_that_dies_is_marked_offline_by_its_last_will(broker: Br
     assert rc == 0, err
     assert [(r["vehicle_id"], r["status"]) for r in json.loads(out)["vehicles"]] == \
         [("doomed", "offline")]
+
+
+async def test_two_processes_with_the_same_vehicle_id_are_reported_not_stormed(
+        broker: Broker, caplog: pytest.LogCaptureFixture) -> None:
+    from quadinv_mav.mqtt.backoff import Backoff
+
+    def backoff() -> Backoff:
+        return Backoff(initial_s=0.02, max_s=0.3)
+
+    async with MqttAdapter(broker.url, "twin", FencedCommander(), backoff=backoff()) as a, \
+            MqttAdapter(broker.url, "twin", FencedCommander(), backoff=backoff()) as b:
+        async with asyncio.timeout(20):
+            while "the same vehicle id" not in caplog.text:  # noqa: ASYNC110 - a log line
+                await asyncio.sleep(0.05)
+        connects = a.link.stats.connects + b.link.stats.connects
+    assert "is another process connected as quadinv-quadinv-twin" in caplog.text
+    # Short-lived connections do not reset the backoff: tens of reconnects, not hundreds.
+    assert connects < 40
