@@ -33,6 +33,12 @@ def _rms(a: np.ndarray) -> float | None:
     return float(np.sqrt(np.mean(a * a))) if a.size else None
 
 
+def _deg_rms(a: np.ndarray) -> float | None:
+    """RMS in degrees of angle differences in rad (wrapped to +-pi); None if no finite value."""
+    v = _rms(np.vectorize(frames.wrap_pi)(a)) if a.size else None
+    return None if v is None else round(math.degrees(v), 3)
+
+
 def _r(v: float | None, nd: int = 4) -> float | None:
     return None if v is None or not math.isfinite(v) else round(v, nd)
 
@@ -91,8 +97,6 @@ def compare(tel: Telemetry, tl: StateTimeline, out: dict[str, np.ndarray]) -> di
     t = tl.t_s
     finite = np.all(np.isfinite(np.column_stack([out["thrust_n"], out["tau_nm"],
                                                  out["omega_cmd_frd_rad_s"]])), axis=1)
-    deg = math.degrees(1.0)
-    wrap = np.vectorize(frames.wrap_pi)
     res: dict[str, Any] = {
         "samples": len(t),
         "finite_fraction": round(float(finite.mean()), 4),
@@ -103,16 +107,16 @@ def compare(tel: Telemetry, tl: StateTimeline, out: dict[str, np.ndarray]) -> di
         "ref_tracking_rms_m": _r(_rms(np.linalg.norm(tl.pos_nwu_m - out["ref_pos_nwu_m"],
                                                      axis=1))),
         "controller_vs_vehicle_roll_pitch_rms_deg": [
-            _r(deg * (_rms(wrap(out["euler_d_rad"][:, i] - tl.euler_rad[:, i])) or math.nan), 3)
+            _deg_rms(out["euler_d_rad"][:, i] - tl.euler_rad[:, i])
             for i in range(2)],
     }
     if tel.att_target_euler_rad is not None:
         tgt = interp(tel.att_target_euler_rad, t)
         res["autopilot_vs_vehicle_roll_pitch_rms_deg"] = [
-            _r(deg * (_rms(wrap(tgt[:, i] - tl.euler_rad[:, i])) or math.nan), 3)
+            _deg_rms(tgt[:, i] - tl.euler_rad[:, i])
             for i in range(2)]
         res["controller_vs_autopilot_roll_pitch_rms_deg"] = [
-            _r(deg * (_rms(wrap(out["euler_d_rad"][:, i] - tgt[:, i])) or math.nan), 3)
+            _deg_rms(out["euler_d_rad"][:, i] - tgt[:, i])
             for i in range(2)]
     if tel.att_target_rates_frd_rad_s is not None:
         rates = interp(tel.att_target_rates_frd_rad_s, t)
@@ -128,6 +132,15 @@ def compare(tel: Telemetry, tl: StateTimeline, out: dict[str, np.ndarray]) -> di
         if ok.sum() > 2 and np.std(thr[ok]) > 0 and np.std(out["thrust_norm"][ok, 0]) > 0:
             res["thrust_correlation"] = _r(float(np.corrcoef(thr[ok],
                                                              out["thrust_norm"][ok, 0])[0, 1]))
+    if tel.sent_rates_frd_rad_s is not None and tel.sent_thrust is not None:
+        sent_w = interp(tel.sent_rates_frd_rad_s, t)
+        sent_t = interp(tel.sent_thrust, t)[:, 0]
+        flying = sent_t > 0.05  # the client was commanding flight, not idling after landing
+        res["controller_vs_sent_body_rate_rms_rad_s"] = [
+            _r(_rms(out["omega_cmd_frd_rad_s"][flying, i] - sent_w[flying, i]), 5)
+            for i in range(3)]
+        res["controller_vs_sent_thrust_rms"] = _r(
+            _rms(out["thrust_norm"][flying, 0] - sent_t[flying]), 5)
     if tel.servo is not None:
         sv = interp(tel.servo, t)
         active = [i for i in range(sv.shape[1]) if np.nanmax(sv[:, i]) > 0]
@@ -162,6 +175,8 @@ def figure(path: Path, tel: Telemetry, tl: StateTimeline, out: dict[str, np.ndar
     ax[2].plot(t, out["thrust_norm"][:, 0], label="controller")
     if tel.att_target_thrust is not None:
         ax[2].plot(t, interp(tel.att_target_thrust, t)[:, 0], label="autopilot ATTITUDE_TARGET")
+    if tel.sent_thrust is not None:
+        ax[2].plot(t, interp(tel.sent_thrust, t)[:, 0], ":", label="sent SET_ATTITUDE_TARGET")
     ax[2].set_ylabel("normalized thrust")
     rates = (interp(tel.att_target_rates_frd_rad_s, t)
              if tel.att_target_rates_frd_rad_s is not None else None)

@@ -12,6 +12,8 @@ tlog: record time, ulog: ``timestamp``) and values in PX4 frames (NED / FRD, rad
 * ``pos_target_ned_m``: POSITION_TARGET_LOCAL_NED; ulog ``vehicle_local_position_setpoint``
 * ``servo``: SERVO_OUTPUT_RAW servo1..8 (PWM us); ulog ``actuator_outputs`` (as logged)
 * ``armed``: HEARTBEAT base_mode armed bit; ulog ``vehicle_status.arming_state == 2``
+* ``sent_rates_frd_rad_s`` / ``sent_thrust``: SET_ATTITUDE_TARGET an offboard client sent to the
+  vehicle (our ``fly`` tlogs record them), any source
 
 A tlog whose time jumps back by more than 1 s holds overlapping recordings: the segment with
 the most position and attitude samples is used (``segments``, ``segment``).
@@ -49,6 +51,9 @@ class Telemetry:
     pos_target_ned_m: Channel | None = None
     servo: Channel | None = None
     armed: Channel | None = None
+    sent_rates_frd_rad_s: Channel | None = None
+    """SET_ATTITUDE_TARGET body rates an offboard client sent (e.g. our ``fly``)."""
+    sent_thrust: Channel | None = None
     t0_unix_s: float = 0.0
     notes: list[str] = field(default_factory=list)
 
@@ -74,7 +79,7 @@ def _channel(rows: list[tuple[float, ...]]) -> Channel | None:
 
 _TLOG_TYPES = ("HEARTBEAT", "LOCAL_POSITION_NED", "GLOBAL_POSITION_INT", "ATTITUDE",
                "ATTITUDE_QUATERNION", "ATTITUDE_TARGET", "POSITION_TARGET_LOCAL_NED",
-               "SERVO_OUTPUT_RAW")
+               "SERVO_OUTPUT_RAW", "SET_ATTITUDE_TARGET")
 
 
 def telemetry_from_tlog(path: str | Path | bytes, *, dialect: str = "all",
@@ -90,9 +95,9 @@ def telemetry_from_tlog(path: str | Path | bytes, *, dialect: str = "all",
     t_first: int | None = None
     last = -1
     hb = ids["HEARTBEAT"]
-    vehicle_sys: Counter[int] = Counter()
+    vehicle_src: Counter[tuple[int, int]] = Counter()
     records = []
-    for t, msgid, sysid, _compid, _s, values, _v, _o in reader.records():
+    for t, msgid, sysid, compid, _s, values, _v, _o in reader.records():
         if t_first is None:
             t_first = t
         if values is None:
@@ -103,35 +108,48 @@ def telemetry_from_tlog(path: str | Path | bytes, *, dialect: str = "all",
         last = t
         if msgid == hb and values[idx["HEARTBEAT"]["autopilot"]] != 8 and values[
                 idx["HEARTBEAT"]["type"]] != 6:
-            vehicle_sys[sysid] += 1
+            vehicle_src[(sysid, compid)] += 1
         counts[-1][msgid] += 1
-        records.append((len(segs) - 1, t, msgid, sysid, values))
+        records.append((len(segs) - 1, t, msgid, (sysid, compid), values))
     if t_first is None:
         label = "<bytes>" if isinstance(path, bytes) else str(path)
         raise LogFormatError(f"{label}: no MAVLink message could be read")
-    sysid = vehicle_sys.most_common(1)[0][0] if vehicle_sys else None
+    # the autopilot: the source whose HEARTBEAT says so (a companion may share its sysid)
+    source = vehicle_src.most_common(1)[0][0] if vehicle_src else None
     att_ids = (ids["ATTITUDE"], ids["ATTITUDE_QUATERNION"])
     pos_ids = (ids["LOCAL_POSITION_NED"], ids["GLOBAL_POSITION_INT"])
     best = max(range(len(segs)), key=lambda i: min(
         sum(counts[i][m] for m in att_ids), sum(counts[i][m] for m in pos_ids)))
     tel = Telemetry(source=str(path) if not isinstance(path, bytes) else "<bytes>",
-                    vehicle=f"sysid {sysid}" if sysid is not None else "unknown",
+                    vehicle=(f"sysid {source[0]} compid {source[1]}" if source is not None
+                             else "unknown"),
                     t0_unix_s=t_first / 1e6)
     if len(segs) > 1:
         tel.notes.append(f"{len(segs)} overlapping time segments; using segment {best}")
     rows: dict[str, list[tuple[float, ...]]] = {k: [] for k in (
-        "lpos", "gpos", "att", "attq", "tgt", "ptgt", "servo", "armed")}
+        "lpos", "gpos", "att", "attq", "tgt", "ptgt", "servo", "armed", "sent")}
     I = idx
     lp, gp, at, aq = (I["LOCAL_POSITION_NED"], I["GLOBAL_POSITION_INT"], I["ATTITUDE"],
                       I["ATTITUDE_QUATERNION"])
     tg, pt, sv, hbi = (I["ATTITUDE_TARGET"], I["POSITION_TARGET_LOCAL_NED"],
                        I["SERVO_OUTPUT_RAW"], I["HEARTBEAT"])
     name_of = {v: k for k, v in ids.items()}
+    clock: list[tuple[float, float]] = []  # (record time, vehicle time_boot) pairs
+    sat = I["SET_ATTITUDE_TARGET"]
     for seg, t, msgid, src, v in records:
-        if seg != best or (sysid is not None and src != sysid):
+        if seg != best:
             continue
         ts = (t - t_first) / 1e6
         name = name_of[msgid]
+        if name == "SET_ATTITUDE_TARGET":  # sent by a client, to the vehicle
+            if source is None or v[sat["target_system"]] in (0, source[0]):
+                rows["sent"].append((ts, v[sat["body_roll_rate"]], v[sat["body_pitch_rate"]],
+                                     v[sat["body_yaw_rate"]], v[sat["thrust"]]))
+            continue
+        if source is not None and src != source:
+            continue
+        if name in ("LOCAL_POSITION_NED", "ATTITUDE", "ATTITUDE_QUATERNION"):
+            clock.append((ts, v[I[name]["time_boot_ms"]] * 1e-3))
         if name == "LOCAL_POSITION_NED":
             rows["lpos"].append((ts, v[lp["x"]], v[lp["y"]], v[lp["z"]], v[lp["vx"]],
                                  v[lp["vy"]], v[lp["vz"]]))
@@ -189,7 +207,52 @@ def telemetry_from_tlog(path: str | Path | bytes, *, dialect: str = "all",
     tel.pos_target_ned_m = _channel(rows["ptgt"])
     tel.servo = _channel(rows["servo"])
     tel.armed = _channel(rows["armed"])
+    sent = _channel(rows["sent"])
+    if sent is not None:
+        tel.sent_rates_frd_rad_s, tel.sent_thrust = (sent[0], sent[1][:, :3]), (sent[0],
+                                                                               sent[1][:, 3:])
+    _vehicle_clock(tel, clock)
     return tel
+
+
+CLOCK_RATIO_OK = (0.8, 1.25)
+
+
+def _vehicle_clock(tel: Telemetry, pairs: list[tuple[float, float]]) -> None:
+    """Put every channel on the vehicle's clock when the record times are not real time.
+
+    A lockstep emulator runs many times faster (or slower) than the wall clock that stamps the
+    records: then the vehicle's own time_boot_ms (of LOCAL_POSITION_NED / ATTITUDE*) is the
+    time axis, and every record time is mapped onto it by interpolation. Real logs, whose
+    record times advance like time_boot_ms, keep their record times.
+    """
+    if len(pairs) < 10:
+        return
+    a = np.asarray(sorted(pairs))
+    rec, boot = a[:, 0], a[:, 1]
+    span_rec, span_boot = rec[-1] - rec[0], boot[-1] - boot[0]
+    if span_rec <= 0 or span_boot <= 0:
+        return
+    ratio = span_boot / span_rec
+    if CLOCK_RATIO_OK[0] <= ratio <= CLOCK_RATIO_OK[1]:
+        return
+    if np.any(np.diff(boot) < -0.5):
+        tel.notes.append(f"record times run at {ratio:.2f}x the vehicle clock, which resets: "
+                         "record times kept")
+        return
+    boot = np.maximum.accumulate(boot)
+
+    def remap(ch: Channel | None) -> Channel | None:
+        if ch is None:
+            return None
+        return rec[0] + np.interp(ch[0], rec, boot) - boot[0], ch[1]
+
+    for name in ("pos_ned_m", "vel_ned_m_s", "euler_rad", "omega_frd_rad_s",
+                 "att_target_euler_rad", "att_target_rates_frd_rad_s", "att_target_thrust",
+                 "pos_target_ned_m", "servo", "armed", "sent_rates_frd_rad_s", "sent_thrust"):
+        setattr(tel, name, remap(getattr(tel, name)))
+    tel.notes.append(f"record times run at {1 / ratio:.2f}x the vehicle clock (lockstep?): "
+                     "time axis = the vehicle's time_boot_ms")
 
 
 # --- ulog ------------------------------------------------------------------------------------

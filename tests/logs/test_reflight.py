@@ -51,14 +51,20 @@ def test_a_mission_that_ends_later_is_prefix_identical_only(tmp_path):
     assert r["prefix_identical"] and not r["identical"] and r["first_difference"] == 11
 
 
-@pytest.mark.io
-@pytest.mark.slow
-def test_reflying_a_demo_tlog_reproduces_the_controllers_commands(tmp_path, capsys):
-    log = tmp_path / "flight.tlog"
+@pytest.fixture(scope="module")
+def demo_tlog(tmp_path_factory):
+    """A `demo` flight of the hover mission on sih_quadx in lockstep, with its tlog."""
+    log = tmp_path_factory.mktemp("demo") / "flight.tlog"
     assert main(["demo", "--mission", "hover", "--vehicle", "sih_quadx", "--log", str(log),
                  "--no-figure", "--quiet", "--json"]) == 0
+    return log
+
+
+@pytest.mark.io
+@pytest.mark.slow
+def test_reflying_a_demo_tlog_reproduces_the_controllers_commands(demo_tlog, capsys):
     capsys.readouterr()
-    rc = main(["replay", str(log), "--reflight", "--vehicle", "sih_quadx", "--json"])
+    rc = main(["replay", str(demo_tlog), "--reflight", "--vehicle", "sih_quadx", "--json"])
     r = json.loads(capsys.readouterr().out)
     assert rc == 0 and r["mission"] == "hover"  # from summary.json beside the tlog
     assert r["prefix_identical"], r
@@ -67,3 +73,18 @@ def test_reflying_a_demo_tlog_reproduces_the_controllers_commands(tmp_path, caps
     # wall-clock dependent, so the mission may start a lockstep quantum (4 ms) later
     # (`same_times` false) and the hand-over to PX4 land comes tens of setpoints apart.
     assert min(r["mission_setpoints"]) > 4000
+
+
+@pytest.mark.io
+@pytest.mark.slow
+def test_controller_replay_of_our_own_flight_reproduces_its_commands(demo_tlog, capsys):
+    capsys.readouterr()
+    rc = main(["replay", str(demo_tlog), "--controller", "--mission", "hover", "--vehicle",
+               "sih_quadx", "--json"])
+    r = json.loads(capsys.readouterr().out)
+    assert rc == 0 and r["window"].startswith("longest armed span")
+    # lockstep: record times are wall time, so the vehicle's clock is the time axis
+    assert any("vehicle clock" in n for n in r["notes"])
+    assert r["ref_tracking_rms_m"] < 0.005  # the flight's own tracking error (mm)
+    assert r["controller_vs_sent_thrust_rms"] < 0.02  # offline = what fly sent, at 50 Hz
+    assert max(r["controller_vs_sent_body_rate_rms_rad_s"]) < 0.01
