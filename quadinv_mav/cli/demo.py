@@ -27,14 +27,14 @@ from quadinv_mav.offboard.flight import FlightResult
 # PX4 parameters of the emulated autopilot for a demo without a radio (what `doctor` advises):
 # offboard and hold (used on stale telemetry) excepted from RC loss.
 SITL_NO_RC = (("COM_RCL_EXCEPT", 6),)
-# PX4's default rate gains are tuned for ~0.03 kg m^2 vehicles; on the paper's vehicle
-# (I = 5, 5, 15 kg m^2) they give a 0.6 rad/s rate loop. These give ~32 rad/s roll/pitch and
-# ~5 rad/s yaw (offboard/rate_loop.py), as a rate loop tuned for that vehicle would.
-PAPER_RATE_GAINS = (("MC_ROLLRATE_P", 8.0), ("MC_PITCHRATE_P", 8.0), ("MC_YAWRATE_P", 40.0))
+# The vehicle files' [px4_params] tune the emulated PX4 for each vehicle (the paper vehicle's
+# rate loop: MC_*RATE_P 10 / 60 there, about 40 rad/s roll/pitch, 8 rad/s yaw).
 
 
 def emulator_params(vehicle_name: str) -> tuple[tuple[str, float], ...]:
-    return SITL_NO_RC + (PAPER_RATE_GAINS if vehicle_name == "paper" else ())
+    """PX4 parameters the demo adds on top of the vehicle file's [px4_params]."""
+    del vehicle_name
+    return SITL_NO_RC
 
 
 def register(sub: Any) -> None:

@@ -160,6 +160,8 @@ class Flight:
         self._expected_mode = "OFFBOARD"
         self._expected_since = 0.0
         self._px4_lands = False
+        self._grounded = False
+        self._disturbance_case = 0
         self.events: list[tuple[float, str]] = []
         """(flight clock s, what): failsafe and sequence events, for the summary and tests."""
         self._stop = False
@@ -286,14 +288,14 @@ class Flight:
             if f.verdict in ("fail", "warn"):
                 log.warning("%s = %s: %s (see `quadinv-mav doctor`)", f.name, f.value,
                             f.explanation)
+        # The emulator's input disturbance: off now, switched on when the mission starts so
+        # that sin(5 t) is in mission time (as in the paper) and lockstep runs repeat exactly.
         dist = self.cfg.mission.disturbance
-        case = 3 if dist == "paper_case3" else 0
-        got = await set_param(self.link, self.target, "SIM_DIST_CASE", case)
-        if got is None and case:
+        got = await set_param(self.link, self.target, "SIM_DIST_CASE", 0)
+        self._disturbance_case = 3 if dist == "paper_case3" and got is not None else 0
+        if got is None and dist == "paper_case3":
             log.warning("mission disturbance %s: the autopilot has no SIM_DIST_CASE (not the "
                         "bundled emulator); flying without it", dist)
-        elif got is not None and int(got) != case:
-            raise FlightError(f"SIM_DIST_CASE: set {case}, the autopilot kept {got}")
 
     async def _configure_rate_mapping(self, mapper: RatesMapper) -> None:
         assert self.target is not None
@@ -319,7 +321,16 @@ class Flight:
             log.info("stream %s: requested %.0f Hz (%s), achieved %.1f Hz", r.name,
                      r.requested_hz, r.result, r.achieved_hz)
         await self._wait_state(5.0)
+        wall0, boot0 = time.monotonic(), self.tracker.time_boot_s
         await self._clock_sleep_until(t0 + p.prestream_s)
+        self._check_clock_kind(time.monotonic() - wall0, self.tracker.time_boot_s - boot0)
+        # PX4 counts the stream in its own time (SITL runs at 0.98-0.99x): wait for that too
+        try:
+            async with asyncio.timeout(5.0):
+                while self.tracker.time_boot_s - boot0 < p.prestream_s:
+                    await self.tracker.wait_update()
+        except TimeoutError:
+            pass
         if self._land_event.is_set():
             raise FlightError(f"flight aborted before takeoff: {self.failsafe}")
         self.phase = "arming"
@@ -329,6 +340,24 @@ class Flight:
             await self._fly_mission()
         finally:
             await self._land_and_disarm()
+
+    def _check_clock_kind(self, wall_s: float, autopilot_s: float) -> None:
+        """The autopilot's clock against ours over the pre-stream: a lockstep emulator flown on
+        the wall clock (or a real-time autopilot flown with --lockstep) is refused here."""
+        if wall_s <= 0.2 or autopilot_s <= 0.0:
+            return
+        ratio = autopilot_s / wall_s
+        if not self.clock.lockstep and not 0.85 <= ratio <= 1.15:
+            raise FlightError(
+                f"the autopilot's clock ran {ratio:.2f}x wall time while we streamed: it is "
+                "sim_bridge in --lockstep (time advances with our setpoints); fly with "
+                "--lockstep, or run the emulator with --speed 1")
+        if self.clock.lockstep and isinstance(self.clock, LockstepClock) \
+                and self.clock.acks < 0.5 * self.p.prestream_s * 50:
+            raise FlightError(
+                f"only {self.clock.acks} lockstep tick acknowledgements in "
+                f"{self.p.prestream_s:g} s: the autopilot is not sim_bridge --lockstep; "
+                "fly without --lockstep")
 
     async def _wait_state(self, timeout_s: float) -> None:
         try:
@@ -361,8 +390,11 @@ class Flight:
         traj = self.cfg.mission.trajectory(here, psi)
         self._controller = DynamicInversionController(self.cfg.vehicle, self.cfg.gains,
                                                       self.cfg.limits)
+        self._grounded = self.tracker.on_ground
         self._set_trajectory(traj, mission=True)
         self.phase = "mission"
+        if self._disturbance_case:
+            self._spawn(self._start_disturbance(), "emulator disturbance")
         self._expect_mode("OFFBOARD")
         while not self._land_event.is_set():
             mode = self.tracker.mode_name
@@ -382,6 +414,14 @@ class Flight:
                     await self._land_event.wait()
             except TimeoutError:
                 pass
+
+    async def _start_disturbance(self) -> None:
+        assert self.target is not None
+        got = await set_param(self.link, self.target, "SIM_DIST_CASE", self._disturbance_case)
+        if got is None or int(got) != self._disturbance_case:
+            self.request_land(f"SIM_DIST_CASE: set {self._disturbance_case}, got {got}")
+        else:
+            self.event(f"emulator disturbance case {self._disturbance_case} on")
 
     def _expect_mode(self, mode: str) -> None:
         """The PX4 mode we asked for; another one (a PX4 failsafe) ends the mission."""
@@ -549,6 +589,13 @@ class Flight:
         traj, ctl = self._traj, self._controller
         if traj is None or ctl is None:
             return self._hover
+        if self._grounded and not tr.on_ground:
+            # Lift-off: forget what the integrators and the observer learnt while the ground
+            # held the vehicle (its commands had no effect there; PX4 does the same with
+            # its landed state).
+            self._grounded = False
+            ctl.reset()
+            self.event("lift-off: controller integrators reset")
         state = tr.state()
         t_traj = t - self._traj_t0
         ref = traj.reference_at(t_traj)

@@ -68,6 +68,9 @@ class TelemetryTracker:
         self.autopilot_version: tuple[int, int, int] | None = None
         self.statustext: list[str] = []
         self.counts: dict[str, int] = {}
+        self.time_boot_s = 0.0
+        """The autopilot's own time of the newest ATTITUDE_QUATERNION."""
+        self._update_waiters: list[asyncio.Future[None]] = []
         self.state_ready = asyncio.Event()
         """Set once both a position and an attitude arrived."""
 
@@ -94,6 +97,12 @@ class TelemetryTracker:
         self.t_pos_s = self._now()
 
     def _attitude_quaternion(self, m: Any) -> None:
+        self.time_boot_s = m.time_boot_ms * 1e-3
+        if self._update_waiters:
+            for fut in self._update_waiters:
+                if not fut.done():
+                    fut.set_result(None)
+            self._update_waiters.clear()
         self._set_attitude((m.q1, m.q2, m.q3, m.q4), (m.rollspeed, m.pitchspeed, m.yawspeed))
 
     def _attitude(self, m: Any) -> None:
@@ -148,6 +157,12 @@ class TelemetryTracker:
         self.statustext.append(text)
         del self.statustext[:-20]
         log.info("autopilot: %s", text)
+
+    async def wait_update(self) -> None:
+        """Until the next ATTITUDE_QUATERNION."""
+        fut: asyncio.Future[None] = asyncio.get_running_loop().create_future()
+        self._update_waiters.append(fut)
+        await fut
 
     # --- queries -----------------------------------------------------------------------------
     @property

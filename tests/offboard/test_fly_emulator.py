@@ -98,10 +98,18 @@ async def test_a_land_request_mid_mission_lands_and_disarms() -> None:
     assert f.sim.truth.position_ned_m[2] == pytest.approx(0.0, abs=0.05)
 
 
-async def test_paper_case3_disturbance_is_applied_by_the_emulator() -> None:
-    f = await fly_lockstep("paper", mission("paper_case3"))
+@pytest.mark.parametrize("output", ["rates", "actuators"])
+async def test_paper_case3_disturbance_is_applied_by_the_emulator_from_mission_start(
+        output: str) -> None:
+    f = await fly_lockstep("paper", mission("paper_case3"), output=output)
     assert f.sim.params["SIM_DIST_CASE"] == 3
     r = f.result
-    assert r.mission_completed and r.landed and r.disarmed
-    assert max(r.rms_pos_err_m) > 1e-5  # the disturbance is felt
-    assert all(e <= 5 * CM for e in r.rms_pos_err_m), r.rms_pos_err_m
+    assert r.mission_completed and r.landed and r.disarmed and not r.failsafe
+    assert any("disturbance case 3 on" in what for _t, what in r.events)
+    assert r.rms_pos_err_m[2] > 1e-4  # the sin(5t) N force is felt in z
+    assert all(e <= 1 * CM for e in r.rms_pos_err_m), r.rms_pos_err_m
+
+
+async def test_the_controller_is_reset_at_lift_off() -> None:
+    f = await fly_lockstep("paper", mission("paper_case1"))
+    assert [w for _t, w in f.result.events if w.startswith("lift-off")]
