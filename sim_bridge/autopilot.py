@@ -8,11 +8,13 @@ the rate loop, mixer and physics at the physics rate (1 kHz, PX4's gyro rate).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import random
 from dataclasses import dataclass
 
 from quadinv_mav.config.mixer import Mixer
+from quadinv_mav.config.spec import ConfigError
 from quadinv_mav.config.vehicle import VehicleParams
 from quadinv_mav.frames import q_ned_frd_to_euler_zyx
 from sim_bridge.attitude_control import AttitudeGains, attitude_rate_setpoint, dcm_z
@@ -28,8 +30,21 @@ Quat = tuple[float, float, float, float]
 NAN = float("nan")
 _RATE_KEYS = ("MC_ROLLRATE", "MC_PITCHRATE", "MC_YAWRATE", "MC_RR_", "MC_PR_", "MC_YR_",
               "IMU_DGYRO")
+_VEHICLE_KEYS = ("SIH_MASS", "SIH_IXX", "SIH_IYY", "SIH_IZZ", "SIH_T_MAX", "SIH_Q_MAX",
+                 "SIH_L_ROLL", "SIH_KDV", "SIH_KDW", "SIH_T_TAU", "SIM_JP")
 _ATT_KEYS = ("MC_ROLL_P", "MC_PITCH_P", "MC_YAW_P", "MC_YAW_WEIGHT", "MC_ROLLRATE_MAX",
              "MC_PITCHRATE_MAX", "MC_YAWRATE_MAX")
+
+
+def sih_params(v: VehicleParams) -> dict[str, float]:
+    """The vehicle as PX4 SIH parameters (their boot values in the emulator)."""
+    arm_factor = math.sqrt(2.0) if v.layout == "x" else 1.0
+    return {"SIH_MASS": v.mass_kg, "SIH_IXX": v.inertia_kg_m2[0], "SIH_IYY": v.inertia_kg_m2[1],
+            "SIH_IZZ": v.inertia_kg_m2[2], "SIH_T_MAX": v.motor_max_thrust_n,
+            "SIH_Q_MAX": v.yaw_moment_coeff_m * v.motor_max_thrust_n,
+            "SIH_L_ROLL": v.arm_length_m / arm_factor, "SIH_KDV": v.linear_drag_n_s_m,
+            "SIH_KDW": v.angular_damping_nm_s_rad, "SIH_T_TAU": v.motor_time_constant_s,
+            "SIM_JP": v.rotor_inertia_kg_m2}
 
 
 @dataclass(frozen=True)
@@ -106,11 +121,41 @@ class Autopilot:
         elif name.startswith("MPC_"):
             self.pos_ctrl.gains = PositionGains.from_params(self.params,
                                                             self.vehicle.gravity_m_s2)
+        elif name in _VEHICLE_KEYS:
+            self._set_vehicle(name, value)
         elif name == "SIM_DIST_CASE":
             self.dist_case = int(value)
             self.dist_t0_us = self.time_us
         elif name == "SIM_FI_SEED":
             self.rng.seed(int(value))
+
+    def _set_vehicle(self, name: str, value: float) -> None:
+        """A SIH_* parameter changed: rebuild vehicle, mixer and body constants in place."""
+        v = self.vehicle
+        arm_factor = math.sqrt(2.0) if v.layout == "x" else 1.0
+        changes: dict[str, object] = {
+            "SIH_MASS": {"mass_kg": value},
+            "SIH_IXX": {"inertia_kg_m2": (value, v.inertia_kg_m2[1], v.inertia_kg_m2[2])},
+            "SIH_IYY": {"inertia_kg_m2": (v.inertia_kg_m2[0], value, v.inertia_kg_m2[2])},
+            "SIH_IZZ": {"inertia_kg_m2": (v.inertia_kg_m2[0], v.inertia_kg_m2[1], value)},
+            "SIH_T_MAX": {"motor_max_thrust_n": value,
+                          "yaw_moment_coeff_m": v.yaw_moment_coeff_m},
+            "SIH_Q_MAX": {"yaw_moment_coeff_m": max(value / v.motor_max_thrust_n, 1e-6)},
+            "SIH_L_ROLL": {"arm_length_m": value * arm_factor},
+            "SIH_KDV": {"linear_drag_n_s_m": value},
+            "SIH_KDW": {"angular_damping_nm_s_rad": value},
+            "SIH_T_TAU": {"motor_time_constant_s": value},
+            "SIM_JP": {"rotor_inertia_kg_m2": value},
+        }[name]  # type: ignore[assignment]
+        try:
+            new = dataclasses.replace(v, **changes)  # type: ignore[arg-type]
+        except ConfigError as exc:
+            raise ConfigError(f"{name}: {exc}") from None
+        if new == v:
+            return
+        self.vehicle = new
+        self.mixer = Mixer(new)
+        self.body.configure(new, self.mixer)
 
     # --- state -----------------------------------------------------------------------------
 

@@ -32,7 +32,7 @@ from quadinv_mav.config.spec import ConfigError, read_toml
 from quadinv_mav.config.vehicle import VehicleParams, load_vehicle, vehicle_path
 from quadinv_mav.errors import LinkError
 from quadinv_mav.mavlink.codec import Codec, frame_length
-from sim_bridge.autopilot import Autopilot, Setpoint
+from sim_bridge.autopilot import Autopilot, Setpoint, sih_params
 from sim_bridge.commander import SEV_CRITICAL, SEV_INFO, Event
 from sim_bridge.faults import FaultInjector
 from sim_bridge.modes import Mode
@@ -200,15 +200,17 @@ class SimBridge:
         overrides.setdefault("MAV_SYS_ID", self.sysid)
         overrides.setdefault("MPC_THR_HOVER", round(config.vehicle.hover_thrust_norm, 4))
         self.params = ParamStore()
-        # vehicle-derived value first so that explicit overrides win
+        # vehicle-derived values first, then the overrides (through the autopilot's listener)
         self.params.set("THR_MDL_FAC", config.vehicle.thrust_model_factor)
+        for k, v in sih_params(config.vehicle).items():
+            self.params.set(k, v)
+        self.autopilot = Autopilot(config.vehicle, self.params, config.physics_rate_hz,
+                                   config.lockstep_rate_hz, seed=int(self.params["SIM_FI_SEED"]))
         for k, v in overrides.items():
             try:
                 self.params.set(k, v)
             except ConfigError as exc:
                 raise ConfigError(f"px4_params.{exc}") from None
-        self.autopilot = Autopilot(config.vehicle, self.params, config.physics_rate_hz,
-                                   config.lockstep_rate_hz, seed=int(self.params["SIM_FI_SEED"]))
         self.autopilot.setpoint_accepted_actuator = config.px4_version < (1, 14, 0)
         self.faults = FaultInjector(self.params, lambda: self.autopilot.time_us)
         self.codec = Codec("common")

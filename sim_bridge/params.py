@@ -113,6 +113,18 @@ DEFINITIONS: tuple[ParamDef, ...] = (
     _f("IMU_DGYRO_CUTOFF", 30.0, 0.0, 1000.0, "D-term (angular acceleration) low-pass", "Hz"),
     _f("THR_MDL_FAC", 0.0, 0.0, 1.0, "thrust model factor (read-only here: from the vehicle)"),
     # the emulator's own
+    # the vehicle (PX4 SIH names; boot values come from the vehicle file, changes take effect)
+    _f("SIH_MASS", 1.0, 0.01, 1000.0, "vehicle mass", "kg"),
+    _f("SIH_IXX", 0.025, 1e-5, 1e4, "inertia about body x", "kg m^2"),
+    _f("SIH_IYY", 0.025, 1e-5, 1e4, "inertia about body y", "kg m^2"),
+    _f("SIH_IZZ", 0.030, 1e-5, 1e4, "inertia about body z", "kg m^2"),
+    _f("SIH_T_MAX", 5.0, 0.01, 1e4, "maximum thrust of one rotor", "N"),
+    _f("SIH_Q_MAX", 0.1, 0.0, 1e3, "maximum yaw torque of one rotor (c T_max)", "N m"),
+    _f("SIH_L_ROLL", 0.2, 0.01, 10.0, "roll moment arm of a rotor", "m"),
+    _f("SIH_KDV", 1.0, 0.0, 100.0, "linear drag", "N s/m"),
+    _f("SIH_KDW", 0.025, 0.0, 100.0, "angular damping", "N m s/rad"),
+    _f("SIH_T_TAU", 0.05, 0.0, 1.0, "motor time constant", "s"),
+    _f("SIM_JP", 0.0, 0.0, 100.0, "rotor inertia (the paper's Jp)", "kg m^2"),
     _i("SIM_DIST_CASE", 0, 0, 3, "input disturbance: 0 none, 3 paper Case 3"),
     _f("SIM_WIND_N", 0.0, -50.0, 50.0, "steady wind towards north", "m/s"),
     _f("SIM_WIND_E", 0.0, -50.0, 50.0, "steady wind towards east", "m/s"),
@@ -201,9 +213,16 @@ class ParamStore:
         if v < d.min or v > d.max:
             unit = f" {d.unit}" if d.unit else ""
             raise ConfigError(f"{name}: {value!r}{unit} outside [{d.min:g}, {d.max:g}]{unit}")
+        old = self._values[name]
         self._values[name] = v
-        for fn in self._listeners:
-            fn(name, v)
+        try:
+            for fn in self._listeners:
+                fn(name, v)
+        except ConfigError:
+            self._values[name] = old  # a listener refused it (e.g. a vehicle that cannot fly)
+            for fn in self._listeners:
+                fn(name, old)
+            raise
         return v
 
     def wire(self, name: str) -> tuple[float, int]:

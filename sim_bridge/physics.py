@@ -51,6 +51,11 @@ class RigidBody:
     """The simulated vehicle. Mutable by design: it is the simulation state, stepped in place."""
 
     def __init__(self, vehicle: VehicleParams, mixer: Mixer) -> None:
+        self.configure(vehicle, mixer)
+        self.reset()
+
+    def configure(self, vehicle: VehicleParams, mixer: Mixer) -> None:
+        """Take the vehicle's constants (also in flight: the state is kept)."""
         self.vehicle = vehicle
         self.mixer = mixer
         self.m = vehicle.mass_kg
@@ -72,7 +77,6 @@ class RigidBody:
         self._cx = tuple(c[0] for c in cols)
         self._cy = tuple(c[1] for c in cols)
         self._cz = tuple(c[2] for c in cols)
-        self.reset()
 
     def reset(self, position_ned_m: Vec3 = (0.0, 0.0, 0.0), yaw_rad: float = 0.0) -> None:
         self.px, self.py, self.pz = position_ned_m

@@ -303,3 +303,20 @@ def test_sim_cli_prints_events_and_stops_cleanly_on_sigterm() -> None:
     finally:
         if proc.poll() is None:
             proc.kill()
+
+
+async def test_vehicle_parameters_are_reported_and_take_effect(lockstep) -> None:
+    sim, client = lockstep
+    assert sim.params["SIH_MASS"] == 1.0
+    assert sim.params["SIH_L_ROLL"] == pytest.approx(0.2, abs=1e-3)
+    await arm_offboard(client)
+    hover = sim.params["MPC_THR_HOVER"]
+    await client.position((0.0, 0.0, -3.0), n=250 * 5)
+    sim.params.set("SIH_MASS", 1.3)  # 30 % heavier: hover thrust no longer holds altitude
+    z0 = sim.truth.position_ned_m[2]
+    await client.rates(thrust=hover, n=250)
+    assert sim.truth.position_ned_m[2] - z0 > 0.5  # sinking
+    with pytest.raises(ConfigError, match="SIH_MASS"):
+        sim.params.set("SIH_MASS", 5.0)  # 4 x 5 N cannot lift 5 kg: refused, value kept
+    assert sim.params["SIH_MASS"] == 1.3
+    assert sim.autopilot.vehicle.mass_kg == 1.3
