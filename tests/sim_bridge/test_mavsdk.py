@@ -1,7 +1,8 @@
 """Acceptance: the real MAVSDK C++ core (mavsdk 4.1 `mavsdk.asyncio`) flies the emulator.
 
-MAVSDK runs on the wall clock, so the emulator runs in real time (speed 1); every wait is on an
-event with a timeout, never a fixed sleep.
+MAVSDK runs on the wall clock, so the emulator runs in real time; MAVSDK tolerates a faster
+clock (these tests also passed at speed 3), SPEED = 2 keeps them short without starving a
+loaded host. Every wait is on an event with a timeout, never a fixed sleep.
 """
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ from mavsdk.asyncio.plugins.param import ParamAsync  # noqa: E402
 from mavsdk.asyncio.plugins.telemetry import FlightMode, LandedState, TelemetryAsync  # noqa: E402
 
 pytestmark = [pytest.mark.io, pytest.mark.mavsdk, pytest.mark.slow]
+SPEED = 2.0
 
 
 def _free_udp_port() -> int:
@@ -54,7 +56,7 @@ class Drone:
 @pytest.fixture
 async def drone() -> AsyncIterator[tuple[SimBridge, Drone]]:
     port = _free_udp_port()
-    cfg = SimConfig.from_vehicle_file("sih_quadx", lockstep=False, speed=1.0, api_port=0,
+    cfg = SimConfig.from_vehicle_file("sih_quadx", lockstep=False, speed=SPEED, api_port=0,
                                       api_target=("127.0.0.1", port), gcs_link=False)
     async with SimBridge(cfg) as sim:
         config = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
