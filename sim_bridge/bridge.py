@@ -231,6 +231,7 @@ class SimBridge:
                         139: self.codec.spec(139)}
         self._sysid_idx = {82: 1, 84: 1, 86: 1, 139: 2}
         self.battery_start_s = 0.0
+        self._rejected: dict[str, float] = {}
 
     # --- lifecycle -------------------------------------------------------------------------
 
@@ -573,6 +574,11 @@ class SimBridge:
         self._apply_setpoint(84, vals, payload)
 
     def _reject_setpoint(self, text: str) -> None:
+        """Warn about a bad setpoint at most once per simulated second per reason."""
+        t = self.autopilot.time_s
+        if t - self._rejected.get(text, -math.inf) < 1.0:
+            return
+        self._rejected[text] = t
         log.warning("%s", text)
         self.statustext(text, 4)
 

@@ -314,3 +314,20 @@ async def test_paper_vehicle_takes_off_and_holds_position() -> None:
 async def test_system_time_stream_cannot_be_enabled_in_lockstep(lockstep) -> None:
     _, client = lockstep
     assert (await client.command(511, 2, 1e5)).result == mavlink.MAV_RESULT_DENIED
+
+
+async def test_non_finite_setpoints_are_ignored_with_one_warning(lockstep) -> None:
+    sim, client = lockstep
+    await arm_offboard(client, thrust=0.0)
+    before = sim.autopilot.setpoint
+    texts = []
+    for _ in range(50):
+        client.tick.clear()
+        client.send(mavlink.MAVLink_set_attitude_target_message(
+            client.time_ms, 1, 1, 128, [0.0] * 4, float("nan"), 0.0, 0.0, 0.5))
+        await client.tick.wait()  # time still advances: the setpoint is proof of life
+        texts += [m for m in client.log if m.get_type() == "STATUSTEXT" and "non-finite" in m.text]
+        client.log.clear()
+    assert len(texts) == 1
+    assert sim.autopilot.setpoint == before
+    assert math.isfinite(sim.truth.position_ned_m[2])
