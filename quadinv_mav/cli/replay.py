@@ -106,6 +106,8 @@ def run(args: argparse.Namespace) -> int:
         from quadinv_mav.logs.summary import summarize_tlog
 
         summary = summarize_tlog(reader)
+        if args.types or args.nottypes:
+            _filter_types(summary, _split(args.types), _split(args.nottypes))
     finally:
         progress.close()
     if args.plot:
@@ -120,6 +122,19 @@ def _summary_plot(args: argparse.Namespace, path: Path, summary: dict[str, Any])
 
     summary_figure(args.plot, load_telemetry(path, dialect=args.dialect), summary)
     summary["figure"] = str(args.plot)
+
+
+def _filter_types(summary: dict[str, Any], types: list[str] | None,
+                  nottypes: list[str] | None) -> None:
+    """Keep only the selected types in the per-type tables (``messages`` stays the total)."""
+    import fnmatch
+
+    inc = [t.upper() for t in types] if types else ["*"]
+    exc = [t.upper() for t in nottypes] if nottypes else []
+    for key in ("by_type", "rates_hz"):
+        summary[key] = {k: v for k, v in summary[key].items()
+                        if any(fnmatch.fnmatchcase(k, p) for p in inc)
+                        and not any(fnmatch.fnmatchcase(k, p) for p in exc)}
 
 
 def _run_ulog(args: argparse.Namespace, path: Path, progress: Any) -> int:

@@ -78,3 +78,11 @@ def test_overview_figure_of_a_tlog_and_a_ulog(capsys, tmp_path, shared_log):
         rc, out, _ = _run(capsys, shared_log(name), "--json", "--plot", fig)
         assert rc == 0 and json.loads(out)["figure"] == str(fig)
         assert fig.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_summary_type_filters_restrict_the_per_type_tables(capsys, shared_log):
+    rc, out, _ = _run(capsys, shared_log("px4_quad_bench_2019-11-20_mavometer.tlog"), "--json",
+                      "--types", "SYS*,HEARTBEAT", "--nottypes", "SYSTEM_TIME")
+    s = json.loads(out)
+    assert rc == 0 and s["by_type"] == {"HEARTBEAT": 172, "SYS_STATUS": 77}
+    assert s["messages"] == 2115
