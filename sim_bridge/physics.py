@@ -50,6 +50,11 @@ class TruthState:
 class RigidBody:
     """The simulated vehicle. Mutable by design: it is the simulation state, stepped in place."""
 
+    __slots__ = ("_alpha", "_cx", "_cy", "_cz", "_h_gain", "ax", "ay", "az", "fac", "g", "ixx",
+                 "iyy", "izz", "jp", "k", "kdv", "kdw", "m", "mixer", "on_ground", "px", "py",
+                 "pz", "qw", "qx", "qy", "qz", "spin", "t_max", "tau_m", "thrust_n", "u",
+                 "vehicle", "vx", "vy", "vz", "wx", "wy", "wz")
+
     def __init__(self, vehicle: VehicleParams, mixer: Mixer) -> None:
         self.configure(vehicle, mixer)
         self.reset()

@@ -57,6 +57,7 @@ _SENSORS = (_GYRO | _ACCEL | _MAG | _BARO | _GPS | _RATE | _ATT | _YAW | _Z | _X
 
 _EARTH_R_M = 6371000.0
 _NAN = float("nan")
+_COV_UNKNOWN = (_NAN, *([0.0] * 20))  # MAVLink: NaN first element = covariance unknown
 
 
 class TelemetryBuilder:
@@ -148,7 +149,7 @@ class TelemetryBuilder:
 
     def odometry(self) -> list[Any]:
         pos, vel, q, om = self.estimate()
-        cov = [_NAN] + [0.0] * 20
+        cov = _COV_UNKNOWN
         t = self.b.autopilot.time_us
         if self.b.config.px4_version >= (1, 14, 0):
             # PX4 >= 1.14 forwards EKF2's odometry: velocity in NED, child frame LOCAL_NED
