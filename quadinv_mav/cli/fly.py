@@ -100,6 +100,9 @@ def flight_config(args: argparse.Namespace) -> FlightConfig:
 
 
 def print_progress(d: Mapping[str, Any]) -> None:
+    if "event" in d:
+        print(f"  t={d['t_s']:6.1f}s  {d['event']}", file=sys.stderr, flush=True)
+        return
     p = d["pos_ned_m"]
     print(f"  t={d['t_s']:6.1f}s  {d['phase']:8s} {d['segment']:8s} "
           f"pos NED ({p[0]:7.2f}, {p[1]:7.2f}, {p[2]:7.2f}) m  err {d['err_m'] * 100:7.2f} cm  "
@@ -112,8 +115,12 @@ def print_summary(res: FlightResult, log_dir: Path | None, figure: Path | None) 
           f": {'completed' if res.mission_completed else 'NOT completed'}")
     print(f"  RMS position error  x {r[0] * 100:.3f}  y {r[1] * 100:.3f}  z {r[2] * 100:.3f} cm")
     print(f"  max position error  x {m[0] * 100:.3f}  y {m[1] * 100:.3f}  z {m[2] * 100:.3f} cm")
-    print(f"  loop {res.loop_rate_hz:.1f} Hz, {res.missed_deadlines} missed deadlines, "
-          f"jitter p99 {res.jitter_p99_ms:.3f} ms, latency p50 {res.latency_p50_us:.0f} us")
+    timing = ("simulated time" if res.lockstep else
+              f"jitter p99 {res.jitter_p99_ms:.3f} ms, latency p50 {res.latency_p50_us:.0f} us")
+    print(f"  loop {res.loop_rate_hz:.1f} Hz, {res.missed_deadlines} missed deadlines, {timing}")
+    if res.telemetry_rates_hz:
+        print("  telemetry achieved " + ", ".join(f"{k} {v:.0f} Hz"
+                                                  for k, v in res.telemetry_rates_hz.items()))
     print(f"  landed {res.landed}, disarmed {res.disarmed}"
           + (f", failsafe: {res.failsafe}" if res.failsafe else ""))
     if log_dir is not None:
@@ -127,6 +134,9 @@ async def fly(args: argparse.Namespace, cfg: FlightConfig, connect: str, *, lock
     from quadinv_mav.logs.tlog import LINK_OUTGOING, LINK_VEHICLE, TlogWriter, default_tlog_path
 
     spec = parse_connection(connect, baud=getattr(args, "baud", None))
+    if not args.quiet and not args.json:
+        print(f"connecting {spec} (pymavlink: {spec.pymavlink()}), backend {args.backend}",
+              file=sys.stderr)
     tlog_path = Path(args.log) if args.log else default_tlog_path()
     tlog_path.parent.mkdir(parents=True, exist_ok=True)
     if args.backend == "mavsdk":
@@ -191,6 +201,7 @@ async def _fly_pymavlink(args: argparse.Namespace, cfg: FlightConfig, spec: Any,
 async def _with_mqtt(flight: Any, url: str) -> FlightResult:
     from quadinv_mav.mqtt.adapter import MqttAdapter
 
+    await flight.connect()  # the default MQTT id is sys<the vehicle's sysid>
     async with MqttAdapter(url, flight.vehicle_id, flight) as mqtt:
         flight.sinks = (mqtt,)
         result: FlightResult = await flight.run()

@@ -250,13 +250,24 @@ class Flight:
             self._land_event.set()
 
     # --- run ---------------------------------------------------------------------------------
+    async def connect(self) -> Target:
+        """Discover the autopilot (done by :meth:`run` when not called before)."""
+        if self.target is None:
+            self.target = await discover(self.link, sysid=self.cfg.target_sysid,
+                                         timeout_s=self.cfg.discover_timeout_s)
+            self.tracker.target_sysid = self.target.sysid
+            log.info("target %d/%d autopilot %d", self.target.sysid, self.target.compid,
+                     self.target.autopilot)
+        return self.target
+
+    def _set_phase(self, phase: str) -> None:
+        self.phase = phase
+        if self.progress is not None:
+            self.progress({"event": f"phase {phase}", "t_s": self.clock.now() - self._t_start})
+
     async def run(self) -> FlightResult:
         cfg = self.cfg
-        self.target = await discover(self.link, sysid=cfg.target_sysid,
-                                     timeout_s=cfg.discover_timeout_s)
-        self.tracker.target_sysid = self.target.sysid
-        log.info("target %d/%d autopilot %d", self.target.sysid, self.target.compid,
-                 self.target.autopilot)
+        self.target = await self.connect()
         self.version = await px4.request_autopilot_version(self.link, self.target)
         if self.version is None and self.tracker.autopilot_version is not None:
             self.version = self.tracker.autopilot_version
@@ -314,7 +325,7 @@ class Flight:
     async def _sequence(self) -> None:
         assert self.target is not None
         link, target, p = self.link, self.target, self.p
-        self.phase = "prestream"
+        self._set_phase("prestream")
         t0 = self.clock.now()
         self.rates = await set_message_intervals(
             link, target, {"LOCAL_POSITION_NED": p.rate_hz, "ATTITUDE_QUATERNION": p.rate_hz},
@@ -335,7 +346,7 @@ class Flight:
             pass
         if self._land_event.is_set():
             raise FlightError(f"flight aborted before takeoff: {self.failsafe}")
-        self.phase = "arming"
+        self._set_phase("arming")
         await px4.set_mode(link, target, "offboard", self.tracker)
         await px4.arm(link, target, self.tracker)
         try:
@@ -394,7 +405,7 @@ class Flight:
                                                       self.cfg.limits)
         self._grounded = self.tracker.on_ground
         self._set_trajectory(traj, mission=True)
-        self.phase = "mission"
+        self._set_phase("mission")
         if self._disturbance_case:
             self._spawn(self._start_disturbance(), "emulator disturbance")
         self._expect_mode("OFFBOARD")
@@ -439,7 +450,7 @@ class Flight:
         assert self.target is not None
         if not self.tracker.armed and self.phase != "mission":
             return
-        self.phase = "landing"
+        self._set_phase("landing")
         here = self.tracker.pos_ned_m
         if here is not None and self._controller is not None:
             psi = self.tracker.state().eta_rad[2]
@@ -471,7 +482,7 @@ class Flight:
             log.error("not disarmed %.0f s after landing started", self.p.land_timeout_s)
         # a little more stream so the final state (disarmed, landed) comes back in lockstep
         await self.clock.sleep(0.2, wall_timeout_s=2.0)
-        self.phase = "done"
+        self._set_phase("done")
 
     # --- the control loop --------------------------------------------------------------------
     def _on_pacing(self) -> None:
