@@ -212,3 +212,19 @@ def test_scanner_never_raises_and_accounts_every_byte(noise, cut):
                for f in got)
     assert good + sum(scanner.skipped.values()) == len(stream)
     assert [f.seq for f in got][-2:] == [1, 2]
+
+
+def test_scanner_returns_signed_frames_with_their_flag_and_v1_frames():
+    codec = Codec("common")
+    v2 = bytearray(codec.encode(30, (7, 0.1, 0.2, 0.3, 0.0, 0.0, 0.0), seq=1))
+    v2[2] |= 1  # signed: the CRC covers the header with the flag, then 13 signature bytes
+    from quadinv_mav.mavlink.codec import crc_x25
+    body = bytes(v2[:-2])
+    crc = crc_x25(bytes([codec.crc_extras[30]]), crc_x25(body[1:]))
+    signed = body + crc.to_bytes(2, "little") + bytes(range(13))
+    v1 = codec.encode(0, (2, 12, 129, 0, 4, 3), seq=2, mavlink1=True)
+    scanner = FrameScanner(codec)
+    got = scanner.feed(signed + v1)
+    assert [(f.msgid, f.version, f.signed, f.seq) for f in got] == [(30, 2, True, 1),
+                                                                   (0, 1, False, 2)]
+    assert codec.decode(30, got[0].payload)[0] == 7 and not scanner.skipped
