@@ -113,3 +113,12 @@ async def test_paper_case3_disturbance_is_applied_by_the_emulator_from_mission_s
 async def test_the_controller_is_reset_at_lift_off() -> None:
     f = await fly_lockstep("paper", mission("paper_case1"))
     assert [w for _t, w in f.result.events if w.startswith("lift-off")]
+
+
+async def test_a_loop_slower_than_the_lockstep_quantum_holds_its_setpoint_between_steps() -> None:
+    f = await fly_lockstep("sih_quadx", mission("hover"), params=OffboardParams(rate_hz=125.0))
+    r = f.result
+    assert r.loop_rate_hz == pytest.approx(125.0, rel=0.01)
+    assert r.missed_deadlines == 0
+    assert r.setpoints_sent > 1.9 * len(f.flight.record.rows)  # every quantum still granted
+    assert all(e <= 2 * CM for e in r.rms_pos_err_m) and r.landed and r.disarmed
