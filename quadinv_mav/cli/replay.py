@@ -216,8 +216,11 @@ def _emit_summary(args: argparse.Namespace, s: dict[str, Any]) -> None:
     print(f"{s.get('file')}: {s['messages']} messages, {s['duration_s']:.1f} s")
     for v in s["vehicles"]:
         if "sysid" in v:
+            clock = (f", vehicle clock {v['vehicle_clock_s']:.1f} s"
+                     if v.get("vehicle_clock_s") is not None else "")
             print(f"  vehicle {v['sysid']}/{v['compid']}: {v.get('autopilot')} "
-                  f"{v.get('type')} firmware {v.get('firmware')} ({v.get('messages')} messages)")
+                  f"{v.get('type')} firmware {v.get('firmware')} ({v.get('messages')} messages"
+                  f"{clock})")
         else:
             print("  vehicle: " + ", ".join(f"{k} {x}" for k, x in v.items() if x is not None))
     if s.get("timeline"):

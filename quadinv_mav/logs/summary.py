@@ -1,7 +1,9 @@
 """One-pass summary of a tlog: duration, vehicles, mode/arming timeline, rates, gaps, skips.
 
 ``summarize_tlog(reader) -> dict`` (JSON-ready). Times in the timeline are seconds from the
-first record; ``t_unix_s`` fields are absolute.
+first record; ``t_unix_s`` fields are absolute. ``vehicles[].vehicle_clock_s`` is the span
+(max - min) of the vehicle's own clock (time_boot_ms of its state messages): for a lockstep
+flight recorded with wall-clock stamps it is the simulated duration.
 """
 
 from __future__ import annotations
@@ -80,6 +82,10 @@ def summarize_tlog(reader: TlogReader, *, text_limit: int = 20) -> dict[str, Any
     texts: list[dict[str, Any]] = []
     t0: int | None = None
     hb, av, stx = ids["HEARTBEAT"], ids["AUTOPILOT_VERSION"], ids["STATUSTEXT"]
+    # the vehicle's own clock: time_boot_ms of its state messages, per source
+    boot_idx = {codec.msgid(n): codec.fieldnames(codec.msgid(n)).index("time_boot_ms")
+                for n in ("ATTITUDE", "ATTITUDE_QUATERNION", "LOCAL_POSITION_NED")}
+    boot: dict[tuple[int, int], list[int]] = {}
     for t, msgid, sysid, compid, _seq, values, _ver, _off in reader.records():
         if t0 is None:
             t0 = t
@@ -89,6 +95,17 @@ def summarize_tlog(reader: TlogReader, *, text_limit: int = 20) -> dict[str, Any
             first_t[msgid] = t
         last_t[msgid] = t
         if values is None:
+            continue
+        bi = boot_idx.get(msgid)
+        if bi is not None:
+            ms = values[bi]
+            b = boot.get(src)
+            if b is None:
+                boot[src] = [ms, ms]  # min, max
+            elif ms < b[0]:
+                b[0] = ms
+            elif ms > b[1]:
+                b[1] = ms
             continue
         if msgid == hb:
             ap, typ = values[i_ap], values[i_type]
@@ -120,6 +137,8 @@ def summarize_tlog(reader: TlogReader, *, text_limit: int = 20) -> dict[str, Any
     for src, veh in vehicles.items():
         veh.pop("_ap", None)
         veh["messages"] = per_source[src]
+        if src in boot:
+            veh["vehicle_clock_s"] = round((boot[src][1] - boot[src][0]) / 1e3, 3)
         if veh["firmware"] is None:  # ArduPilot announces itself in STATUSTEXT
             for tx in texts:
                 if tx["sysid"] == src[0] and any(k in tx["text"] for k in (

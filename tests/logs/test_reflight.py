@@ -88,3 +88,18 @@ def test_controller_replay_of_our_own_flight_reproduces_its_commands(demo_tlog, 
     assert r["ref_tracking_rms_m"] < 0.005  # the flight's own tracking error (mm)
     assert r["controller_vs_sent_thrust_rms"] < 0.02  # offline = what fly sent, at 50 Hz
     assert max(r["controller_vs_sent_body_rate_rms_rad_s"]) < 0.01
+
+
+@pytest.mark.io
+@pytest.mark.slow
+def test_summary_of_our_own_lockstep_flight(demo_tlog, capsys):
+    capsys.readouterr()
+    assert main(["replay", str(demo_tlog), "--json"]) == 0
+    s = json.loads(capsys.readouterr().out)
+    px4 = next(v for v in s["vehicles"] if v["autopilot"] == "PX4")
+    client = next(v for v in s["vehicles"] if v["type"] == "ONBOARD_CONTROLLER")
+    assert (px4["sysid"], px4["compid"], client["compid"]) == (1, 1, 191)
+    # wall-clock record stamps, simulated vehicle clock: the hover mission lasts ~22 s
+    assert px4["vehicle_clock_s"] > 20.0 and s["duration_s"] < px4["vehicle_clock_s"]
+    assert ("OFFBOARD", True) in [(e["mode"], e["armed"]) for e in s["timeline"]]
+    assert s["by_type"]["SET_ATTITUDE_TARGET"] > 5000 and not s["skipped"]
