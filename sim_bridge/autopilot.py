@@ -28,6 +28,8 @@ from sim_bridge.rate_control import RateController, RateGains
 Vec3 = tuple[float, float, float]
 Quat = tuple[float, float, float, float]
 NAN = float("nan")
+_ZERO3 = (0.0, 0.0, 0.0)
+_ZERO4 = (0.0, 0.0, 0.0, 0.0)
 _RATE_KEYS = ("MC_ROLLRATE", "MC_PITCHRATE", "MC_YAWRATE", "MC_RR_", "MC_PR_", "MC_YR_",
               "IMU_DGYRO")
 _VEHICLE_KEYS = ("SIH_MASS", "SIH_IXX", "SIH_IYY", "SIH_IZZ", "SIH_T_MAX", "SIH_Q_MAX",
@@ -95,6 +97,7 @@ class Autopilot:
         self._sat_pos = (False, False, False)
         self._sat_neg = (False, False, False)
         self._sat_any = False
+        self._direct_actuators = False
         # mode targets
         self._hold_pos: Vec3 = (0.0, 0.0, 0.0)
         self._hold_yaw = 0.0
@@ -179,18 +182,16 @@ class Autopilot:
     def step(self) -> None:
         """One physics step: outer loops (every outer_div steps), rate loop, mixer, physics."""
         cmd = self.commander
-        if self._step_count % self.outer_div == 0:
+        n = self._step_count
+        if n % self.outer_div == 0:
             self._outer(self.outer_div * self.dt)
-        self._step_count += 1
+        self._step_count = n + 1
         b = self.body
-        armed = cmd.armed
-        if armed:
-            sp = self.setpoint
-            if cmd.mode is Mode.OFFBOARD and sp is not None and sp.kind == "actuator" \
-                    and self.setpoint_accepted_actuator:
-                r, p, y, t = sp.controls
-                self.torque_sp = (r, p, y)
-                self.thrust_sp = t
+        if cmd.armed:
+            if self._direct_actuators:
+                c = self.setpoint.controls  # type: ignore[union-attr]
+                self.torque_sp = (c[0], c[1], c[2])
+                self.thrust_sp = c[3]
             else:
                 self.torque_sp = self.rate_ctrl.update(
                     self.dt, (b.wx, b.wy, b.wz), self.rate_sp, self._sat_pos, self._sat_neg,
@@ -202,19 +203,19 @@ class Autopilot:
             elif self._sat_any:
                 self._sat_pos = self._sat_neg = (False, False, False)
                 self._sat_any = False
+            if self.dist_case == 3 and not b.on_ground:
+                s = math.sin(5.0 * (self.time_us - self.dist_t0_us) * 1e-6)
+                d = 0.01 * s
+                self.motor_cmd = u
+                b.step(self.dt, u, _ZERO3, (d, d, d), self.wind_ned, s)
+                self.time_us += self.dt_us
+                return
         else:
-            u = (0.0, 0.0, 0.0, 0.0)
-            self.rate_ctrl.reset()
+            u = _ZERO4
+            if self._step_count % self.outer_div == 1:
+                self.rate_ctrl.reset()
         self.motor_cmd = u
-        fx = fy = fz = 0.0
-        tx = ty = tz = 0.0
-        thr_extra = 0.0
-        if self.dist_case == 3:
-            s = math.sin(5.0 * (self.time_us - self.dist_t0_us) * 1e-6)
-            thr_extra = s if armed and not b.on_ground else 0.0
-            if armed and not b.on_ground:
-                tx = ty = tz = 0.01 * s
-        b.step(self.dt, u, (fx, fy, fz), (tx, ty, tz), self.wind_ned, thr_extra)
+        b.step(self.dt, u, _ZERO3, _ZERO3, self.wind_ned, 0.0)
         self.time_us += self.dt_us
 
     def _saturation(self, u: tuple[float, float, float, float]) -> None:
@@ -228,9 +229,25 @@ class Autopilot:
         self._sat_neg = tuple(got[i] > req[i] + 1e-4 for i in range(3))  # type: ignore[assignment]
         self._sat_any = True
 
+    def _flush_tiny(self) -> None:
+        """Zero values decaying towards 0: subnormal floats make every operation on them
+        ~100x slower (a long hover otherwise slows the whole emulator down)."""
+        b = self.body
+        for name in ("wx", "wy", "wz", "vx", "vy", "vz", "qx", "qy", "qz", "ax", "ay", "az"):
+            v = getattr(b, name)
+            if v != 0.0 and -1e-150 < v < 1e-150:
+                setattr(b, name, 0.0)
+        for arr in (self.rate_ctrl._alpha, self.rate_ctrl.integral, self.pos_ctrl.vel_int,
+                    b.u):
+            for i, v in enumerate(arr):
+                if v != 0.0 and -1e-150 < v < 1e-150:
+                    arr[i] = 0.0
+
     def _outer(self, dt: float) -> None:
         cmd = self.commander
         b = self.body
+        if self._step_count % 1000 == 0:
+            self._flush_tiny()
         p = self.params
         mode = cmd.mode
         pos = (b.px, b.py, b.pz)
@@ -239,6 +256,9 @@ class Autopilot:
             self._mode_seen = mode
             self._armed_seen = cmd.armed
         self._update_gusts(dt)
+        sp0 = self.setpoint
+        self._direct_actuators = (mode is Mode.OFFBOARD and sp0 is not None
+                                  and sp0.kind == "actuator" and self.setpoint_accepted_actuator)
         if not cmd.armed:
             self.thrust_sp = 0.0
             self.rate_sp = (0.0, 0.0, 0.0)

@@ -132,10 +132,15 @@ class Mixer:
     def mix_ex(self, roll: float, pitch: float, yaw: float,
                thrust: float) -> tuple[Motors, bool]:
         """:meth:`mix`, plus whether desaturation changed the request (for anti-windup)."""
-        roll = _clip(roll, -1.0, 1.0)
-        pitch = _clip(pitch, -1.0, 1.0)
-        yaw = _clip(yaw, -1.0, 1.0)
-        thrust = _clip(thrust, 0.0, 1.0)
+        # clip to the ranges; NaN (fails every comparison) becomes 0
+        if not -1.0 <= roll <= 1.0:
+            roll = _clip(roll, -1.0, 1.0)
+        if not -1.0 <= pitch <= 1.0:
+            pitch = _clip(pitch, -1.0, 1.0)
+        if not -1.0 <= yaw <= 1.0:
+            yaw = _clip(yaw, -1.0, 1.0)
+        if not 0.0 <= thrust <= 1.0:
+            thrust = _clip(thrust, 0.0, 1.0)
         mr, mp, my, mt = self._mix
         s0 = mr[0] * roll + mp[0] * pitch + mt[0] * thrust + my[0] * yaw
         s1 = mr[1] * roll + mp[1] * pitch + mt[1] * thrust + my[1] * yaw
