@@ -8,7 +8,6 @@ the summary and writes the tlog, the control record and the figure under logs/.
 from __future__ import annotations
 
 import argparse
-import asyncio
 import json
 import socket
 from pathlib import Path
@@ -20,8 +19,8 @@ from quadinv_mav.cli.fly import (
     flight_config,
     fly,
     print_summary,
+    run_flight,
 )
-from quadinv_mav.errors import QuadinvError
 from quadinv_mav.offboard.flight import FlightResult
 
 # PX4 parameters of the emulated autopilot for a demo without a radio (what `doctor` advises):
@@ -68,10 +67,7 @@ async def demo(args: argparse.Namespace) -> tuple[FlightResult, Path | None, Pat
 
 
 def run(args: argparse.Namespace) -> int:
-    try:
-        res, log_dir, figure = asyncio.run(demo(args))
-    except* QuadinvError as eg:
-        raise eg.exceptions[0] from None
+    res, log_dir, figure = run_flight(demo(args))
     if args.json:
         print(json.dumps(res.to_json()))
     else:

@@ -176,10 +176,15 @@ async def _fly_pymavlink(args: argparse.Namespace, cfg: FlightConfig, spec: Any,
             loop = asyncio.get_running_loop()
             if handle_sigint:
                 presses = [0]
+                main_task = asyncio.current_task()
 
                 def on_sigint() -> None:
                     presses[0] += 1
-                    if presses[0] == 1:
+                    if flight.phase in ("connect", "prestream") and not flight.tracker.armed:
+                        print("Ctrl-C before takeoff: stopping", file=sys.stderr)
+                        if main_task is not None:
+                            main_task.cancel()
+                    elif presses[0] == 1:
                         print("Ctrl-C: landing and disarming (again to abort)", file=sys.stderr)
                         flight.request_land("Ctrl-C")
                     else:
@@ -210,16 +215,25 @@ async def _with_mqtt(flight: Any, url: str) -> FlightResult:
 
 def run(args: argparse.Namespace) -> int:
     cfg = flight_config(args)
-    try:
-        res, log_dir, figure = asyncio.run(fly(args, cfg, args.connect, lockstep=args.lockstep,
-                                               sysid=args.sysid, compid=args.compid))
-    except* QuadinvError as eg:
-        raise eg.exceptions[0] from None
+    res, log_dir, figure = run_flight(fly(args, cfg, args.connect, lockstep=args.lockstep,
+                                          sysid=args.sysid, compid=args.compid))
     if args.json:
         print(json.dumps(res.to_json()))
     else:
         print_summary(res, log_dir, figure)
     return exit_code(res)
+
+
+def run_flight(coro: Any) -> Any:
+    """asyncio.run with the CLI's error mapping: the first QuadinvError of a task group, and
+    Ctrl-C before takeoff (the flight task cancelled) as KeyboardInterrupt (exit 130)."""
+    try:
+        try:
+            return asyncio.run(coro)
+        except* QuadinvError as eg:
+            raise eg.exceptions[0] from None
+    except asyncio.CancelledError:
+        raise KeyboardInterrupt from None
 
 
 def exit_code(res: FlightResult) -> int:
