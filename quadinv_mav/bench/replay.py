@@ -20,8 +20,9 @@ from pathlib import Path
 from typing import Any
 
 _REPO = Path(__file__).resolve().parents[2]
+_SHARED = Path(os.environ.get("QUADINV_SHARED_DATA") or _REPO.parent / "shared" / "data")
 CANDIDATES = (
-    _REPO.parent / "shared" / "data" / "tlogs" / "px4_hexa_2022-06-02_drone_scripts.tlog",
+    _SHARED / "tlogs" / "px4_hexa_2022-06-02_drone_scripts.tlog",
     _REPO / "tests" / "data" / "ac_quad_2013-10-13_165851_mavlink-log.tlog",
 )
 

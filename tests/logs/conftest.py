@@ -1,4 +1,5 @@
-"""Where the test logs are: tests/data (permissive copies) or ../shared/data (the others).
+"""Where the test logs are: tests/data (permissive copies) or the shared data folder
+(``$QUADINV_SHARED_DATA``, default ../shared/data) for the others.
 
 ``log_path(name)`` returns the path of a shared log, skipping the test with a reason when it is
 absent, unless ``QUADINV_REQUIRE_SHARED_DATA=1`` (set by .ci/run), which makes it a failure.
@@ -13,7 +14,7 @@ import pytest
 
 REPO = Path(__file__).resolve().parents[2]
 LOCAL_DATA = REPO / "tests" / "data"
-SHARED_DATA = REPO.parent / "shared" / "data"
+SHARED_DATA = Path(os.environ.get("QUADINV_SHARED_DATA") or REPO.parent / "shared" / "data")
 
 TLOGS = (
     "ac357_quad_2018-09-17_phoenix.tlog",
