@@ -46,3 +46,26 @@ async def test_restream_sends_every_vehicle_frame_and_no_gcs_frame(shared_log):
     got = Counter((f.sysid, f.msgid) for f in sink.frames)
     assert sent == sum(expected.values()) == 2020 - 630  # vehicle 1/1 minus PARAM_VALUE
     assert got == expected and not sink.scanner.skipped
+
+
+@pytest.mark.io
+def test_cli_stream_sends_the_vehicle_frames(shared_log, capsys):
+    from quadinv_mav.cli.main import main
+
+    path = shared_log("px4_quad_bench_2019-11-20_mavometer.tlog")
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 21)
+        sock.bind(("127.0.0.1", 0))
+        port = sock.getsockname()[1]
+        rc = main(["replay", str(path), "--stream", f"udpout:127.0.0.1:{port}", "--speed",
+                   "1e6", "--types", "HEARTBEAT,SYS_STATUS"])
+        sock.setblocking(False)
+        scanner = FrameScanner(Codec("all"))
+        frames = []
+        while True:
+            try:
+                frames += scanner.feed(sock.recv(65536))
+            except BlockingIOError:
+                break
+    assert rc == 0 and "sent 154 messages" in capsys.readouterr().err
+    assert Counter(f.msgid for f in frames) == {0: 77, 1: 77}  # the vehicle's, not the GCS's
