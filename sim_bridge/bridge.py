@@ -152,6 +152,11 @@ class _Link(asyncio.DatagramProtocol):
         self.intervals_us[msgid] = interval_us
         self.next_due_us[msgid] = now_us
 
+    def prune(self, now_wall: float, max_age_s: float = 10.0) -> None:
+        """Forget peers not heard for ``max_age_s`` of wall time (a client that left)."""
+        for a in [a for a, t in self.peers.items() if now_wall - t > max_age_s]:
+            del self.peers[a]
+
     def destinations(self) -> list[Any]:
         if self.peers:
             return list(self.peers)
@@ -362,8 +367,14 @@ class SimBridge:
     async def _lockstep_idle(self) -> None:
         """Lockstep: grant quanta ourselves at wall-clock pace while disarmed and idle."""
         q_s = 1.0 / self.config.lockstep_rate_hz
+        next_prune = time.monotonic() + 1.0
         while True:
             await asyncio.sleep(q_s)
+            now = time.monotonic()
+            if now > next_prune:
+                next_prune = now + 1.0
+                for link in self.links:
+                    link.prune(now)
             if self.armed:
                 continue
             if time.monotonic() - self._last_setpoint_wall > self.config.idle_grant_s:
@@ -374,6 +385,7 @@ class SimBridge:
         q_us = 1_000_000 // self.config.lockstep_rate_hz
         speed = self.config.speed
         t0 = time.monotonic()
+        next_prune = t0 + 1.0
         sim0 = self.autopilot.time_us
         while True:
             target = sim0 + (time.monotonic() - t0) * speed * 1e6
@@ -385,6 +397,11 @@ class SimBridge:
             if n >= 200:  # too far behind: do not try to catch up a backlog
                 t0 = time.monotonic()
                 sim0 = self.autopilot.time_us
+            now = time.monotonic()
+            if now > next_prune:
+                next_prune = now + 1.0
+                for link in self.links:
+                    link.prune(now)
             await asyncio.sleep(max(0.0005, q_us / 1e6 / speed * 0.5))
 
     # --- sending ---------------------------------------------------------------------------
