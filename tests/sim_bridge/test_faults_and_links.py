@@ -320,3 +320,35 @@ async def test_vehicle_parameters_are_reported_and_take_effect(lockstep) -> None
         sim.params.set("SIH_MASS", 5.0)  # 4 x 5 N cannot lift 5 kg: refused, value kept
     assert sim.params["SIH_MASS"] == 1.3
     assert sim.autopilot.vehicle.mass_kg == 1.3
+
+
+async def test_data_link_loss_triggers_nav_dll_act(lockstep) -> None:
+    sim, client = lockstep
+    sim.params.set("NAV_DLL_ACT", 3)  # Land
+    sim.params.set("COM_DL_LOSS_T", 5)
+    client.send(mavlink.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3))  # a GCS is there
+    await arm_offboard(client)
+    await client.position((0.0, 0.0, -3.0), n=250 * 3)  # no more GCS heartbeats
+    assert sim.mode.name == "OFFBOARD"  # about 4 s since the heartbeat: not yet
+    await client.position((0.0, 0.0, -3.0), n=250 * 2)
+    assert sim.mode.name == "LAND"
+    assert sim.autopilot.commander.failsafe == "Data link lost"
+
+
+async def test_telemetry_can_stream_at_the_physics_rate(lockstep) -> None:
+    _, client = lockstep
+    assert (await client.command(511, 31, 1000)).result == 0  # 1 kHz ATTITUDE_QUATERNION
+    assert (await client.command(511, 31, 100)).result == 0  # faster than physics: clamped
+    await client.rates(n=2)
+    got: list[int] = []
+    orig = client.datagram_received
+
+    def spy(data: bytes, addr: object) -> None:
+        for m in mavlink.MAVLink(None).parse_buffer(data) or []:
+            if m.get_type() == "ATTITUDE_QUATERNION":
+                got.append(m.time_boot_ms)
+        orig(data, addr)
+
+    client.datagram_received = spy  # type: ignore[method-assign]
+    await client.rates(n=25)
+    assert len(got) == 100 and len(set(got)) == 100  # 4 per 4 ms quantum, one per physics step
