@@ -219,7 +219,7 @@ class TlogReader:
         crc = crc_x25
         gap_us = self.gap_us
         progress = self.progress
-        next_progress = 1 << 18
+        next_progress = 1 << 18 if progress is not None else n + 1
         last_t = -1
         t_min = T_MAX_US
         t_max = 0
@@ -227,8 +227,8 @@ class TlogReader:
         p = 0
         limit = n - 16
         while p <= limit:
-            if progress is not None and p >= next_progress:
-                progress(p, n)
+            if p >= next_progress:
+                progress(p, n)  # type: ignore[misc]
                 next_progress = p + (1 << 18)
             m = data[p + 8]
             if m == 0xFD:
@@ -274,6 +274,8 @@ class TlogReader:
                 continue
             if t < last_t:
                 st.time_backwards += 1
+                if last_t > t_max:  # the end of a rising run: the only place a maximum is
+                    t_max = last_t
                 if last_t - t > JUMP_REPORT_US:
                     st.time_jumps.append((p, last_t, t))
                 if t < t_min:
@@ -284,8 +286,6 @@ class TlogReader:
                 else:
                     st.gaps.append((last_t, t))
             last_t = t
-            if t > t_max:
-                t_max = t
             if version == 1:
                 v1 += 1
             elif inc:
@@ -308,6 +308,6 @@ class TlogReader:
         st.v1, st.signed = v1, signed
         st.v2 = st.messages - v1
         if last_t >= 0:
-            st.t_last_us, st.t_min_us, st.t_max_us = last_t, t_min, t_max
+            st.t_last_us, st.t_min_us, st.t_max_us = last_t, t_min, max(t_max, last_t)
         if progress is not None:
             progress(n, n)

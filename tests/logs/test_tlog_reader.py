@@ -13,6 +13,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 os.environ.setdefault("MAVLINK20", "1")
+import itertools
+
 from pymavlink import mavutil
 
 from quadinv_mav.errors import LogFormatError
@@ -163,7 +165,7 @@ def test_mixed_v1_v2_with_every_kind_of_damage_is_read_and_accounted(tmp_path):
     assert s.unknown == {300: 1} and s.signed == 1
     assert len(msgs) == 50 - 1 + 1 and s.v1 == 10
     assert s.time_backwards == 1 and len(s.time_jumps) == 1 and len(s.gaps) == 1
-    assert s.t_min_us == T0 - 5_000_000
+    assert s.t_min_us == T0 - 5_000_000 and s.t_max_us == T0 + 49 * 10_000
     assert _record_bytes(out, reader) + s.skipped_bytes() == len(out)
 
 
@@ -216,3 +218,13 @@ def test_resync_works_on_a_log_with_boot_relative_timestamps(tmp_path):
     damaged = data[:5 * rec] + b"\x01\xfd\x07" * 30 + data[5 * rec:]
     reader = TlogReader(damaged, dialect="common")
     assert len(list(reader)) == 20 and reader.stats.skipped == {"garbage": 90}
+
+
+def test_progress_is_reported_up_to_the_whole_file(shared_log):
+    calls: list[tuple[int, int]] = []
+    path = shared_log("ac_quad_2013-10-13_165851_mavlink-log.tlog")
+    reader = TlogReader(path, decode=None, progress=lambda done, total: calls.append((done, total)))
+    list(reader.records())
+    size = path.stat().st_size
+    assert len(calls) >= 2 and calls[-1] == (size, size)
+    assert all(a < b for (a, _), (b, _) in itertools.pairwise(calls))
