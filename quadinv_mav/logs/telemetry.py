@@ -299,8 +299,8 @@ def telemetry_from_ulog(path: str | Path) -> Telemetry:
         tel.att_target_euler_rad = (ts(sp), np.array(
             [frames.q_ned_frd_to_euler_zyx(tuple(r)) if np.linalg.norm(r) > 0.5 else (np.nan,) * 3
              for r in qd]))
-        # collective thrust magnitude: PX4 >= 1.9 logs the FRD thrust vector (z < 0 lifts),
-        # older releases a positive scalar
+        # collective thrust magnitude: newer PX4 (the v1.12 and v1.15 logs here) logs the FRD
+        # thrust vector (z < 0 lifts), older ones (the v1.6 log) a positive scalar
         thrust = (-cols(sp, "thrust_body[2]") if "thrust_body[2]" in sp.data
                   else cols(sp, "thrust"))
         tel.att_target_thrust = (ts(sp), thrust)
