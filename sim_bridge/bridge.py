@@ -231,11 +231,12 @@ class SimBridge:
         self._tasks: list[asyncio.Task[None]] = []
         self._closed = asyncio.Event()
         self.quanta = 0
+        """Quanta run so far."""
         self.setpoints_received = 0
-        self._sp_ids = {82: self.codec.spec(82), 84: self.codec.spec(84),
-                        139: self.codec.spec(139)}
+        """Setpoint messages received so far (lost ones included)."""
+        for mid in (82, 84, 86, 139):
+            self.codec.spec(mid)  # compile the hot setpoint decoders now, not mid-flight
         self._sysid_idx = {82: 1, 84: 1, 86: 1, 139: 2}
-        self.battery_start_s = 0.0
         self._rejected: dict[str, float] = {}
 
     # --- lifecycle -------------------------------------------------------------------------
@@ -335,10 +336,10 @@ class SimBridge:
                                                        self.autopilot.tilt())
 
     def battery(self) -> tuple[int, int, int]:
-        """(voltage mV, current cA, remaining %): a 4S pack drained by the thrust."""
+        """(voltage mV, current cA, remaining %): a 4S pack, linear discharge, sag with thrust."""
         ap = self.autopilot
         thr = ap.thrust_sp if ap.commander.armed else 0.0
-        used = min(0.9, ap.time_s / 3600.0)  # ~1 % per 40 s of flight-ish, simple
+        used = min(0.9, ap.time_s / 3600.0)  # linear: 90 % after an hour of simulated time
         rem = round(100 * (1 - used))
         return int(16800 - 2400 * used - 600 * thr), int(thr * 2500), rem
 

@@ -120,13 +120,11 @@ class TelemetryBuilder:
 
     def sys_status(self) -> list[Any]:
         b = self.b
-        cmd = b.autopilot.commander
         health = _SENSORS
         if b.prearm_failure() is not None:
             health &= ~_PREARM
         v_mv, cur_ca, rem = b.battery()
-        return [_SENSORS, _SENSORS, health, 250, v_mv, cur_ca, rem, 0, 0, 0, 0, 0, 0, 0, 0, 0] \
-            if cmd is not None else []
+        return [_SENSORS, _SENSORS, health, 250, v_mv, cur_ca, rem, 0, 0, 0, 0, 0, 0, 0, 0, 0]
 
     def system_time(self) -> list[Any]:
         b = self.b
