@@ -501,11 +501,11 @@ class Flight:
             await self._wall_fallback_loop()
             return
         clock, period = self.clock, self.period_s
-        lockstep = True
+        assert isinstance(clock, LockstepClock)
         tick_timeout = self.p.tick_timeout_s
         while not self._stop:
             t = clock.now()
-            if lockstep and isinstance(clock, LockstepClock) and clock.acks == 0:
+            if clock.acks == 0:
                 self._send(self._idle, t, pace=False)  # no simulated time yet
             elif t >= self._next_control_t - 1e-9:
                 self._next_control_t = (t + period if self._next_control_t == -math.inf
@@ -516,6 +516,8 @@ class Flight:
             else:
                 self._send(self._last_sp, t, pace=False)  # lockstep: hold between control steps
             if not await clock.wait_tick(tick_timeout):
+                # a lost setpoint (or a stalled emulator): send again. If it was only late,
+                # two setpoints are in flight from here and the state is one quantum older.
                 log.debug("no tick acknowledgement within %.2f s: re-sending", tick_timeout)
 
     async def _wall_fallback_loop(self) -> None:

@@ -46,8 +46,9 @@ class OffboardParams:
                                 default=70.0, min=5.0, max=89.0)
     deadline_factor: float = param("A setpoint gap above this many periods is a missed deadline",
                                    default=1.5, min=1.05, max=10.0)
-    tick_timeout_s: float = param("Lockstep: wall time to wait for a tick acknowledgement",
-                                  unit="s", default=1.0, min=0.01, max=30.0)
+    tick_timeout_s: float = param(
+        "Lockstep: wall time to wait for a tick acknowledgement before re-sending (a lost "
+        "setpoint)", unit="s", default=0.1, min=0.005, max=30.0)
     land_timeout_s: float = param("Clock time allowed for landing and disarming", unit="s",
                                   default=60.0, min=1.0, max=600.0)
 

@@ -122,3 +122,12 @@ async def test_a_loop_slower_than_the_lockstep_quantum_holds_its_setpoint_betwee
     assert r.missed_deadlines == 0
     assert r.setpoints_sent > 1.9 * len(f.flight.record.rows)  # every quantum still granted
     assert all(e <= 2 * CM for e in r.rms_pos_err_m) and r.landed and r.disarmed
+
+
+@pytest.mark.parametrize("fault", [("SIM_FI_LOSS", 0.2), ("SIM_FI_IN_LOSS", 0.02)])
+async def test_a_lossy_link_still_flies_hover_within_2_cm(fault: tuple[str, float]) -> None:
+    # 20 % of the telemetry lost, or 2 % of our setpoints: re-sent after tick_timeout_s
+    f = await fly_lockstep("sih_quadx", mission("hover"), extra_px4_params=(fault,))
+    r = f.result
+    assert r.mission_completed and r.landed and r.disarmed and not r.failsafe
+    assert all(e <= 2 * CM for e in r.rms_pos_err_m), r.rms_pos_err_m
