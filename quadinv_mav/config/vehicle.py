@@ -13,7 +13,7 @@ from pathlib import Path
 from quadinv_mav.config.spec import ConfigError, load_toml_dataclass, param
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class VehicleParams:
     """A multicopter's rigid-body, rotor and drag parameters (SI units)."""
 
