@@ -17,17 +17,26 @@ from quadinv_mav.errors import QuadinvError
 
 # Subcommand modules, in the order `--help` lists them.
 COMMANDS: tuple[str, ...] = (
-    "demo", "fly", "sim", "paper", "replay", "doctor", "mqtt_monitor", "bench",
+    "demo",
+    "fly",
+    "sim",
+    "paper",
+    "replay",
+    "doctor",
+    "mqtt_monitor",
+    "bench",
 )
 
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="quadinv-mav",
-        description="Fly the Das-Subbarao-Lewis dynamic-inversion quadrotor controller over MAVLink.",
+        description="Fly the Das-Subbarao-Lewis dynamic-inversion quadrotor controller"
+        " over MAVLink.",
     )
-    parser.add_argument("-v", "--verbose", action="count", default=0,
-                        help="more log output (-v info, -vv debug)")
+    parser.add_argument(
+        "-v", "--verbose", action="count", default=0, help="more log output (-v info, -vv debug)"
+    )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     for name in COMMANDS:
         try:

@@ -44,8 +44,8 @@ def param(
     *,
     unit: str = "",
     default: Any = _MISSING,
-    min: float | None = None,  # noqa: A002 - mirrors PX4's YAML keys
-    max: float | None = None,  # noqa: A002
+    min: float | None = None,
+    max: float | None = None,
     min_exclusive: bool = False,
     choices: tuple[Any, ...] | None = None,
 ) -> Any:
@@ -114,7 +114,9 @@ def _convert(path: str, tp: Any, value: Any, info: ParamInfo | None) -> Any:
         if not isinstance(value, str):
             raise ConfigError(f"{path}: expected a string, got {value!r}")
         if info is not None and info.choices is not None and value not in info.choices:
-            raise ConfigError(f"{path}: {value!r} is not one of {', '.join(map(str, info.choices))}")
+            raise ConfigError(
+                f"{path}: {value!r} is not one of {', '.join(map(str, info.choices))}"
+            )
         return value
     if origin is tuple:
         if not isinstance(value, list | tuple):
@@ -123,7 +125,10 @@ def _convert(path: str, tp: Any, value: Any, info: ParamInfo | None) -> Any:
             return tuple(_convert(f"{path}[{i}]", args[0], v, info) for i, v in enumerate(value))
         if len(value) != len(args):
             raise ConfigError(f"{path}: expected {len(args)} values, got {len(value)}")
-        return tuple(_convert(f"{path}[{i}]", a, v, info) for i, (a, v) in enumerate(zip(args, value, strict=True)))
+        return tuple(
+            _convert(f"{path}[{i}]", a, v, info)
+            for i, (a, v) in enumerate(zip(args, value, strict=True))
+        )
     if dataclasses.is_dataclass(tp) and isinstance(tp, type):
         if not isinstance(value, Mapping):
             raise ConfigError(f"{path}: expected a table, got {type(value).__name__}")
@@ -145,9 +150,7 @@ def load_dataclass(cls: type[T], data: Mapping[str, Any], *, path: str = "") -> 
     fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
     unknown = sorted(set(data) - set(fields))
     if unknown:
-        raise ConfigError(
-            f"{prefix}{unknown[0]}: unknown key (known: {', '.join(sorted(fields))})"
-        )
+        raise ConfigError(f"{prefix}{unknown[0]}: unknown key (known: {', '.join(sorted(fields))})")
     kwargs: dict[str, Any] = {}
     for name, f in fields.items():
         fpath = f"{prefix}{name}"
@@ -158,11 +161,15 @@ def load_dataclass(cls: type[T], data: Mapping[str, Any], *, path: str = "") -> 
                 raise ConfigError(f"{fpath}: missing{what}")
             continue
         info = f.metadata.get("param")
-        kwargs[name] = _convert(fpath, hints[name], data[name], info if isinstance(info, ParamInfo) else None)
+        kwargs[name] = _convert(
+            fpath, hints[name], data[name], info if isinstance(info, ParamInfo) else None
+        )
     try:
         return cls(**kwargs)
     except ConfigError as exc:
-        raise ConfigError(f"{prefix}{exc}" if prefix and not str(exc).startswith(prefix) else str(exc)) from None
+        raise ConfigError(
+            f"{prefix}{exc}" if prefix and not str(exc).startswith(prefix) else str(exc)
+        ) from None
 
 
 def read_toml(path: str | Path) -> dict[str, Any]:
@@ -199,7 +206,11 @@ def describe(cls: type) -> list[tuple[str, str, str, str]]:
         info = f.metadata.get("param")
         if not isinstance(info, ParamInfo):
             continue
-        lo = "" if info.min is None else (f"> {info.min}" if info.min_exclusive else f">= {info.min}")
+        lo = (
+            ""
+            if info.min is None
+            else (f"> {info.min}" if info.min_exclusive else f">= {info.min}")
+        )
         hi = "" if info.max is None else f"<= {info.max}"
         rows.append((f.name, info.unit, " ".join(x for x in (lo, hi) if x), info.description))
     return rows
