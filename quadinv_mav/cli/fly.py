@@ -142,7 +142,12 @@ async def fly(args: argparse.Namespace, cfg: FlightConfig, connect: str, *, lock
     if args.backend == "mavsdk":
         from quadinv_mav.offboard.mavsdk_backend import fly_mavsdk
 
-        res, record = await fly_mavsdk(spec, cfg, progress=None if args.quiet else print_progress)
+        with TlogWriter(tlog_path) as tlog:
+            def tap(direction: str, frame: bytes) -> None:
+                tlog.write(frame, link_id=LINK_OUTGOING if direction == "out" else LINK_VEHICLE)
+
+            res, record = await fly_mavsdk(spec, cfg, tap=tap,
+                                           progress=None if args.quiet else print_progress)
     else:
         res, record = await _fly_pymavlink(args, cfg, spec, lockstep, sysid, compid,
                                            tlog_path, LINK_VEHICLE, LINK_OUTGOING, TlogWriter,

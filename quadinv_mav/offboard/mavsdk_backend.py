@@ -85,10 +85,20 @@ async def _bandwidth(param: Any, cfg: FlightConfig) -> tuple[float, float, float
 
 
 async def fly_mavsdk(spec: ConnectionSpec, cfg: FlightConfig, *, progress: Progress | None = None,
-                     discover_timeout_s: float = 10.0) -> tuple[FlightResult, FlightRecord]:
-    """Fly ``cfg.mission`` through MAVSDK (rates output only)."""
+                     discover_timeout_s: float = 10.0,
+                     tap: Callable[[str, bytes], None] | None = None,
+                     ) -> tuple[FlightResult, FlightRecord]:
+    """Fly ``cfg.mission`` through MAVSDK (rates output only). With ``tap``, MAVSDK talks to
+    the vehicle through a recording relay (``mavlink/relay.py``) so the tlog has both ways."""
     if cfg.output != "rates":
         raise FlightError("--backend mavsdk flies --output rates (Offboard.set_attitude_rate)")
+    if tap is not None:
+        from quadinv_mav.mavlink.connection import parse_connection
+        from quadinv_mav.mavlink.relay import TapRelay
+
+        async with TapRelay(spec, tap) as relay:
+            return await fly_mavsdk(parse_connection(relay.client_url), cfg, progress=progress,
+                                    discover_timeout_s=discover_timeout_s)
     from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
     from mavsdk.asyncio.plugins.action import ActionAsync
     from mavsdk.asyncio.plugins.offboard import AttitudeRate, OffboardAsync

@@ -33,9 +33,14 @@ async def test_mavsdk_backend_flies_hover_and_lands() -> None:
     cfg = SimConfig.from_vehicle_file("sih_quadx", api_port=0, api_target=("127.0.0.1", port),
                                       gcs_link=False, lockstep=False,
                                       px4_params=emulator_params("sih_quadx"))
+    frames: list[tuple[str, int, int]] = []  # direction, msgid low byte, source component
     async with SimBridge(cfg) as sim:
-        res, record = await fly_mavsdk(parse_connection(f"udpin://127.0.0.1:{port}"), _config())
+        res, record = await fly_mavsdk(parse_connection(f"udpin://127.0.0.1:{port}"), _config(),
+                                       tap=lambda d, f: frames.append((d, f[7], f[6])))
         assert sim.truth.position_ned_m[2] == pytest.approx(0.0, abs=0.05)
+    # the recording relay saw MAVSDK's setpoints (82, compid 195) and the telemetry (31)
+    assert sum(1 for d, m, c in frames if d == "out" and m == 82 and c == 195) > 1000
+    assert sum(1 for d, m, c in frames if d == "in" and m == 31) > 1000
     assert res.mission_completed and res.landed and res.disarmed and not res.failsafe
     # wall-clock flight through MAVSDK's thread hops: centimetres, not the lockstep microns
     assert all(e <= 0.05 for e in res.rms_pos_err_m), res.rms_pos_err_m
