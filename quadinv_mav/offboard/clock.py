@@ -103,7 +103,10 @@ class LockstepClock:
                 async with asyncio.timeout(timeout_s):
                     await self._event.wait()
             except TimeoutError:
-                return False
+                if not self._event.is_set():
+                    return False
+                # the acknowledgement was parsed in the same loop iteration as the timer
+                # fired (a stalled process): it did come, do not re-send
         self._event.clear()
         return True
 

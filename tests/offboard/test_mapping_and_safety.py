@@ -192,3 +192,24 @@ def test_tracker_reads_armed_mode_and_landed_state_from_the_autopilot_only() -> 
     assert tr.armed
     tr(_msg("extended_sys_state_encode", 0, mavlink2.MAV_LANDED_STATE_ON_GROUND))
     assert tr.on_ground
+
+
+class _SysTime:
+    def __init__(self, t_ms: int) -> None:
+        self.time_boot_ms = t_ms
+
+    def get_type(self) -> str:
+        return "SYSTEM_TIME"
+
+
+async def test_lockstep_tick_is_a_system_time_that_advances_time() -> None:
+    import asyncio
+
+    from quadinv_mav.offboard.clock import LockstepClock
+    c = LockstepClock()
+    c.on_message(_SysTime(4))
+    assert await c.wait_tick(0.01) and c.now() == pytest.approx(0.004)
+    c.on_message(_SysTime(4))  # the 1 Hz SYSTEM_TIME repeating the quantum's time
+    assert not await c.wait_tick(0.01)
+    asyncio.get_running_loop().call_later(0.001, c.on_message, _SysTime(8))
+    assert await c.wait_tick(1.0) and c.acks == 2
