@@ -18,7 +18,7 @@ from quadinv_mav.mavlink.discovery import Target, discover
 from quadinv_mav.mavlink.intervals import RateMeter, set_message_intervals
 from quadinv_mav.mavlink.link import MavLink
 from quadinv_mav.mavlink.params import read_param
-from quadinv_mav.mavlink.transport import backoff_delays
+from quadinv_mav.mavlink.transport import StreamTransport, backoff_delays
 
 pytestmark = pytest.mark.io
 
@@ -243,3 +243,18 @@ def test_backoff_doubles_with_jitter_and_is_capped() -> None:
     for d, n in zip(delays, nominal, strict=True):
         assert 0.75 * n <= d <= 1.25 * n
     assert len(set(delays)) == len(delays)  # jittered, not lockstep retries
+
+
+async def test_tcp_client_reconnects_after_the_server_drops_it(tcp_port: int) -> None:
+    server = MavLink(f"tcpin:127.0.0.1:{tcp_port}", sysid=1, compid=1, heartbeat_hz=0)
+    client = MavLink(f"tcp:127.0.0.1:{tcp_port}", heartbeat_hz=20)  # keeps sending
+    async with server, client:
+        await server.wait_for(lambda m: m.get_type() == "HEARTBEAT", 2.0)
+        srv_tr = server.transport
+        assert isinstance(srv_tr, StreamTransport) and srv_tr._tr is not None
+        srv_tr._tr.close()  # the server drops the client
+        await asyncio.sleep(0.05)
+        # the client reconnects on its own (backoff from 0.25 s) and its heartbeats flow again
+        await server.wait_for(lambda m: m.get_type() == "HEARTBEAT", 5.0)
+        assert isinstance(client.transport, StreamTransport)
+        assert client.transport.reconnects == 1
