@@ -60,7 +60,7 @@ class Effectiveness:
     thrust_n: float
 
 
-def _invert4(m: list[list[float]]) -> list[list[float]]:
+def invert4(m: list[list[float]]) -> list[list[float]]:
     """Inverse of a 4x4 matrix by Gauss-Jordan with partial pivoting (construction only)."""
     n = 4
     a = [row[:] + [1.0 if i == j else 0.0 for j in range(n)] for i, row in enumerate(m)]
@@ -96,7 +96,7 @@ class Mixer:
             [s * c * t_max for s in spin],
             [t_max] * 4,
         ]
-        binv = _invert4(b)  # 4 motors x 4 axes (the pseudo-inverse of a square B)
+        binv = invert4(b)  # 4 motors x 4 axes (the pseudo-inverse of a square B)
         cols = [[binv[i][j] for i in range(4)] for j in range(4)]
         half_n = 4 / 2.0
         rp = max(math.sqrt(sum(v * v for v in cols[0]) / half_n),

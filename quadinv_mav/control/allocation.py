@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import math
 
-from quadinv_mav.config.spec import ConfigError
+from quadinv_mav.config.mixer import invert4
 from quadinv_mav.config.vehicle import VehicleParams
 
 Vec4 = tuple[float, float, float, float]
@@ -24,23 +24,6 @@ Vec4 = tuple[float, float, float, float]
 def rotor_spins(layout: str) -> Vec4:
     """+1 for rotors spinning CCW seen from above (reaction torque +yaw), PX4 motor order."""
     return (1.0, 1.0, -1.0, -1.0) if layout == "x" else (1.0, -1.0, 1.0, -1.0)
-
-
-def _invert4(m: list[list[float]]) -> list[list[float]]:
-    n = 4
-    a = [row[:] + [1.0 if i == j else 0.0 for j in range(n)] for i, row in enumerate(m)]
-    for col in range(n):
-        piv = max(range(col, n), key=lambda r: abs(a[r][col]))
-        if abs(a[piv][col]) < 1e-12:
-            raise ConfigError("vehicle.layout: rotor geometry gives a singular allocation")
-        a[col], a[piv] = a[piv], a[col]
-        p = a[col][col]
-        a[col] = [v / p for v in a[col]]
-        for r in range(n):
-            if r != col and a[r][col] != 0.0:
-                f = a[r][col]
-                a[r] = [v - f * w for v, w in zip(a[r], a[col], strict=True)]
-    return [row[n:] for row in a]
 
 
 class Allocation:
@@ -57,7 +40,7 @@ class Allocation:
             [c * s for s in self.spins],
         ]
         self.matrix: tuple[Vec4, ...] = tuple((r[0], r[1], r[2], r[3]) for r in a)
-        inv = _invert4(a)
+        inv = invert4(a)
         # inverse[i] = row of rotor i: f_i = inverse[i] . (u, tau_phi, tau_theta, tau_psi)
         self.inverse: tuple[Vec4, ...] = tuple(
             tuple(0.0 if abs(v) < 1e-12 else v for v in row) for row in inv  # type: ignore[misc]
