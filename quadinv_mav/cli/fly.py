@@ -12,7 +12,7 @@ import asyncio
 import json
 import signal
 import sys
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -171,9 +171,11 @@ async def _fly_pymavlink(args: argparse.Namespace, cfg: FlightConfig, spec: Any,
     from quadinv_mav.offboard.flight import Flight
 
     clock: WallClock | LockstepClock = LockstepClock() if lockstep else WallClock()
+    stamp = lockstep_stamp(clock) if isinstance(clock, LockstepClock) else None
     with writer_cls(tlog_path) as tlog:
         def tap(direction: str, frame: bytes) -> None:
-            tlog.write(frame, link_id=link_out if direction == "out" else link_in)
+            tlog.write(frame, None if stamp is None else stamp(),
+                       link_out if direction == "out" else link_in)
 
         async with MavLink(spec, sysid=sysid, compid=compid, clock=clock, tap=tap) as link:
             progress = None if args.quiet or args.json else print_progress
@@ -206,6 +208,25 @@ async def _fly_pymavlink(args: argparse.Namespace, cfg: FlightConfig, spec: Any,
                 if handle_sigint:
                     loop.remove_signal_handler(signal.SIGINT)
     return res, flight.record
+
+
+def lockstep_stamp(clock: Any, start_unix_us: int | None = None) -> Callable[[], int]:
+    """Record times of a lockstep tlog, UNIX us: the wall time the recording started plus the
+    simulated time since the first tick acknowledgement (before it: the start). A 24 s
+    simulated flight then lasts 24 s in the log, however fast it ran."""
+    import time
+
+    start = time.time_ns() // 1000 if start_unix_us is None else start_unix_us
+    first: list[float] = []
+
+    def stamp() -> int:
+        if not first:
+            if not clock.acks:
+                return start
+            first.append(clock.now())
+        return start + round((clock.now() - first[0]) * 1e6)
+
+    return stamp
 
 
 async def _with_mqtt(flight: Any, url: str) -> FlightResult:
@@ -241,9 +262,16 @@ def run_flight(coro: Any) -> Any:
         raise KeyboardInterrupt from None
 
 
+COMMANDED_ENDS = frozenset({"remote land"})
+"""Landing reasons that are an ordered end of the flight, not a failsafe (exit 0 when the
+vehicle ends landed and disarmed). A remote abort stays non-zero: the mission was aborted."""
+
+
 def exit_code(res: FlightResult) -> int:
-    """0 flown, 130 landed after Ctrl-C, 1 anything else (failsafe, not landed/disarmed)."""
-    if res.failsafe == "Ctrl-C" and res.landed and res.disarmed:
+    """0 flown (mission completed, or a commanded land over MQTT) and landed + disarmed;
+    130 landed after Ctrl-C; 1 anything else (a failsafe, an abort, not landed/disarmed)."""
+    down = res.landed and res.disarmed
+    if res.failsafe == "Ctrl-C" and down:
         return 130
-    return 0 if res.landed and res.disarmed and not res.failsafe else 1
+    return 0 if down and (not res.failsafe or res.failsafe in COMMANDED_ENDS) else 1
 

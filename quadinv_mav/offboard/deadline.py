@@ -86,5 +86,22 @@ class DeadlineMonitor:
         return DeadlineStats(self.sent, self.missed, rate, j50, j99, l50, l99,
                              self.watchdog_sends)
 
+    def wall_intervals_since(self, index: int) -> list[float]:
+        """The send intervals (s; wall, or flight clock in lockstep) from ``index`` on."""
+        return self._intervals[index:]
+
+    def stats_window(self, intervals: list[float]) -> dict[str, float]:
+        """Rate (Hz), mean / max period and p50 / p99 jitter (ms) of some intervals."""
+        if not intervals:
+            return {"rate_hz": 0.0, "period_mean_ms": 0.0, "period_max_ms": 0.0,
+                    "jitter_p50_ms": 0.0, "jitter_p99_ms": 0.0}
+        a = np.asarray(intervals)
+        mean = float(a.mean())
+        jit = np.abs(a - self.period_s) * 1e3
+        return {"rate_hz": 1.0 / mean if mean > 0 else 0.0, "period_mean_ms": mean * 1e3,
+                "period_max_ms": float(a.max()) * 1e3,
+                "jitter_p50_ms": float(np.percentile(jit, 50)),
+                "jitter_p99_ms": float(np.percentile(jit, 99))}
+
     def wall_intervals_s(self) -> list[float]:
         return list(self._intervals)

@@ -38,13 +38,14 @@ from quadinv_mav.control.gains import Gains
 from quadinv_mav.control.limits import Limits
 from quadinv_mav.control.mission import Mission, mission_from_mapping
 from quadinv_mav.control.trajectory import Trajectory, goto_trajectory
-from quadinv_mav.control.types import ControlOutput
+from quadinv_mav.control.types import ControlOutput, Reference
 from quadinv_mav.errors import FlightError, QuadinvError
 from quadinv_mav.mavlink.dialect import mavlink2
 from quadinv_mav.mavlink.discovery import Target, discover
 from quadinv_mav.mavlink.intervals import StreamRate, set_message_intervals
 from quadinv_mav.mavlink.link import MavLink
 from quadinv_mav.mavlink.params import set_param
+from quadinv_mav.mqtt.payloads import control_payload, state_payload, stats_payload
 from quadinv_mav.offboard import px4
 from quadinv_mav.offboard.clock import LockstepClock, WallClock
 from quadinv_mav.offboard.deadline import DeadlineMonitor
@@ -70,6 +71,17 @@ log = logging.getLogger(__name__)
 
 Vec3 = tuple[float, float, float]
 Progress = Callable[[Mapping[str, Any]], None]
+
+ARM_SETTLE_S = 0.001
+"""The mission starts at the first control tick this long after the autopilot armed, s (less
+than a lockstep quantum: the first tick strictly after the arming instant)."""
+PUBLISH_INTERVAL_S = 0.05
+"""Wall time between two offers of the telemetry payloads to the sinks (at most 20 Hz)."""
+LIFTOFF_HEIGHT_M = 0.05
+"""Height above the mission's start at which the vehicle counts as lifted off, m."""
+STREAM_HOLD_GUARD_S = 3.0
+"""Lockstep: the longest wall time the stream waits for a command's answer (the command layer
+re-sends every 0.5 s, 4 tries)."""
 
 PHASES = ("connect", "prestream", "arming", "mission", "hold", "landing", "done")
 
@@ -156,6 +168,15 @@ class Flight:
         self._traj_is_mission = False
         self._safety: SafetySupervisor | None = None
         self._land_event = asyncio.Event()
+        self._mission_t0_s: float | None = None
+        """Flight-clock time from which the control loop starts the mission (after arming)."""
+        self._mission_started = asyncio.Event()
+        self._mission_clock0 = 0.0
+        self._home_z_ned_m = 0.0
+        self._stream_gate = asyncio.Event()
+        self._stream_gate.set()
+        self._stream_holds = 0
+        self._land_hold = False
         self._hold_requested = False
         self._expected_mode = "OFFBOARD"
         self._expected_since = 0.0
@@ -173,18 +194,47 @@ class Flight:
         self._t_start = 0.0
         self._last_progress_wall = 0.0
         self._last_publish_wall = 0.0
+        self._last_control: tuple[str, Reference, Vec3, ControlOutput] | None = None
+        """(segment, reference, reference NED, output) of the step that ran the controller."""
+        self._compute_s = 0.0
+        self._compute_n = 0
+        self._stats_from = 0
         self._idle = self.mapper.hold(0.0)
         self._hover = self.mapper.hold(self.mapper.thrust.hover_norm)
         self._tasks: list[asyncio.Task[Any]] = []
+        self._t_arm_ack: float | None = None
         link.add_listener(self.tracker)
         link.add_listener(clock.on_message)
+        link.add_listener(self._on_command_ack)
+
+    def _on_command_ack(self, msg: Any) -> None:
+        """The flight-clock time at which the autopilot accepted ARM (parsed in order with
+        the lockstep tick acknowledgements, so it is the simulated instant of arming)."""
+        if (msg.get_type() == "COMMAND_ACK"
+                and msg.command == mavlink2.MAV_CMD_COMPONENT_ARM_DISARM
+                and msg.result == mavlink2.MAV_RESULT_ACCEPTED and self.target is not None
+                and msg.get_srcSystem() == self.target.sysid and self.phase == "arming"
+                and self._t_arm_ack is None):
+            # Set here, in the listener, not when the sequence task resumes: in lockstep this
+            # is the simulated instant of arming (the autopilot answers commands without
+            # advancing time, in order with the tick acknowledgements), so the mission's first
+            # tick does not depend on wall-clock scheduling.
+            self._t_arm_ack = self.clock.now()
+            self._mission_t0_s = self._t_arm_ack + ARM_SETTLE_S
 
     # --- VehicleCommander --------------------------------------------------------------------
     @property
     def vehicle_id(self) -> str:
+        """The id on MQTT: the one given, else ``sys<the vehicle's sysid>`` (the target's, not
+        our own 1/191, so flights of different vehicles differ by default); known after
+        :meth:`connect` unless ``target_sysid`` was given."""
         if self._vehicle_id:
             return self._vehicle_id
-        return f"sys{self.target.sysid if self.target else self.link.sysid}"
+        sysid = self.target.sysid if self.target else self.cfg.target_sysid
+        if sysid is None:
+            raise FlightError("the vehicle id sys<sysid> is known only after discovery: "
+                              "connect() first, or give a vehicle id (--mqtt-id)")
+        return f"sys{sysid}"
 
     async def submit(self, command: Command) -> CommandResult:
         """Validate a remote command fully, then apply it atomically (or reject, unchanged)."""
@@ -247,6 +297,11 @@ class Flight:
                     "landing: %s", reason)
             if not self.failsafe and reason != "mission complete":
                 self.failsafe = reason
+            if self.clock.lockstep and self.phase in ("mission", "hold") and not self._land_hold:
+                # the hand-over to PX4's land at the very tick of the decision: simulated time
+                # stands still (no setpoint) until the land command is answered
+                self._land_hold = True
+                self._hold_stream()
             self._land_event.set()
 
     # --- run ---------------------------------------------------------------------------------
@@ -287,6 +342,7 @@ class Flight:
                     await self._sequence()
                 finally:
                     self._stop = True
+                    self._stream_gate.set()
         except* FlightError as eg:
             raise eg.exceptions[0] from None
         except* QuadinvError as eg:
@@ -347,11 +403,20 @@ class Flight:
         if self._land_event.is_set():
             raise FlightError(f"flight aborted before takeoff: {self.failsafe}")
         self._set_phase("arming")
+        self._controller = DynamicInversionController(self.cfg.vehicle, self.cfg.gains,
+                                                      self.cfg.limits)
         await px4.set_mode(link, target, "offboard", self.tracker)
         await px4.arm(link, target, self.tracker)
+        # The control loop starts the mission at its first tick after the autopilot armed
+        # (_on_command_ack set the instant); a fallback if that ACK was not seen.
+        if self._mission_t0_s is None:
+            self._mission_t0_s = self.clock.now() + ARM_SETTLE_S
         try:
             await self._fly_mission()
         finally:
+            if self._land_hold and not self._land_event.is_set():
+                self._land_hold = False
+                self._release_stream()
             await self._land_and_disarm()
 
     def _check_clock_kind(self, wall_s: float, autopilot_s: float) -> None:
@@ -396,41 +461,82 @@ class Flight:
             lander.cancel()
 
     async def _fly_mission(self) -> None:
-        assert self.tracker.pos_ned_m is not None
-        here = self.tracker.pos_ned_m
-        psi = self.tracker.state().eta_rad[2]
+        """Until the mission ends: every decision (start, completion, a mode PX4 left) is taken
+        by the control loop at a tick (:meth:`_step`), so lockstep flights repeat exactly."""
+        started = asyncio.ensure_future(self._mission_started.wait())
+        landing = asyncio.ensure_future(self._land_event.wait())
+        try:
+            await asyncio.wait({started, landing}, return_when=asyncio.FIRST_COMPLETED)
+            await self._land_event.wait()
+        finally:
+            started.cancel()
+            landing.cancel()
+
+    def _start_mission(self, t: float) -> None:
+        """At a control tick after arming: the mission's trajectory from the state now."""
+        tr = self.tracker
+        here = tr.pos_ned_m
+        assert here is not None
+        psi = tr.state().eta_rad[2]
         self._safety = SafetySupervisor(self.p, here)
-        traj = self.cfg.mission.trajectory(here, psi)
-        self._controller = DynamicInversionController(self.cfg.vehicle, self.cfg.gains,
-                                                      self.cfg.limits)
-        self._grounded = self.tracker.on_ground
-        self._set_trajectory(traj, mission=True)
+        self._home_z_ned_m = here[2]
+        self._mission_clock0 = t
+        try:
+            traj = self.cfg.mission.trajectory(here, psi)
+        except QuadinvError as exc:
+            self.request_land(f"mission: {exc}")
+            return
+        self._grounded = tr.on_ground
+        self._set_trajectory(traj, mission=True, t0=t)
         self._set_phase("mission")
-        if self._disturbance_case:
-            self._spawn(self._start_disturbance(), "emulator disturbance")
         self._expect_mode("OFFBOARD")
-        while not self._land_event.is_set():
-            mode = self.tracker.mode_name
-            if (mode != self._expected_mode and self.tracker.armed
-                    and self.clock.now() - self._expected_since > 1.5):
-                self.request_land(f"the autopilot left {self._expected_mode} (mode {mode})"
-                                  f"{px4.autopilot_said(self.tracker)}")
-                break
-            cur = self._traj
-            assert cur is not None
-            if self._traj_is_mission and self.clock.now() - self._traj_t0 >= cur.duration_s:
-                self.mission_completed = True
-                self.request_land("mission complete")
-                break
-            try:
-                async with asyncio.timeout(0.05):
-                    await self._land_event.wait()
-            except TimeoutError:
-                pass
+        self._mission_started.set()
+        if self._disturbance_case:
+            self._hold_stream()  # lockstep: the disturbance starts at this very quantum
+            self._spawn(self._start_disturbance(), "emulator disturbance")
+
+    def _mission_checks(self, t: float) -> None:
+        """Each control tick of the mission: completion, and PX4 leaving our mode."""
+        tr = self.tracker
+        mode = tr.mode_name
+        if (mode != self._expected_mode and tr.armed
+                and t - self._expected_since > 1.5):
+            self.request_land(f"the autopilot left {self._expected_mode} (mode {mode})"
+                              f"{px4.autopilot_said(tr)}")
+            return
+        cur = self._traj
+        if (self._traj_is_mission and cur is not None
+                and self._since(t, self._traj_t0) >= cur.duration_s):
+            self.mission_completed = True
+            self.request_land("mission complete")
+
+    def _since(self, t: float, t0: float) -> float:
+        """``t - t0``; in lockstep exactly the whole milliseconds between them, so that the
+        same mission time gives bit-identical references and controller steps."""
+        d = t - t0
+        return round(d * 1e3) * 1e-3 if self.clock.lockstep else d
+
+    def _hold_stream(self) -> None:
+        """Lockstep: stop granting simulated time (no setpoint) until :meth:`_release_stream`,
+        so that a command takes effect at a tick that does not depend on wall-clock round
+        trips. Without lockstep it does nothing."""
+        if self.clock.lockstep:
+            self._stream_holds += 1
+            self._stream_gate.clear()
+
+    def _release_stream(self) -> None:
+        if self.clock.lockstep and self._stream_holds > 0:
+            self._stream_holds -= 1
+            if self._stream_holds == 0:
+                self._stream_gate.set()
 
     async def _start_disturbance(self) -> None:
         assert self.target is not None
-        got = await set_param(self.link, self.target, "SIM_DIST_CASE", self._disturbance_case)
+        try:
+            got = await set_param(self.link, self.target, "SIM_DIST_CASE",
+                                  self._disturbance_case)
+        finally:
+            self._release_stream()
         if got is None or int(got) != self._disturbance_case:
             self.request_land(f"SIM_DIST_CASE: set {self._disturbance_case}, got {got}")
         else:
@@ -441,18 +547,22 @@ class Flight:
         self._expected_mode = mode
         self._expected_since = self.clock.now()
 
-    def _set_trajectory(self, traj: Trajectory, *, mission: bool) -> None:
+    def _set_trajectory(self, traj: Trajectory, *, mission: bool, t0: float | None = None
+                        ) -> None:
         self._traj = traj
-        self._traj_t0 = self.clock.now()
+        self._traj_t0 = self.clock.now() if t0 is None else t0
         self._traj_is_mission = mission
 
     async def _land_and_disarm(self) -> None:
         assert self.target is not None
         if not self.tracker.armed and self.phase != "mission":
+            if self._land_hold:
+                self._land_hold = False
+                self._release_stream()
             return
         self._set_phase("landing")
         here = self.tracker.pos_ned_m
-        if here is not None and self._controller is not None:
+        if here is not None and self._safety is not None:
             psi = self.tracker.state().eta_rad[2]
             ground = (here[0], here[1], self.cfg.mission.header.ground_z_ned_m)
             if ground[2] > here[2] + 0.05:
@@ -465,6 +575,10 @@ class Flight:
             self.event("AUTO.LAND accepted")
         except QuadinvError as exc:
             log.warning("AUTO.LAND not taken (%s): descending in offboard", exc)
+        finally:
+            if self._land_hold:
+                self._land_hold = False
+                self._release_stream()
         t_ground: float | None = None
         while self.clock.now() < deadline:
             if not self.tracker.armed and self.tracker.heartbeat_seen:
@@ -503,7 +617,19 @@ class Flight:
         clock, period = self.clock, self.period_s
         assert isinstance(clock, LockstepClock)
         tick_timeout = self.p.tick_timeout_s
+        gate = self._stream_gate
         while not self._stop:
+            if not gate.is_set():
+                # a command is taking effect at this simulated instant (_hold_stream); a
+                # wall-time guard keeps the stream alive if its answer never comes
+                try:
+                    async with asyncio.timeout(STREAM_HOLD_GUARD_S):
+                        await gate.wait()
+                except TimeoutError:
+                    log.warning("lockstep stream held %.1f s for a command: streaming on",
+                                STREAM_HOLD_GUARD_S)
+                if self._stop:
+                    break
             t = clock.now()
             if clock.acks == 0:
                 self._send(self._idle, t, pace=False)  # no simulated time yet
@@ -579,8 +705,21 @@ class Flight:
         self._last_send_wall = now_wall
 
     def _step(self, t: float) -> Setpoint:
-        """One control period: the setpoint for the phase (never raises)."""
+        """One control period: the setpoint for the phase (never raises), then the reports."""
+        c0 = time.perf_counter()
+        self._last_control = None
+        sp = self._compute(t)
+        self._compute_s += time.perf_counter() - c0
+        self._compute_n += 1
+        if self.sinks or self.progress is not None:
+            self._report(t, sp)
+        return sp
+
+    def _compute(self, t: float) -> Setpoint:
         phase = self.phase
+        if phase == "arming" and self._mission_t0_s is not None and t >= self._mission_t0_s:
+            self._start_mission(t)
+            phase = self.phase
         if phase in ("connect", "prestream", "arming"):
             return self._idle
         tr = self.tracker
@@ -590,7 +729,8 @@ class Flight:
             # PX4 flies the landing; ours are keep-alive setpoints it ignores outside offboard
             return self._idle if tr.on_ground else self._hover
         safety = self._safety
-        assert safety is not None
+        if safety is None:  # landing requested between arming and the mission's first tick
+            return self._idle if tr.on_ground else self._hover
         verdict = safety.check(t, tr.age_s(t), tr.pos_ned_m, tr.tilt_rad())
         if verdict.action == "hold":
             if not self._hold_requested:
@@ -610,18 +750,23 @@ class Flight:
         traj, ctl = self._traj, self._controller
         if traj is None or ctl is None:
             return self._hover
-        if self._grounded and not tr.on_ground:
+        if phase == "mission" and not self._land_event.is_set():
+            self._mission_checks(t)  # the mission's last setpoint still flies its trajectory
+        pos_ned = tr.pos_ned_m
+        assert pos_ned is not None
+        if self._grounded and self._home_z_ned_m - pos_ned[2] > LIFTOFF_HEIGHT_M:
             # Lift-off: forget what the integrators and the observer learnt while the ground
             # held the vehicle (its commands had no effect there; PX4 does the same with
-            # its landed state).
+            # its landed state). Judged on the position (every tick), not on the 5 Hz
+            # EXTENDED_SYS_STATE, so the reset comes at the same tick in every lockstep run.
             self._grounded = False
             ctl.reset()
             self.event("lift-off: controller integrators reset")
         state = tr.state()
-        t_traj = t - self._traj_t0
+        t_traj = self._since(t, self._traj_t0)
         ref = traj.reference_at(t_traj)
         try:
-            out: ControlOutput = ctl.update(t, state, ref)
+            out: ControlOutput = ctl.update(self._since(t, self._mission_clock0), state, ref)
         except QuadinvError as exc:
             self.request_land(f"controller refused its input: {exc}")
             return self._hover
@@ -629,12 +774,10 @@ class Flight:
             self.request_land("controller output not finite")
             return self._hover
         sp = self.mapper.map(out, state.eta_rad, tr.omega_frd_rad_s)
-        pos_ned = tr.pos_ned_m
-        assert pos_ned is not None
         ref_ned = frames.nwu_to_ned(ref.pos_nwu_m)
         in_mission = self._traj_is_mission and phase == "mission" and t_traj <= traj.duration_s
         self.record.add(t - self._t_start, ref_ned, pos_ned, sp, out, in_mission)
-        self._report(t, traj.phase_at(t_traj), pos_ned, ref_ned, sp)
+        self._last_control = (traj.phase_at(t_traj), ref, ref_ned, out)
         return sp
 
     def _spawn(self, coro: Any, name: str) -> None:
@@ -648,31 +791,76 @@ class Flight:
         except QuadinvError as exc:
             log.warning("%s", exc)
 
-    def _report(self, t: float, seg: str, pos: Vec3, ref: Vec3, sp: Setpoint) -> None:
+    def _report(self, t: float, sp: Setpoint) -> None:
+        """Progress lines (every 0.5 s of wall time) and the MQTT payloads of docs/MQTT.md
+        (offered every PUBLISH_INTERVAL_S of wall time; the adapter sends at its own rates)."""
         now = time.monotonic()
-        if self.progress is not None and now - self._last_progress_wall >= 0.5:
+        tr = self.tracker
+        ctl = self._last_control
+        pos = tr.pos_ned_m
+        if (self.progress is not None and ctl is not None and pos is not None
+                and now - self._last_progress_wall >= 0.5):
             self._last_progress_wall = now
-            self.progress({"t_s": t - self._t_start, "phase": self.phase, "segment": seg,
-                           "pos_ned_m": pos, "err_m": math.dist(pos, ref),
+            self.progress({"t_s": t - self._t_start, "phase": self.phase, "segment": ctl[0],
+                           "pos_ned_m": pos, "err_m": math.dist(pos, ctl[2]),
                            "thrust_norm": sp.thrust_norm})
-        if self.sinks and now - self._last_publish_wall >= 0.1:
-            self._last_publish_wall = now
-            st = {"t_s": round(t - self._t_start, 3), "phase": self.phase, "segment": seg,
-                  "pos_ned_m": list(pos), "ref_ned_m": list(ref),
-                  "armed": self.tracker.armed}
-            ctl = {"thrust_n": sp.thrust_n, "thrust_norm": sp.thrust_norm,
-                   "omega_cmd_frd_rad_s": list(sp.omega_cmd_frd_rad_s),
-                   "torque_frd_nm": list(sp.torque_frd_nm)}
-            s = self.monitor.stats()
-            stats = {"missed_deadlines": s.missed_deadlines, "sent": s.sent,
-                     "loop_rate_hz": round(s.rate_hz, 2)}
-            for sink in self.sinks:
+        if not self.sinks or now - self._last_publish_wall < PUBLISH_INTERVAL_S \
+                or pos is None or tr.q_ned_frd is None:
+            return
+        self._last_publish_wall = now
+        t_s = t - self._t_start
+        try:
+            payloads: list[tuple[Any, dict[str, Any]]] = [("state", self._state_payload(t_s))]
+            if ctl is not None:
+                c = control_payload(t_s=t_s, output=ctl[3], reference=ctl[1],
+                                    position_ned_m=pos)
+                c["thrust_norm"] = round(sp.thrust_norm, 5)
+                c["omega_cmd_frd_rad_s"] = [round(w, 5) for w in sp.omega_cmd_frd_rad_s]
+                c["setpoint_saturated"] = bool(sp.saturated)
+                payloads.append(("control", c))
+            payloads.append(("stats", self._stats_payload(t_s, t)))
+        except Exception:  # a report must never break the loop
+            log.exception("building the telemetry payloads failed")
+            return
+        for sink in self.sinks:
+            for kind, body in payloads:
                 try:
-                    sink.publish("state", st)
-                    sink.publish("control", ctl)
-                    sink.publish("stats", stats)
+                    sink.publish(kind, body)
                 except Exception:  # a sink must never break the loop
                     log.exception("telemetry sink failed")
+
+    def _state_payload(self, t_s: float) -> dict[str, Any]:
+        tr = self.tracker
+        assert tr.pos_ned_m is not None and tr.q_ned_frd is not None
+        body = state_payload(
+            t_s=t_s, position_ned_m=tr.pos_ned_m, velocity_ned_m_s=tr.vel_ned_m_s,
+            q_ned_frd=tr.q_ned_frd, omega_frd_rad_s=tr.omega_frd_rad_s, mode=tr.mode_name,
+            armed=tr.armed, battery_v=tr.battery_v,
+            battery_remaining_pct=tr.battery_remaining_pct, health=tr.health)
+        body["phase"] = self.phase
+        if self._last_control is not None:
+            body["segment"] = self._last_control[0]
+        body["landed_state"] = landed_state_name(tr.landed_state)
+        return body
+
+    def _stats_payload(self, t_s: float, t: float) -> dict[str, Any]:
+        """Loop statistics since the previous stats payload (periods on the flight clock in
+        lockstep, on the wall clock otherwise; compute time of the steps, wall)."""
+        mon = self.monitor
+        iv = mon.wall_intervals_since(self._stats_from)
+        self._stats_from += len(iv)
+        n, self._compute_n = self._compute_n, 0
+        comp, self._compute_s = self._compute_s, 0.0
+        s = mon.stats_window(iv)
+        age = self.tracker.age_s(t)
+        return stats_payload(
+            t_s=t_s, loop_rate_hz=s["rate_hz"], period_mean_ms=s["period_mean_ms"],
+            period_max_ms=s["period_max_ms"], compute_mean_us=comp / n * 1e6 if n else 0.0,
+            deadline_misses=mon.missed,
+            telemetry_age_ms=age * 1e3 if math.isfinite(age) else None,
+            extra={"jitter_p50_ms": round(s["jitter_p50_ms"], 4),
+                   "jitter_p99_ms": round(s["jitter_p99_ms"], 4),
+                   "setpoints_sent": mon.sent, "watchdog_sends": mon.watchdog_sends})
 
     # --- result ------------------------------------------------------------------------------
     def _result(self) -> FlightResult:

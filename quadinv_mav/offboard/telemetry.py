@@ -7,7 +7,8 @@ conversion from NED/FRD to NWU/FLU and the paper's angles goes through ``quadinv
 Receive times are on the flight's clock (simulated time in lockstep).
 
 The tracker also follows the target's HEARTBEAT (armed, PX4 main/sub mode), EXTENDED_SYS_STATE
-(landed state), AUTOPILOT_VERSION and STATUSTEXT.
+(landed state), SYS_STATUS (battery, sensor health bits), BATTERY_STATUS (battery),
+AUTOPILOT_VERSION and STATUSTEXT.
 """
 
 from __future__ import annotations
@@ -33,6 +34,11 @@ PX4_MAIN_AUTO = 4
 PX4_SUB_LOITER = 3
 PX4_SUB_LAND = 6
 _BODY_FRAMES = {mavlink2.MAV_FRAME_BODY_FRD, mavlink2.MAV_FRAME_BODY_NED}
+_UINT16_MAX = 0xFFFF
+_SENSOR_NAMES: tuple[tuple[int, str], ...] = tuple(
+    (bit, e.name.removeprefix("MAV_SYS_STATUS_").removeprefix("SENSOR_").lower())
+    for bit, e in sorted(mavlink2.enums["MAV_SYS_STATUS_SENSOR"].items())
+    if bit > 0 and bit & (bit - 1) == 0 and not e.name.endswith("_ENUM_END"))
 _ATTITUDE_MSGS = {"ATTITUDE_QUATERNION", "ODOMETRY", "ATTITUDE"}
 
 
@@ -66,6 +72,13 @@ class TelemetryTracker:
         self.heartbeat_seen = False
         self.landed_state = mavlink2.MAV_LANDED_STATE_UNDEFINED
         self.autopilot_version: tuple[int, int, int] | None = None
+        self.battery_v: float | None = None
+        """Battery voltage, V (BATTERY_STATUS id 0: the sum of the cells; else SYS_STATUS)."""
+        self.battery_remaining_pct: float | None = None
+        self.health: dict[str, bool] | None = None
+        """SYS_STATUS: each present sensor/subsystem (MAV_SYS_STATUS_SENSOR name, lower case,
+        e.g. ``3d_gyro``, ``prearm_check``) -> its health bit."""
+        self._health_bits: tuple[int, int] | None = None
         self.statustext: list[str] = []
         self.counts: dict[str, int] = {}
         self.time_boot_s = 0.0
@@ -149,6 +162,27 @@ class TelemetryTracker:
     def _extended_sys_state(self, m: Any) -> None:
         self.landed_state = m.landed_state
 
+    def _sys_status(self, m: Any) -> None:
+        if m.voltage_battery != _UINT16_MAX:
+            self.battery_v = m.voltage_battery * 1e-3
+        if m.battery_remaining >= 0:
+            self.battery_remaining_pct = float(m.battery_remaining)
+        bits = (m.onboard_control_sensors_present, m.onboard_control_sensors_health)
+        if bits != self._health_bits:  # names only when the bits change (1 Hz message)
+            self._health_bits = bits
+            present, healthy = bits
+            self.health = {name: bool(healthy & bit) for bit, name in _SENSOR_NAMES
+                           if present & bit}
+
+    def _battery_status(self, m: Any) -> None:
+        if m.id != 0:
+            return  # the first battery only
+        cells = [v for v in m.voltages if v != _UINT16_MAX]
+        if cells:
+            self.battery_v = sum(cells) * 1e-3
+        if m.battery_remaining >= 0:
+            self.battery_remaining_pct = float(m.battery_remaining)
+
     def _autopilot_version(self, m: Any) -> None:
         self.autopilot_version = px4_version(m.flight_sw_version)
 
@@ -214,6 +248,8 @@ _HANDLERS: dict[str, Callable[[TelemetryTracker, Any], None]] = {
     "HIGHRES_IMU": TelemetryTracker._highres_imu,
     "HEARTBEAT": TelemetryTracker._heartbeat,
     "EXTENDED_SYS_STATE": TelemetryTracker._extended_sys_state,
+    "SYS_STATUS": TelemetryTracker._sys_status,
+    "BATTERY_STATUS": TelemetryTracker._battery_status,
     "AUTOPILOT_VERSION": TelemetryTracker._autopilot_version,
     "STATUSTEXT": TelemetryTracker._statustext,
 }

@@ -67,12 +67,14 @@ def test_reflying_a_demo_tlog_reproduces_the_controllers_commands(demo_tlog, cap
     rc = main(["replay", str(demo_tlog), "--reflight", "--vehicle", "sih_quadx", "--json"])
     r = json.loads(capsys.readouterr().out)
     assert rc == 0 and r["mission"] == "hover"  # from summary.json beside the tlog
-    assert r["prefix_identical"], r
-    # ~20 s of 250 Hz setpoints, identical over what both flights sent.
-    # Known and not asserted (docs/LOGS.md, "Re-flight"): the sequencing around the mission is
-    # wall-clock dependent, so the mission may start a lockstep quantum (4 ms) later
-    # (`same_times` false) and the hand-over to PX4 land comes tens of setpoints apart.
-    assert min(r["mission_setpoints"]) > 4000
+    # Every decision of a lockstep flight is taken at a tick (mission start after arming,
+    # lift-off, completion, the hand-over to PX4 land): the mission's ~20 s of 250 Hz
+    # setpoints are bit-identical and equally many, from the arm command to the land command.
+    assert r["identical"] and r["first_difference"] is None, r
+    a, b = r["mission_setpoints"]
+    assert a == b and a > 4000
+    # Not compared: the setpoints' time fields (`same_times`). They are the emulator's boot
+    # time, which ran on the wall clock (20 ms idle grants) until our stream started.
 
 
 @pytest.mark.io
@@ -83,8 +85,9 @@ def test_controller_replay_of_our_own_flight_reproduces_its_commands(demo_tlog, 
                "sih_quadx", "--json"])
     r = json.loads(capsys.readouterr().out)
     assert rc == 0 and r["window"].startswith("longest armed span")
-    # lockstep: record times are wall time, so the vehicle's clock is the time axis
-    assert any("vehicle clock" in n for n in r["notes"])
+    # lockstep tlogs are stamped with simulated time: the record times are the time axis as
+    # they are (no re-mapping onto the vehicle clock, which wall-clock stamps needed)
+    assert not any("vehicle clock" in n for n in r["notes"]), r["notes"]
     assert r["ref_tracking_rms_m"] < 0.005  # the flight's own tracking error (mm)
     assert r["controller_vs_sent_thrust_rms"] < 0.02  # offline = what fly sent, at 50 Hz
     assert max(r["controller_vs_sent_body_rate_rms_rad_s"]) < 0.01
@@ -99,7 +102,9 @@ def test_summary_of_our_own_lockstep_flight(demo_tlog, capsys):
     px4 = next(v for v in s["vehicles"] if v["autopilot"] == "PX4")
     client = next(v for v in s["vehicles"] if v["type"] == "ONBOARD_CONTROLLER")
     assert (px4["sysid"], px4["compid"], client["compid"]) == (1, 1, 191)
-    # wall-clock record stamps, simulated vehicle clock: the hover mission lasts ~22 s
-    assert px4["vehicle_clock_s"] > 20.0 and s["duration_s"] < px4["vehicle_clock_s"]
+    # record stamps = recording start + simulated time: the log lasts as long as the vehicle's
+    # clock ran (the hover flight ~24 s), not the few seconds of wall time it took
+    assert px4["vehicle_clock_s"] > 20.0
+    assert abs(s["duration_s"] - px4["vehicle_clock_s"]) < 0.1
     assert ("OFFBOARD", True) in [(e["mode"], e["armed"]) for e in s["timeline"]]
     assert s["by_type"]["SET_ATTITUDE_TARGET"] > 5000 and not s["skipped"]
