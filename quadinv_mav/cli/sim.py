@@ -1,4 +1,11 @@
-"""`quadinv-mav sim`: run the emulated PX4 autopilot (sim_bridge) until interrupted."""
+"""`quadinv-mav sim`: run the emulated PX4 autopilot (sim_bridge) until interrupted.
+
+``--log PATH`` records the API link's frames both ways as a .tlog that reads like a client's
+(the vehicle's frames on link 0, what clients sent on link 3; in lockstep stamped with the
+recording start + simulated time). ``--mqtt URL`` publishes the ground truth on
+``<prefix>/<id>/ground_truth`` (default id ``sys<sysid>``, the flight's default too, so that
+``mqtt-monitor`` shows both in one row).
+"""
 
 from __future__ import annotations
 
@@ -6,9 +13,13 @@ import argparse
 import asyncio
 import contextlib
 import signal
+import time
+from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 from quadinv_mav.config.spec import ConfigError
+from quadinv_mav.mavlink.relay import split_frames
 
 
 def _home(text: str) -> tuple[float, float, float]:
@@ -50,6 +61,14 @@ def register(sub: Any) -> None:
     p.add_argument("--no-gcs", action="store_true", help="do not open the GCS link")
     p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
                    help="set a PX4 parameter at boot (repeatable)")
+    p.add_argument("--log", default=None, metavar="PATH",
+                   help="record the API link both ways as a .tlog (as a client's log reads)")
+    p.add_argument("--mqtt", default=None, metavar="URL",
+                   help="publish the ground truth over MQTT (mqtt://host:1883)")
+    p.add_argument("--mqtt-id", default=None, metavar="NAME",
+                   help="vehicle id on MQTT (default sys<sysid>, as `fly` uses)")
+    p.add_argument("--mqtt-rate", type=float, default=10.0, metavar="HZ",
+                   help="ground-truth publish rate, Hz (default 10)")
     p.set_defaults(func=run)
 
 
@@ -97,14 +116,96 @@ async def _main(args: argparse.Namespace) -> int:
     for sig in (signal.SIGINT, signal.SIGTERM):
         with contextlib.suppress(NotImplementedError):
             loop.add_signal_handler(sig, stop.set)
-    async with SimBridge(config, on_event=console) as sim:
+    async with contextlib.AsyncExitStack() as stack:
+        sim = await stack.enter_async_context(SimBridge(config, on_event=console))
         holder.append(sim)
+        extra = ""
+        if args.log:
+            from quadinv_mav.logs.tlog import TlogWriter
+
+            path = Path(args.log)
+            path.parent.mkdir(parents=True, exist_ok=True)
+            writer = stack.enter_context(TlogWriter(path))
+            record_api_link(sim, writer, lockstep=args.lockstep)
+            extra += f", recording {path}"
+        if args.mqtt:
+            from quadinv_mav.mqtt.ground_truth import GroundTruthPublisher
+
+            vid = args.mqtt_id or f"sys{sim.sysid}"
+            pub = await stack.enter_async_context(
+                GroundTruthPublisher(args.mqtt, vid, rate_hz=args.mqtt_rate))
+            feeder = asyncio.create_task(feed_ground_truth(sim, pub, args.mqtt_rate),
+                                         name="ground truth")
+            stack.push_async_callback(_cancel, feeder)
+            extra += f", ground truth on {pub.topic}"
         print(f"sim: ready (sysid {sim.sysid}, API udp {sim.api_port}"
-              + (f", GCS udp {sim.gcs_port}" if sim.gcs_port else "") + "); Ctrl-C to stop",
-              flush=True)
+              + (f", GCS udp {sim.gcs_port}" if sim.gcs_port else "") + extra
+              + "); Ctrl-C to stop", flush=True)
         await stop.wait()
         print("sim: stopping", flush=True)
     return 0
+
+
+async def _cancel(task: asyncio.Task[Any]) -> None:
+    task.cancel()
+    await asyncio.wait([task])
+
+
+async def feed_ground_truth(sim: Any, pub: Any, rate_hz: float) -> None:
+    """Offer the emulator's true state to the publisher at its rate (wall clock)."""
+    period = 1.0 / rate_hz
+    while True:
+        tr = sim.truth
+        pub.publish(t_s=tr.time_s, position_ned_m=tr.position_ned_m,
+                    velocity_ned_m_s=tr.velocity_ned_m_s, q_ned_frd=tr.q_ned_frd,
+                    omega_frd_rad_s=tr.omega_frd_rad_s)
+        await asyncio.sleep(period)
+
+
+class _TappedTransport:
+    """The API link's datagram transport with every whole frame sent handed to ``tap``."""
+
+    def __init__(self, inner: Any, tap: Callable[[str, bytes], None]) -> None:
+        self._inner = inner
+        self._tap = tap
+
+    def sendto(self, data: bytes, addr: Any = None) -> None:
+        for frame in split_frames(data):
+            self._tap("out", frame)
+        self._inner.sendto(data, addr)
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._inner, name)
+
+
+def record_api_link(sim: Any, writer: Any, *, lockstep: bool) -> None:
+    """Tap the emulator's API link into ``writer``: frames the emulator receives (a client's)
+    on link 3, those it sends on link 0. Lockstep stamps: the start + simulated time.
+
+    sim_bridge has no frame tap of its own: this wraps the link's transport (sends) and its
+    ``datagram_received`` (receives) from outside, without changing what goes over the wire.
+    """
+    from quadinv_mav.logs.tlog import LINK_OUTGOING, LINK_VEHICLE
+
+    start_us = time.time_ns() // 1000
+    t0_s = sim.time_s
+
+    def tap(direction: str, frame: bytes) -> None:
+        t_us = start_us + round((sim.time_s - t0_s) * 1e6) if lockstep else None
+        writer.write(frame, t_us, LINK_OUTGOING if direction == "in" else LINK_VEHICLE)
+
+    link = sim.api
+    if link is None or link.transport is None:
+        raise ConfigError("sim --log: the API link is not open")
+    link.transport = _TappedTransport(link.transport, tap)
+    received = link.datagram_received
+
+    def datagram_received(data: bytes, addr: Any) -> None:
+        for frame in split_frames(data):
+            tap("in", frame)
+        received(data, addr)
+
+    link.datagram_received = datagram_received
 
 
 def run(args: argparse.Namespace) -> int:
