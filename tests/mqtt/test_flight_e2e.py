@@ -135,6 +135,8 @@ async def test_goto_over_mqtt_moves_the_emulated_vehicle_and_telemetry_flows(
         f.obs.messages.clear()
         await f.until(lambda: f.sim.time_s - t_cmd > 8.0)
         states = [b for t, b, _ in f.obs.messages if t == STATE]
+        controls = [b for t, b, _ in f.obs.messages if t == "quadinv/sys1/control"]
+        stats = [b for t, b, _ in f.obs.messages if t == "quadinv/sys1/stats"]
         truths = [b for t, b, _ in f.obs.messages if t == "quadinv/sys1/ground_truth"]
         assert f.truth_distance_m(target) < 0.25  # the emulator's true position
         assert truths and math.dist(truths[-1]["position_ned_m"], target) < 0.3
@@ -154,6 +156,35 @@ async def test_goto_over_mqtt_moves_the_emulated_vehicle_and_telemetry_flows(
     assert all(stamps[j] - stamps[i] >= (j - i - 1) * 0.2 - 0.005
                for i, j in itertools.combinations(range(len(stamps)), 2))
     assert all(b["vehicle_id"] == "sys1" for b in all_states)
+    assert_payloads_have_real_values(all_states[-1], controls[-1], stats[-1], target)
+
+
+def assert_payloads_have_real_values(st: dict[str, Any], ctl: dict[str, Any],
+                                     stats: dict[str, Any], target: tuple[float, ...]) -> None:
+    """docs/MQTT.md's schema, filled from a real flight hovering at ``target``."""
+    assert math.dist(st["position_ned_m"], target) < 0.3
+    assert max(map(abs, st["velocity_ned_m_s"])) < 0.3
+    assert abs(math.hypot(*st["q_ned_frd"]) - 1.0) < 1e-4
+    assert max(map(abs, st["euler_deg"][:2])) < 5.0 and abs(st["euler_deg"][2]) < 5.0
+    assert len(st["omega_frd_rad_s"]) == 3
+    assert st["mode"] == "OFFBOARD" and st["armed"] is True and st["phase"] == "mission"
+    assert 13.0 < st["battery_v"] < 17.0 and 0.0 < st["battery_remaining_pct"] <= 100.0
+    # SYS_STATUS's present sensors by name, with the emulator's health bits
+    assert st["health"]["3d_gyro"] is True and st["health"]["3d_accel"] is True
+    assert all(isinstance(v, bool) for v in st["health"].values())
+    assert math.dist(ctl["ref_position_ned_m"], target) < 0.01
+    assert 0.0 <= ctl["position_error_m"] < 0.3
+    assert 5.0 < ctl["thrust_n"] < 20.0  # about m g while hovering
+    for key, n in (("tau_paper_nm", 3), ("r1_z_phi_theta_psi", 4), ("r2_x_y", 2),
+                   ("v_r_phi_theta", 2), ("eta_d_paper_rad", 3), ("ref_velocity_ned_m_s", 3)):
+        assert len(ctl[key]) == n and all(math.isfinite(v) for v in ctl[key]), key
+    assert ctl["thrust_saturated"] is False and ctl["tilt_saturated"] is False
+    assert isinstance(ctl["integrator_frozen"], bool)
+    assert 0.0 < ctl["thrust_norm"] < 1.0
+    # lockstep: periods on the flight clock, 250 Hz
+    assert abs(stats["loop_rate_hz"] - 250.0) < 1.0 and abs(stats["period_mean_ms"] - 4.0) < 0.05
+    assert stats["deadline_misses"] == 0 and stats["jitter_p99_ms"] < 0.05
+    assert stats["compute_mean_us"] > 0.0 and stats["setpoints_sent"] > 1000
 
 
 async def test_bad_commands_in_flight_are_rejected_with_a_reason_and_change_nothing(

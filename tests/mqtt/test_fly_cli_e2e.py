@@ -83,9 +83,8 @@ async def test_two_fly_processes_on_one_broker_are_commanded_and_monitored(
             for v, p in procs.items():
                 async with asyncio.timeout(180):
                     stdout, stderr = await p.communicate()
-                # fly's exit code policy: a landing that was not the mission's end is 1
-                # ("remote land" is reported as the failsafe); the JSON says what happened.
-                assert p.returncode in (0, 1), stderr.decode()[-2000:]
+                # a commanded land over MQTT that ends landed and disarmed is an ordered end
+                assert p.returncode == 0, stderr.decode()[-2000:]
                 results[v] = json.loads(stdout)
             offline = [await obs.wait_for(lambda m, v=v: m[0] == f"quadinv/{v}/status"
                                           and m[1]["status"] == "offline") for v in ids]
@@ -100,6 +99,11 @@ async def test_two_fly_processes_on_one_broker_are_commanded_and_monitored(
     rows = {r["vehicle_id"]: r for r in json.loads(out)["vehicles"]}
     assert sorted(rows) == ["alpha", "bravo"]
     assert all(r["status"] == "online" and r["state_age_s"] is not None for r in rows.values())
+    # the monitor's table has real values from the flights' state and control payloads
+    assert rows["alpha"]["mode"] == "OFFBOARD" and rows["bravo"]["mode"] == "OFFBOARD"
+    assert math.dist(rows["alpha"]["position_ned_m"], target) < 0.3
+    assert abs(rows["bravo"]["position_ned_m"][2] + 3.0) < 0.3
+    assert all(0.0 <= r["error_m"] < 0.2 and r["armed"] is True for r in rows.values())
     assert all(a["status"] == "accepted" for a in lands)
     for v in ids:
         assert results[v]["landed"] and results[v]["disarmed"], results[v]
