@@ -11,7 +11,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import random
-from dataclasses import dataclass
+from typing import NamedTuple
 
 from quadinv_mav.config.mixer import Mixer
 from quadinv_mav.config.spec import ConfigError
@@ -23,7 +23,7 @@ from sim_bridge.modes import Mode
 from sim_bridge.params import ParamStore
 from sim_bridge.physics import RigidBody, TruthState
 from sim_bridge.position_control import PositionController, PositionGains
-from sim_bridge.rate_control import RateController, RateGains
+from sim_bridge.rate_control import _I_FADE_RAD_S, RateController, RateGains
 
 Vec3 = tuple[float, float, float]
 Quat = tuple[float, float, float, float]
@@ -49,9 +49,11 @@ def sih_params(v: VehicleParams) -> dict[str, float]:
             "SIM_JP": v.rotor_inertia_kg_m2}
 
 
-@dataclass(frozen=True)
-class Setpoint:
-    """The newest offboard setpoint, in PX4 frames (NaN = not set)."""
+class Setpoint(NamedTuple):
+    """The newest offboard setpoint, in PX4 frames (NaN = not set).
+
+    Immutable; a NamedTuple rather than a frozen dataclass because one is built per received
+    setpoint, i.e. per lockstep quantum (0.5 us instead of 4.6 us here)."""
 
     kind: str
     """"rates", "attitude", "position" or "actuator"."""
@@ -77,6 +79,8 @@ class Autopilot:
         self.params = params
         self.mixer = Mixer(vehicle)
         self.body = RigidBody(vehicle, self.mixer)
+        self._mix_rows = self.mixer.mix_matrix
+        self._mix_linear = vehicle.thrust_model_factor <= 1e-9
         self.commander = Commander(params)
         self.dt_us = 1_000_000 // physics_rate_hz
         self.dt = self.dt_us * 1e-6
@@ -158,6 +162,8 @@ class Autopilot:
             return
         self.vehicle = new
         self.mixer = Mixer(new)
+        self._mix_rows = self.mixer.mix_matrix
+        self._mix_linear = new.thrust_model_factor <= 1e-9
         self.body.configure(new, self.mixer)
 
     # --- state -----------------------------------------------------------------------------
@@ -180,42 +186,119 @@ class Autopilot:
     # --- the loop --------------------------------------------------------------------------
 
     def step(self) -> None:
-        """One physics step: outer loops (every outer_div steps), rate loop, mixer, physics."""
-        cmd = self.commander
+        """One physics step: outer loops (every outer_div steps), rate loop, mixer, physics.
+
+        The hot path (armed, rate loop in charge) runs PX4's rate controller and the mixer's
+        unsaturated case inline on local variables, with the same floating-point operations in
+        the same order as :meth:`RateController.update` and :meth:`Mixer.mix_ex` (bit-for-bit
+        the same results: ``tests/sim_bridge/test_fused_step.py``)."""
         n = self._step_count
-        if n % self.outer_div == 0:
-            self._outer(self.outer_div * self.dt)
-        self._step_count = n + 1
+        div = self.outer_div
+        if n % div == 0:
+            self._outer(div * self.dt)
+        n += 1
+        self._step_count = n
         b = self.body
-        if cmd.armed:
-            if self._direct_actuators:
-                c = self.setpoint.controls  # type: ignore[union-attr]
-                self.torque_sp = (c[0], c[1], c[2])
-                self.thrust_sp = c[3]
-            else:
-                self.torque_sp = self.rate_ctrl.update(
-                    self.dt, (b.wx, b.wy, b.wz), self.rate_sp, self._sat_pos, self._sat_neg,
-                    cmd.landed)
+        if not self.commander.armed:
+            if n % div == 1:
+                self.rate_ctrl.reset()
+            self.motor_cmd = _ZERO4
+            b.step(self.dt, _ZERO4, _ZERO3, _ZERO3, self.wind_ned, 0.0)
+            self.time_us += self.dt_us
+            return
+        dt = self.dt
+        thrust = self.thrust_sp
+        if self._direct_actuators:
+            c = self.setpoint.controls  # type: ignore[union-attr]
+            self.torque_sp = (c[0], c[1], c[2])
+            self.thrust_sp = thrust = c[3]
             tr, tp, ty = self.torque_sp
-            u, saturated = self.mixer.mix_ex(tr, tp, ty, self.thrust_sp)
+        else:
+            # RateController.update, inlined
+            rc = self.rate_ctrl
+            g = rc.gains
+            wx, wy, wz = b.wx, b.wy, b.wz
+            a = rc._alpha
+            prev = rc._prev_rate
+            if prev is not None and dt > 0.0:
+                k = rc._k_cache.get(dt)
+                if k is None:
+                    fc = g.dgyro_cutoff_hz
+                    k = rc._k_cache[dt] = 1.0 if fc <= 0.0 else \
+                        1.0 - math.exp(-2 * math.pi * fc * dt)
+                inv = 1.0 / dt
+                a0 = a[0] + ((wx - prev[0]) * inv - a[0]) * k
+                a1 = a[1] + ((wy - prev[1]) * inv - a[1]) * k
+                a2 = a[2] + ((wz - prev[2]) * inv - a[2]) * k
+                a[0] = a0
+                a[1] = a1
+                a[2] = a2
+            else:
+                a0, a1, a2 = a
+            rc._prev_rate = (wx, wy, wz)
+            integ = rc.integral
+            i0, i1, i2 = integ
+            gp, gd, gff = g.p, g.d, g.ff
+            sp0, sp1, sp2 = self.rate_sp
+            e0 = sp0 - wx
+            e1 = sp1 - wy
+            e2 = sp2 - wz
+            tr = gp[0] * e0 + i0 - gd[0] * a0 + gff[0] * sp0
+            tp = gp[1] * e1 + i1 - gd[1] * a1 + gff[1] * sp1
+            ty = gp[2] * e2 + i2 - gd[2] * a2 + gff[2] * sp2
+            self.torque_sp = (tr, tp, ty)
+            if not self.commander.landed:  # PX4 keeps the integrator frozen while landed
+                # rate_control._integrate per axis, inlined
+                gi0, gi1, gi2 = g.i
+                l0, l1, l2 = g.int_lim
+                if self._sat_any:
+                    sat_pos, sat_neg = self._sat_pos, self._sat_neg
+                    if (sat_pos[0] and e0 > 0.0) or (sat_neg[0] and e0 < 0.0):
+                        e0 = 0.0
+                    if (sat_pos[1] and e1 > 0.0) or (sat_neg[1] and e1 < 0.0):
+                        e1 = 0.0
+                    if (sat_pos[2] and e2 > 0.0) or (sat_neg[2] and e2 < 0.0):
+                        e2 = 0.0
+                f = e0 / _I_FADE_RAD_S
+                f = 1.0 - f * f
+                i0 += (f if f > 0.0 else 0.0) * gi0 * e0 * dt
+                integ[0] = -l0 if i0 < -l0 else (l0 if i0 > l0 else i0)
+                f = e1 / _I_FADE_RAD_S
+                f = 1.0 - f * f
+                i1 += (f if f > 0.0 else 0.0) * gi1 * e1 * dt
+                integ[1] = -l1 if i1 < -l1 else (l1 if i1 > l1 else i1)
+                f = e2 / _I_FADE_RAD_S
+                f = 1.0 - f * f
+                i2 += (f if f > 0.0 else 0.0) * gi2 * e2 * dt
+                integ[2] = -l2 if i2 < -l2 else (l2 if i2 > l2 else i2)
+        # Mixer.mix_ex's common case (linear thrust curve, nothing clipped or saturated) inline
+        u: tuple[float, float, float, float] | None = None
+        if self._mix_linear and -1.0 <= tr <= 1.0 and -1.0 <= tp <= 1.0 \
+                and -1.0 <= ty <= 1.0 and 0.0 <= thrust <= 1.0:
+            mr, mp, my, mt = self._mix_rows
+            s0 = mr[0] * tr + mp[0] * tp + mt[0] * thrust + my[0] * ty
+            s1 = mr[1] * tr + mp[1] * tp + mt[1] * thrust + my[1] * ty
+            s2 = mr[2] * tr + mp[2] * tp + mt[2] * thrust + my[2] * ty
+            s3 = mr[3] * tr + mp[3] * tp + mt[3] * thrust + my[3] * ty
+            if 0.0 <= s0 <= 1.0 and 0.0 <= s1 <= 1.0 and 0.0 <= s2 <= 1.0 and 0.0 <= s3 <= 1.0:
+                u = (s0, s1, s2, s3)
+                if self._sat_any:
+                    self._sat_pos = self._sat_neg = (False, False, False)
+                    self._sat_any = False
+        if u is None:
+            u, saturated = self.mixer.mix_ex(tr, tp, ty, thrust)
             if saturated:
                 self._saturation(u)
             elif self._sat_any:
                 self._sat_pos = self._sat_neg = (False, False, False)
                 self._sat_any = False
-            if self.dist_case == 3 and not b.on_ground:
-                s = math.sin(5.0 * (self.time_us - self.dist_t0_us) * 1e-6)
-                d = 0.01 * s
-                self.motor_cmd = u
-                b.step(self.dt, u, _ZERO3, (d, d, d), self.wind_ned, s)
-                self.time_us += self.dt_us
-                return
-        else:
-            u = _ZERO4
-            if self._step_count % self.outer_div == 1:
-                self.rate_ctrl.reset()
         self.motor_cmd = u
-        b.step(self.dt, u, _ZERO3, _ZERO3, self.wind_ned, 0.0)
+        if self.dist_case == 3 and not b.on_ground:
+            s = math.sin(5.0 * (self.time_us - self.dist_t0_us) * 1e-6)
+            d = 0.01 * s
+            b.step(dt, u, _ZERO3, (d, d, d), self.wind_ned, s)
+        else:
+            b.step(dt, u, _ZERO3, _ZERO3, self.wind_ned, 0.0)
         self.time_us += self.dt_us
 
     def _saturation(self, u: tuple[float, float, float, float]) -> None:
@@ -263,19 +346,23 @@ class Autopilot:
             self.thrust_sp = 0.0
             self.rate_sp = (0.0, 0.0, 0.0)
             return
-        q = (b.qw, b.qx, b.qy, b.qz)
-        vel = (b.vx, b.vy, b.vz)
-        acc = (b.ax, b.ay, b.az)
         sp = self.setpoint
-        yaw_ff = 0.0
         if mode is Mode.OFFBOARD and sp is not None:
-            if sp.kind == "rates":
-                self.rate_sp = tuple(0.0 if r != r else r for r in sp.rates_frd)  # type: ignore[assignment]
+            kind = sp.kind
+            if kind == "rates":  # the hot case of an offboard rate controller
+                r0, r1, r2 = sp.rates_frd
+                self.rate_sp = (0.0 if r0 != r0 else r0, 0.0 if r1 != r1 else r1,
+                                0.0 if r2 != r2 else r2)
                 if sp.thrust == sp.thrust:
                     self.thrust_sp = min(max(sp.thrust, 0.0), 1.0)
                 return
-            if sp.kind == "actuator":
+            if kind == "actuator":
                 return
+        q = (b.qw, b.qx, b.qy, b.qz)
+        vel = (b.vx, b.vy, b.vz)
+        acc = (b.ax, b.ay, b.az)
+        yaw_ff = 0.0
+        if mode is Mode.OFFBOARD and sp is not None:
             if sp.kind == "attitude":
                 self.q_sp = sp.q_ned_frd
                 if sp.thrust == sp.thrust:

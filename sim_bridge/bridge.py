@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import gc
 import logging
 import math
 import os
@@ -31,14 +32,20 @@ from pymavlink.dialects.v20 import common as mavlink
 from quadinv_mav.config.spec import ConfigError, read_toml
 from quadinv_mav.config.vehicle import VehicleParams, load_vehicle, vehicle_path
 from quadinv_mav.errors import LinkError
-from quadinv_mav.mavlink.codec import Codec, frame_length
+from quadinv_mav.mavlink.codec import Codec, crc_x25, frame_length
 from sim_bridge.autopilot import Autopilot, Setpoint, sih_params
 from sim_bridge.commander import SEV_CRITICAL, SEV_INFO, Event
 from sim_bridge.faults import FaultInjector
 from sim_bridge.modes import Mode
 from sim_bridge.params import ParamStore, decode_value
 from sim_bridge.physics import TruthState
-from sim_bridge.telemetry import API_RATES_HZ, GCS_RATES_HZ, STREAMABLE, TelemetryBuilder
+from sim_bridge.telemetry import (
+    API_RATES_HZ,
+    GCS_RATES_HZ,
+    STREAMABLE,
+    TelemetryBuilder,
+    odometry_payload,
+)
 
 log = logging.getLogger(__name__)
 
@@ -47,6 +54,8 @@ ACCEPTED, TEMP_REJECTED, DENIED, UNSUPPORTED, FAILED = 0, 1, 2, 3, 4
 FORCE_MAGIC = 21196
 SETPOINT_IDS = frozenset((82, 84, 86, 139))
 _THRUST_BODY = struct.Struct("<3f")
+_HEADER_V2 = struct.Struct("<BBBBBBBHB").pack  # MAVLink 2 header, as quadinv_mav's codec
+_CRC = struct.Struct("<H").pack
 _MAX_DATAGRAM = 1400  # MAVSDK reads datagrams into a 2 kB buffer; stay below a UDP MTU
 _CAPABILITIES = 1 | 4 | 8 | 16 | 64 | 128 | 256 | 1024 | 8192  # no FTP: clients use PARAM_*
 
@@ -193,6 +202,47 @@ class _Link(asyncio.DatagramProtocol):
                 log.debug("%s link: sendto %s failed: %s", self.name, addr, exc)
 
 
+
+class RealtimeSchedule:
+    """Absolute wall-clock deadlines of the real-time quanta (pure: the caller passes times).
+
+    Quantum k (counted from the anchor ``t0``) is due at ``t0 + (k + 1) quantum_wall_s``: the
+    wall time at which simulated time reaches its end. Deadlines never drift (no accumulated
+    sleep error). A host that falls more than ``max_backlog`` quanta behind runs
+    ``max_backlog`` of them and drops the rest (re-anchored on now) instead of replaying it.
+    """
+
+    SPIN_S = 1.0e-3
+    """How long before a deadline the clock stops sleeping and yields until it."""
+
+    def __init__(self, quantum_wall_s: float, t0: float, max_backlog: int = 200) -> None:
+        self.quantum_wall_s = quantum_wall_s
+        self.t0 = t0
+        self.k = 0
+        self.max_backlog = max_backlog
+        self.dropped = 0
+        """Quanta dropped by re-anchoring so far."""
+        # yielding costs CPU: only worth it while a quantum is long against the timer error
+        self.spin_s = self.SPIN_S if quantum_wall_s >= 3 * self.SPIN_S else 0.0
+
+    @property
+    def next_deadline(self) -> float:
+        """Wall time (s, monotonic) at which the next quantum is due."""
+        return self.t0 + (self.k + 1) * self.quantum_wall_s
+
+    def due(self, now: float) -> int:
+        """Number of quanta to run now (their deadlines have passed); marks them as run."""
+        n = math.floor((now - self.t0) / self.quantum_wall_s) - self.k
+        if n <= 0:
+            return 0
+        if n > self.max_backlog:
+            self.dropped += n - self.max_backlog
+            self.t0 = now
+            self.k = 0
+            return self.max_backlog
+        self.k += n
+        return n
+
 class SimBridge:
     """The emulated PX4 (see module docstring). Use as an async context manager."""
 
@@ -220,6 +270,10 @@ class SimBridge:
         self.faults = FaultInjector(self.params, lambda: self.autopilot.time_us)
         self.codec = Codec("common")
         self.telemetry = TelemetryBuilder(self)
+        # streamed messages: precompiled payload packers and CRC seeds (codec specs)
+        self._packers = {mid: self.codec.spec(mid).pack for mid in self.telemetry.builders}
+        self._crc_extra = {mid: bytes((self.codec.spec(mid).crc_extra,))
+                           for mid in self.telemetry.builders}
         self.on_event = on_event
         self.boot_unix_us = int(time.time() * 1e6)
         self.steps_per_quantum = config.physics_rate_hz // config.lockstep_rate_hz
@@ -274,6 +328,10 @@ class SimBridge:
                                      f"{'lockstep' if c.lockstep else f'real time x{c.speed:g}'}, "
                                      f"API udp {self.api.port}"
                                      + (f", GCS udp {self.gcs.port}" if self.gcs else "")))
+        # Everything allocated so far (pymavlink's dialect, the codec, the vehicle) lives as
+        # long as the process: move it out of the collector's reach, so that a full collection
+        # (otherwise several ms over those objects) cannot stall the clock mid-flight
+        gc.freeze()
         clock = self._lockstep_idle if c.lockstep else self._realtime
         self._tasks.append(asyncio.create_task(clock(), name=f"sim{n}-clock"))
         return self
@@ -383,27 +441,28 @@ class SimBridge:
                 self.flush()
 
     async def _realtime(self) -> None:
-        q_us = 1_000_000 // self.config.lockstep_rate_hz
-        speed = self.config.speed
-        t0 = time.monotonic()
-        next_prune = t0 + 1.0
-        sim0 = self.autopilot.time_us
+        """Real time: run each quantum at its absolute wall-clock deadline (no drift)."""
+        sched = RealtimeSchedule(1.0 / (self.config.lockstep_rate_hz * self.config.speed),
+                                 time.monotonic())
+        spin_s = sched.spin_s
+        next_prune = time.monotonic() + 1.0
+        mono = time.monotonic
         while True:
-            target = sim0 + (time.monotonic() - t0) * speed * 1e6
-            n = 0
-            while self.autopilot.time_us + q_us <= target and n < 200:
-                self.run_quantum()
-                n += 1
-            self.flush()
-            if n >= 200:  # too far behind: do not try to catch up a backlog
-                t0 = time.monotonic()
-                sim0 = self.autopilot.time_us
-            now = time.monotonic()
-            if now > next_prune:
-                next_prune = now + 1.0
-                for link in self.links:
-                    link.prune(now)
-            await asyncio.sleep(max(0.0005, q_us / 1e6 / speed * 0.5))
+            now = mono()
+            n = sched.due(now)
+            if n:
+                for _ in range(n):
+                    self.run_quantum()
+                self.flush()
+                if now > next_prune:
+                    next_prune = now + 1.0
+                    for link in self.links:
+                        link.prune(now)
+                continue
+            rem = sched.next_deadline - now
+            # asyncio's timers wake up to ~1 ms late (epoll rounds up to milliseconds): sleep
+            # to shortly before the deadline, then yield to the loop until it has passed
+            await asyncio.sleep(rem - spin_s if rem > spin_s else 0)
 
     # --- sending ---------------------------------------------------------------------------
 
@@ -422,17 +481,30 @@ class SimBridge:
                 link.raw_send(data, d)
 
     def _send_due(self) -> None:
-        now = self.autopilot.time_us
+        """Encode and queue every stream that is due now (the hot telemetry path: without
+        active link faults, frames go straight to the link's queue)."""
+        ap = self.autopilot
+        now = ap.time_us
         nxt = now + 10_000_000
         build = self.telemetry.builders
+        faulty = self.faults.active
+        frame = self._frame
         for link in self.links:
             due = link.next_due_us
+            dests: list[Any] | None = None
             for mid, interval in link.intervals_us.items():
                 t = due[mid]
                 if t <= now:
                     if interval == 0:
-                        interval = self.autopilot.dt_us
-                    self.send(link, mid, build[mid](), telemetry=True)
+                        interval = ap.dt_us
+                    if faulty:
+                        self.send(link, mid, build[mid](), telemetry=True)
+                    else:
+                        data = frame(link, mid, build[mid]())
+                        if dests is None:
+                            dests = link.destinations()
+                        for d in dests:
+                            link.raw_send(data, d)
                     t += interval
                     if t <= now:
                         t = now + interval
@@ -440,6 +512,18 @@ class SimBridge:
                 if t < nxt:
                     nxt = t
         self._next_due_us = nxt
+
+    def _frame(self, link: _Link, msgid: int, values: list[Any]) -> bytes:
+        """:meth:`_encode` for the emulator's own, well-formed telemetry values: the same
+        bytes as ``Codec.encode`` without its argument checks (ODOMETRY precompiled)."""
+        link.seq = seq = (link.seq + 1) & 0xFF
+        payload = odometry_payload(values) if msgid == 331 else None
+        if payload is None:
+            payload = self._packers[msgid](values)
+        payload = payload.rstrip(b"\x00") or b"\x00"
+        body = _HEADER_V2(0xFD, len(payload), 0, 0, seq, self.sysid, 1, msgid & 0xFFFF,
+                          msgid >> 16) + payload
+        return body + _CRC(crc_x25(self._crc_extra[msgid], crc_x25(body[1:])))
 
     def statustext(self, text: str, severity: int = SEV_INFO) -> None:
         for link in self.links:
@@ -481,7 +565,7 @@ class SimBridge:
                 off += 1  # resynchronise on garbage
                 continue
             frame = codec.parse_frame(data, off)
-            raw = data[off:off + ln]
+            start = off
             off += ln
             if frame is None or frame.crc_ok is False:
                 continue
@@ -491,7 +575,7 @@ class SimBridge:
                 self._on_setpoint(link, mid, frame.payload, addr)
             else:
                 try:
-                    msgs = link.parser.parse_buffer(raw) or []
+                    msgs = link.parser.parse_buffer(data[start:off]) or []
                 except mavlink.MAVError as exc:
                     log.debug("undecodable frame %d from %s: %s", mid, addr, exc)
                     continue
@@ -522,7 +606,7 @@ class SimBridge:
             self.run_quantum()
             # the tick acknowledgement, last in the datagram: never subject to fault injection
             t = ap.time_us
-            link.raw_send(self._encode(link, 2, [self.boot_unix_us + t, t // 1000]), addr)
+            link.raw_send(self._frame(link, 2, [self.boot_unix_us + t, t // 1000]), addr)
             self.flush()
 
     def _apply_setpoint(self, mid: int, v: tuple[Any, ...], payload: bytes) -> None:
@@ -535,8 +619,9 @@ class SimBridge:
                 thrust = -tb[2]
             if mask & 64:
                 thrust = nan
-            if not all(math.isfinite(x) for x in (rr, pr, yr)) or (not math.isfinite(thrust) \
-                    and not mask & 64):
+            isfinite = math.isfinite
+            if not (isfinite(rr) and isfinite(pr) and isfinite(yr)) or (not isfinite(thrust)
+                                                                       and not mask & 64):
                 self._reject_setpoint("SET_ATTITUDE_TARGET with non-finite values ignored")
                 return
             if mask & 128:
@@ -782,4 +867,4 @@ _HANDLERS: dict[str, Callable[[SimBridge, _Link, Any, Any], None]] = {
     "TIMESYNC": SimBridge._h_timesync,
 }
 
-__all__ = ["SimBridge", "SimConfig"]
+__all__ = ["RealtimeSchedule", "SimBridge", "SimConfig"]

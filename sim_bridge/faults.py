@@ -73,6 +73,9 @@ class FaultInjector:
         p = self._params
         self._any = bool(p["SIM_FI_LOSS"] or p["SIM_FI_LAT_MS"] or p["SIM_FI_DUP"]
                          or p["SIM_FI_REORD"] or self._tlm_off_until_us)
+        self.noisy = bool(p["SIM_FI_NOISE_P"] or p["SIM_FI_NOISE_V"] or p["SIM_FI_NOISE_A"]
+                          or p["SIM_FI_NOISE_G"])
+        """Whether any sensor noise is on (checked once per reported estimate)."""
 
     @property
     def active(self) -> bool:

@@ -50,10 +50,10 @@ class TruthState:
 class RigidBody:
     """The simulated vehicle. Mutable by design: it is the simulation state, stepped in place."""
 
-    __slots__ = ("_alpha", "_cx", "_cy", "_cz", "_h_gain", "ax", "ay", "az", "fac", "g", "ixx",
-                 "iyy", "izz", "jp", "k", "kdv", "kdw", "m", "mixer", "on_ground", "px", "py",
-                 "pz", "qw", "qx", "qy", "qz", "spin", "t_max", "tau_m", "thrust_n", "u",
-                 "vehicle", "vx", "vy", "vz", "wx", "wy", "wz")
+    __slots__ = ("_a_dt", "_a_val", "_const", "_cx", "_cy", "_cz", "_h_gain", "ax", "ay", "az",
+                 "fac", "g", "ixx", "iyy", "izz", "jp", "k", "kdv", "kdw", "m", "mixer",
+                 "on_ground", "px", "py", "pz", "qw", "qx", "qy", "qz", "spin", "t_max", "tau_m",
+                 "thrust_n", "u", "vehicle", "vx", "vy", "vz", "wx", "wy", "wz")
 
     def __init__(self, vehicle: VehicleParams, mixer: Mixer) -> None:
         self.configure(vehicle, mixer)
@@ -75,13 +75,17 @@ class RigidBody:
         self.t_max = vehicle.motor_max_thrust_n
         self.fac = vehicle.thrust_model_factor
         self._h_gain = -self.jp / math.sqrt(self.k)  # h_z = -Jp sum(s_i sqrt(f_i / k))
-        self._alpha: dict[float, float] = {}
+        self._a_dt = math.nan  # motor lag factor 1 - exp(-dt / tau) of the last dt
+        self._a_val = 1.0
         # torque per newton of each rotor (linear): columns of the wrench map
         cols = [mixer.wrench_from_rotor_thrusts(tuple(1.0 if j == i else 0.0  # type: ignore[arg-type]
                                                       for j in range(4))) for i in range(4)]
         self._cx = tuple(c[0] for c in cols)
         self._cy = tuple(c[1] for c in cols)
         self._cz = tuple(c[2] for c in cols)
+        self._const = (self.m * self.g, 1.0 / self.m, self.kdv, self.kdw, self.ixx,
+                       self.iyy, self.izz, self.jp, self._h_gain, *self.spin, self.t_max,
+                       self.fac, *self._cx, *self._cy, *self._cz)
 
     def reset(self, position_ned_m: Vec3 = (0.0, 0.0, 0.0), yaw_rad: float = 0.0) -> None:
         self.px, self.py, self.pz = position_ned_m
@@ -97,29 +101,33 @@ class RigidBody:
     def step(self, dt: float, u_cmd: tuple[float, float, float, float],
              force_ned: Vec3, torque_frd: Vec3, wind_ned: Vec3, thrust_extra_n: float) -> None:
         """Advance by ``dt`` s with motor commands ``u_cmd`` in [0, 1]."""
+        # the hot loop of the emulator (4 calls per quantum): constants come as one tuple
+        # (configure), state is read once into locals and written back once
+        (mg, inv_m, kdv, kdw, ixx, iyy, izz, jp, h_gain, s0, s1, s2, s3, tm, fac,
+         cx0, cx1, cx2, cx3, cy0, cy1, cy2, cy3, cz0, cz1, cz2, cz3) = self._const
+        if dt == self._a_dt:
+            a = self._a_val
+        else:
+            a = (1.0 - math.exp(-dt / self.tau_m)) if self.tau_m > 0 else 1.0
+            self._a_dt, self._a_val = dt, a
         u = self.u
-        a = self._alpha.get(dt)
-        if a is None:
-            a = self._alpha[dt] = (1.0 - math.exp(-dt / self.tau_m)) if self.tau_m > 0 else 1.0
-        u0 = u[0] + (u_cmd[0] - u[0]) * a
-        u1 = u[1] + (u_cmd[1] - u[1]) * a
-        u2 = u[2] + (u_cmd[2] - u[2]) * a
-        u3 = u[3] + (u_cmd[3] - u[3]) * a
+        p0, p1, p2, p3 = u
+        u0 = p0 + (u_cmd[0] - p0) * a
+        u1 = p1 + (u_cmd[1] - p1) * a
+        u2 = p2 + (u_cmd[2] - p2) * a
+        u3 = p3 + (u_cmd[3] - p3) * a
         if u0 + u1 + u2 + u3 < 1e-9:  # motors stopped: avoid subnormal floats (very slow)
             u0 = u1 = u2 = u3 = 0.0
         u[0], u[1], u[2], u[3] = u0, u1, u2, u3
-        tm = self.t_max
-        fac = self.fac
         if fac > 0.0:
             lin = 1.0 - fac
             f0, f1, f2, f3 = (tm * (lin * u0 + fac * u0 * u0), tm * (lin * u1 + fac * u1 * u1),
                               tm * (lin * u2 + fac * u2 * u2), tm * (lin * u3 + fac * u3 * u3))
         else:
             f0, f1, f2, f3 = tm * u0, tm * u1, tm * u2, tm * u3
-        cx, cy, cz = self._cx, self._cy, self._cz
-        tx = cx[0] * f0 + cx[1] * f1 + cx[2] * f2 + cx[3] * f3
-        ty = cy[0] * f0 + cy[1] * f1 + cy[2] * f2 + cy[3] * f3
-        tz = cz[0] * f0 + cz[1] * f1 + cz[2] * f2 + cz[3] * f3
+        tx = cx0 * f0 + cx1 * f1 + cx2 * f2 + cx3 * f3
+        ty = cy0 * f0 + cy1 * f1 + cy2 * f2 + cy3 * f3
+        tz = cz0 * f0 + cz1 * f1 + cz2 * f2 + cz3 * f3
         thrust = f0 + f1 + f2 + f3 + thrust_extra_n
         self.thrust_n = thrust
         qw, qx, qy, qz = self.qw, self.qx, self.qy, self.qz
@@ -127,22 +135,17 @@ class RigidBody:
         r02 = 2 * (qx * qz + qw * qy)
         r12 = 2 * (qy * qz - qw * qx)
         r22 = 1 - 2 * (qx * qx + qy * qy)
-        m = self.m
-        inv_m = 1.0 / m
-        kdv = self.kdv
-        fx = -thrust * r02 - kdv * (self.vx - wind_ned[0]) + force_ned[0]
-        fy = -thrust * r12 - kdv * (self.vy - wind_ned[1]) + force_ned[1]
-        fz = -thrust * r22 + m * self.g - kdv * (self.vz - wind_ned[2]) + force_ned[2]
+        vx, vy, vz = self.vx, self.vy, self.vz
+        fx = -thrust * r02 - kdv * (vx - wind_ned[0]) + force_ned[0]
+        fy = -thrust * r12 - kdv * (vy - wind_ned[1]) + force_ned[1]
+        fz = -thrust * r22 + mg - kdv * (vz - wind_ned[2]) + force_ned[2]
         ax, ay, az = fx * inv_m, fy * inv_m, fz * inv_m
         # rotational dynamics
         wx, wy, wz = self.wx, self.wy, self.wz
-        ixx, iyy, izz = self.ixx, self.iyy, self.izz
         hz = 0.0
-        if self.jp > 0.0:
-            s = self.spin
+        if jp > 0.0:
             sq = math.sqrt
-            hz = self._h_gain * (s[0] * sq(f0) + s[1] * sq(f1) + s[2] * sq(f2) + s[3] * sq(f3))
-        kdw = self.kdw
+            hz = h_gain * (s0 * sq(f0) + s1 * sq(f1) + s2 * sq(f2) + s3 * sq(f3))
         # I w_dot = tau - w x (I w + h)
         lx, ly, lz = ixx * wx, iyy * wy, izz * wz + hz
         mx = tx - kdw * wx + torque_frd[0] - (wy * lz - wz * ly)
@@ -151,9 +154,9 @@ class RigidBody:
         wx += mx / ixx * dt
         wy += my / iyy * dt
         wz += mz / izz * dt
-        vx = self.vx + ax * dt
-        vy = self.vy + ay * dt
-        vz = self.vz + az * dt
+        vx = vx + ax * dt
+        vy = vy + ay * dt
+        vz = vz + az * dt
         px = self.px + vx * dt
         py = self.py + vy * dt
         pz = self.pz + vz * dt
@@ -169,7 +172,7 @@ class RigidBody:
             pz = 0.0
             if vz > 0.0:
                 vz = 0.0
-            if thrust < m * self.g * r22 or thrust < 1e-3:
+            if thrust < mg * r22 or thrust < 1e-3:
                 # resting: level, keep yaw, no motion
                 on_ground = True
                 yaw = math.atan2(2 * (qw * qz + qx * qy), 1 - 2 * (qy * qy + qz * qz))

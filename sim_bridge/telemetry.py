@@ -11,6 +11,7 @@ the truth plus the optional fault-injection noise (the "estimate").
 from __future__ import annotations
 
 import math
+import struct
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
@@ -58,6 +59,23 @@ _SENSORS = (_GYRO | _ACCEL | _MAG | _BARO | _GPS | _RATE | _ATT | _YAW | _Z | _X
 _EARTH_R_M = 6371000.0
 _NAN = float("nan")
 _COV_UNKNOWN = (_NAN, *([0.0] * 20))  # MAVLink: NaN first element = covariance unknown
+# ODOMETRY on the wire: time_usec, x y z, q[4], vx vy vz, rates (13 floats), the two
+# covariances (constant: precompiled), then frame_id, child_frame_id, reset_counter,
+# estimator_type, quality
+_ODOM_HEAD = struct.Struct("<Q13f").pack
+_ODOM_COV_BYTES = struct.pack("<42f", *_COV_UNKNOWN, *_COV_UNKNOWN)
+_ODOM_TAIL = struct.Struct("<BBBBb").pack
+
+
+def odometry_payload(v: list[Any]) -> bytes | None:
+    """ODOMETRY values (:meth:`TelemetryBuilder.odometry`) -> the full payload, with the
+    constant covariances precompiled; None if they are not the constant ones."""
+    if v[13] is not _COV_UNKNOWN or v[14] is not _COV_UNKNOWN:
+        return None
+    q = v[6]
+    return (_ODOM_HEAD(v[0], v[3], v[4], v[5], q[0], q[1], q[2], q[3], v[7], v[8], v[9],
+                       v[10], v[11], v[12])
+            + _ODOM_COV_BYTES + _ODOM_TAIL(v[1], v[2], v[15], v[16], v[17]))
 
 
 class TelemetryBuilder:
@@ -90,9 +108,9 @@ class TelemetryBuilder:
         vel = (bd.vx, bd.vy, bd.vz)
         q = (bd.qw, bd.qx, bd.qy, bd.qz)
         om = (bd.wx, bd.wy, bd.wz)
-        sp, sv, sa, sg = (f.noise_position_m, f.noise_velocity_m_s, f.noise_attitude_rad,
-                          f.noise_gyro_rad_s)
-        if sp or sv or sa or sg:
+        if f.noisy:
+            sp, sv, sa, sg = (f.noise_position_m, f.noise_velocity_m_s, f.noise_attitude_rad,
+                              f.noise_gyro_rad_s)
             n = f.noise
             pos = (pos[0] + n(sp), pos[1] + n(sp), pos[2] + n(sp))
             vel = (vel[0] + n(sv), vel[1] + n(sv), vel[2] + n(sv))

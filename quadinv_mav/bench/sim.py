@@ -22,10 +22,11 @@ import sys
 import time
 from typing import Any
 
-from quadinv_mav.mavlink.codec import Codec, frame_length
+from quadinv_mav.mavlink.codec import Codec, crc_x25
 
 FLIGHT_S = 20.0
 RATE_HZ = 250
+_WANTED = frozenset((0, 2, 77, 331))  # HEARTBEAT, SYSTEM_TIME, COMMAND_ACK, ODOMETRY
 
 
 def _free_port() -> int:
@@ -44,6 +45,7 @@ class _Client:
         self.time_ms = 0
         self.acks: dict[int, int] = {}
         self.heartbeat: tuple[Any, ...] | None = None
+        self._timeout = -1.0
 
     def send(self, msgid: int, values: list[Any]) -> None:
         self.seq = (self.seq + 1) & 0xFF
@@ -51,42 +53,52 @@ class _Client:
                          self.dst)
 
     def pump(self, until_tick: bool, timeout_s: float = 2.0) -> bool:
-        """Read datagrams; with ``until_tick`` stop at the next SYSTEM_TIME."""
+        """Read datagrams; with ``until_tick`` stop at the next SYSTEM_TIME.
+
+        Lean, as a lockstep client can be: frames are walked by their header length and only
+        the messages this client uses (ODOMETRY, SYSTEM_TIME, COMMAND_ACK, HEARTBEAT) are
+        CRC-checked and decoded; the rest of PX4's streams are skipped unread."""
         deadline = time.monotonic() + timeout_s
         codec = self.codec
+        crc = crc_x25
+        extra = codec.crc_extras
+        recv = self.sock.recv
+        if self._timeout != timeout_s:
+            self._timeout = timeout_s
+            self.sock.settimeout(timeout_s)
         while True:
-            left = deadline - time.monotonic()
-            if left <= 0:
-                return False
-            self.sock.settimeout(left)
             try:
-                data = self.sock.recv(65536)
+                data = recv(65536)
             except TimeoutError:
                 return False
             off = 0
+            n = len(data)
             tick = False
-            while off < len(data):
-                n = frame_length(data, off)
-                if n is None:
-                    break
-                f = codec.parse_frame(data, off)
-                off += n
-                if f is None:
-                    continue
-                if f.msgid == 331:
-                    self.odom = codec.decode(331, f.payload)
-                elif f.msgid == 2:
-                    self.time_ms = codec.decode(2, f.payload)[1]
-                    tick = True
-                elif f.msgid == 77:
-                    v = codec.decode(77, f.payload)
-                    self.acks[v[0]] = v[1]
-                elif f.msgid == 0:
-                    self.heartbeat = codec.decode(0, f.payload)
+            while off + 12 <= n and data[off] == 0xFD:
+                plen = data[off + 1]
+                end = off + 10 + plen
+                mid = data[off + 7] | data[off + 8] << 8 | data[off + 9] << 16
+                if mid in _WANTED and end + 2 <= n and crc(
+                        bytes((extra[mid],)), crc(data[off + 1:end])) == (
+                            data[end] | data[end + 1] << 8):
+                    payload = data[off + 10:end]
+                    if mid == 331:
+                        self.odom = codec.decode(331, payload)
+                    elif mid == 2:
+                        self.time_ms = codec.decode(2, payload)[1]
+                        tick = True
+                    elif mid == 77:
+                        v = codec.decode(77, payload)
+                        self.acks[v[0]] = v[1]
+                    else:
+                        self.heartbeat = codec.decode(0, payload)
+                off = end + 2 + (13 if data[off + 2] & 1 else 0)
             if tick and until_tick:
                 return True
             if not until_tick:
                 return True
+            if time.monotonic() > deadline:
+                return False
 
     def setpoint(self, rates: tuple[float, float, float], thrust: float) -> None:
         self.send(82, [self.time_ms, 1, 1, 128, [0.0, 0.0, 0.0, 0.0], rates[0], rates[1],
@@ -112,6 +124,16 @@ def _law(odom: tuple[Any, ...] | None, z_sp: float,
 
 # PX4's default onboard streams other than HEARTBEAT and ODOMETRY (sim_bridge/telemetry.py)
 _OTHER_STREAMS = (30, 31, 33, 105, 32, 111, 141, 83, 85, 74, 1, 245, 242, 147, 36)
+
+
+def _proc_cpu_s(pid: int) -> float:
+    """User + system CPU seconds of process ``pid`` so far (Linux /proc; NaN elsewhere)."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            fields = f.read().rsplit(")", 1)[1].split()
+        return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    except (OSError, ValueError, IndexError):
+        return math.nan
 
 
 def fly(pinned: bool, flight_s: float = FLIGHT_S, lean: bool = False) -> dict[str, float]:
@@ -157,14 +179,19 @@ def fly(pinned: bool, flight_s: float = FLIGHT_S, lean: bool = False) -> dict[st
             raise RuntimeError(f"arming/offboard refused: {c.acks}")
         n = int(flight_s * RATE_HZ)
         t0_ms = c.time_ms
+        emu0, me0 = _proc_cpu_s(proc.pid), os.times()
         w0 = time.perf_counter()
         for _ in range(n):
             rates, thrust = _law(c.odom, -5.0, hover)
             c.setpoint(rates, thrust)
         wall = time.perf_counter() - w0
+        emu1, me1 = _proc_cpu_s(proc.pid), os.times()
         sim_s = (c.time_ms - t0_ms) / 1000.0
         z = c.odom[5] if c.odom else float("nan")
-        return {"rtf": sim_s / wall, "sim_s": sim_s, "wall_s": wall, "final_z_ned_m": z}
+        return {"rtf": sim_s / wall, "sim_s": sim_s, "wall_s": wall, "final_z_ned_m": z,
+                "emulator_cpu_us": (emu1 - emu0) / n * 1e6,
+                "client_cpu_us": (me1.user + me1.system - me0.user - me0.system) / n * 1e6,
+                "wall_us": wall / n * 1e6}
     finally:
         proc.terminate()
         try:
@@ -266,6 +293,10 @@ def run(quick: bool) -> dict[str, object]:
         "sim_lockstep_rtf_vs_floor": round(free["rtf"] / ref_free, 3),
         "sim_lockstep_rtf_lean": round(lean["rtf"], 1),
         "sim_core_rtf": round(core, 1),
+        # per quantum of the first (free) flight: CPU of each process and the wall time
+        "sim_lockstep_emulator_cpu_us": round(free["emulator_cpu_us"], 1),
+        "sim_lockstep_client_cpu_us": round(free["client_cpu_us"], 1),
+        "sim_lockstep_wall_us": round(free["wall_us"], 1),
         "sim_lockstep_flight_s": flight,
         "sim_lockstep_final_z_ned_m": round(pinned["final_z_ned_m"], 2),
     }
