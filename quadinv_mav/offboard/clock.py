@@ -9,7 +9,8 @@ of the control loop:
 * :class:`LockstepClock`: the emulator's simulated time, from the ``time_boot_ms`` of each
   SYSTEM_TIME tick acknowledgement (docs/ARCHITECTURE.md); a tick is the next acknowledgement
   that advances the time (the periodic 1 Hz SYSTEM_TIME carries the same time and is not a
-  second tick), ``timeout_s`` is a wall-time guard.
+  second tick), ``timeout_s`` is a wall-time guard. ``wait_grant`` is the lockstep loop's
+  wait: one tick per setpoint, with late acknowledgements of re-sent setpoints matched.
 """
 
 from __future__ import annotations
@@ -57,6 +58,9 @@ class LockstepClock:
         self._event = asyncio.Event()
         self._sleepers: list[tuple[float, asyncio.Event]] = []
         self.acks = 0
+        self.resends_in_flight = 0
+        """Setpoints re-sent after a tick timeout whose acknowledgement may still come (if
+        the first one was only late, not lost): :meth:`wait_grant` waits them out."""
 
     def now(self) -> float:
         return self._t_s
@@ -110,5 +114,29 @@ class LockstepClock:
         self._event.clear()
         return True
 
+    async def wait_grant(self, timeout_s: float) -> bool:
+        """Right after sending one setpoint: until as many ticks came as setpoints are in
+        flight (that one and every re-sent one whose acknowledgement may still come): True,
+        and exactly nothing is in flight when the next setpoint goes out.
+
+        ``False``: no tick at all within ``timeout_s``; the caller re-sends, and the re-send
+        is counted in :attr:`resends_in_flight`. If the first setpoint was only late, its
+        acknowledgement and the re-send's both come and both are waited for here (ticks are
+        counted, so two parsed in one loop iteration count twice), instead of a second
+        setpoint staying in flight and the state being a quantum older from then on. If it
+        was lost, the wait for the missing tick times out and nothing more is in flight.
+        """
+        want = self.acks + 1 + self.resends_in_flight
+        first = self.acks
+        while self.acks < want:
+            if await self.wait_tick(timeout_s):
+                continue
+            if self.acks == first:
+                self.resends_in_flight += 1
+                return False
+            break  # some came: the missing ones were lost
+        self.resends_in_flight = 0
+        self._event.clear()  # ticks already counted
+        return True
 
 Clock = WallClock | LockstepClock

@@ -641,9 +641,9 @@ class Flight:
                 self._send(sp, t, pace=True)
             else:
                 self._send(self._last_sp, t, pace=False)  # lockstep: hold between control steps
-            if not await clock.wait_tick(tick_timeout):
-                # a lost setpoint (or a stalled emulator): send again. If it was only late,
-                # two setpoints are in flight from here and the state is one quantum older.
+            if not await clock.wait_grant(tick_timeout):
+                # a lost setpoint (or a stalled emulator): send again; if it was only late,
+                # wait_grant waits for both acknowledgements, so one setpoint stays in flight
                 log.debug("no tick acknowledgement within %.2f s: re-sending", tick_timeout)
 
     async def _wall_fallback_loop(self) -> None:
