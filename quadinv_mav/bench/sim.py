@@ -17,6 +17,7 @@ from __future__ import annotations
 import math
 import os
 import socket
+import struct
 import subprocess
 import sys
 import time
@@ -64,12 +65,17 @@ class _Client:
         extra = codec.crc_extras
         recv = self.sock.recv
         if self._timeout != timeout_s:
+            # a kernel receive timeout on a blocking socket: one recv system call per
+            # datagram (Python's own socket timeout adds a poll() before each recv)
             self._timeout = timeout_s
-            self.sock.settimeout(timeout_s)
+            self.sock.settimeout(None)
+            sec = int(timeout_s)
+            self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVTIMEO,
+                                 struct.pack("ll", sec, int((timeout_s - sec) * 1e6)))
         while True:
             try:
                 data = recv(65536)
-            except TimeoutError:
+            except (BlockingIOError, TimeoutError):  # EAGAIN: SO_RCVTIMEO expired
                 return False
             off = 0
             n = len(data)
