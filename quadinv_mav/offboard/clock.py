@@ -114,6 +114,15 @@ class LockstepClock:
         self._event.clear()
         return True
 
+    def resync(self) -> None:
+        """Make the next :meth:`wait_grant` wait for one tick more than it knows of (at most
+        ``timeout_s`` of wall time when none comes). While disarmed, the emulator grants
+        itself time when no setpoint came for 20 ms of wall time (a stalled process): that
+        tick is taken for ours, and a second setpoint stays in flight. Called on arming
+        (from then on only setpoints grant time), it drains such a setpoint before the
+        mission instead of the whole mission flying on a state a quantum old."""
+        self.resends_in_flight += 1
+
     async def wait_grant(self, timeout_s: float) -> bool:
         """Right after sending one setpoint: until as many ticks came as setpoints are in
         flight (that one and every re-sent one whose acknowledgement may still come): True,

@@ -221,6 +221,8 @@ class Flight:
             # tick does not depend on wall-clock scheduling.
             self._t_arm_ack = self.clock.now()
             self._mission_t0_s = self._t_arm_ack + ARM_SETTLE_S
+            if isinstance(self.clock, LockstepClock):
+                self.clock.resync()
 
     # --- VehicleCommander --------------------------------------------------------------------
     @property

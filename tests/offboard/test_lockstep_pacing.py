@@ -126,3 +126,17 @@ async def test_after_a_late_tick_the_setpoints_follow_the_state_they_were_comput
     assert result.mission_completed and result.landed and ticks_in_mission[0] > 300
     assert len(lag) > 900
     assert max(abs(x) for x in lag) < 1e-6, sorted(set(round(x, 4) for x in lag))
+
+
+async def test_resync_drains_a_setpoint_in_flight_that_an_idle_grant_hid() -> None:
+    c = LockstepClock()
+    _ack_later(c, 0.001, 4)
+    assert await c.wait_grant(1.0)
+    c.resync()  # armed now: a stray setpoint may still be in flight
+    _ack_later(c, 0.001, 8)
+    _ack_later(c, 0.02, 12)  # it was: its tick comes too and is waited for
+    assert await c.wait_grant(1.0) and c.now() == pytest.approx(0.012)
+    c.resync()
+    _ack_later(c, 0.001, 16)  # nothing stray this time: one timeout, then on
+    assert await c.wait_grant(0.05) and c.now() == pytest.approx(0.016)
+    assert c.resends_in_flight == 0
