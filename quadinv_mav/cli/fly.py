@@ -134,6 +134,9 @@ async def fly(args: argparse.Namespace, cfg: FlightConfig, connect: str, *, lock
     from quadinv_mav.logs.tlog import LINK_OUTGOING, LINK_VEHICLE, TlogWriter, default_tlog_path
 
     spec = parse_connection(connect, baud=getattr(args, "baud", None))
+    if args.backend == "mavsdk" and args.mqtt:
+        raise QuadinvError("--mqtt needs --backend pymavlink (the MQTT commands drive "
+                           "offboard.Flight; the MAVSDK backend has no remote commands)")
     if not args.quiet and not args.json:
         print(f"connecting {spec} (pymavlink: {spec.pymavlink()}), backend {args.backend}",
               file=sys.stderr)

@@ -58,6 +58,15 @@ def test_bad_connection_string_is_one_line_error(capsys: pytest.CaptureFixture[s
     assert rc == 2 and "expected HOST:PORT" in err and "Traceback" not in err
 
 
+def test_mqtt_with_the_mavsdk_backend_is_refused_not_ignored(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    rc = main(["fly", "--mission", "hover", "--backend", "mavsdk", "--mqtt",
+               "mqtt://127.0.0.1:1", "--connect", "udpin://127.0.0.1:1",
+               "--log", str(tmp_path / "f.tlog")])
+    err = capsys.readouterr().err
+    assert rc == 2 and "--backend pymavlink" in err and "Traceback" not in err
+
+
 @pytest.mark.io
 @pytest.mark.slow
 def test_ctrl_c_lands_and_disarms(tmp_path: Path) -> None:

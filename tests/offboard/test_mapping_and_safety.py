@@ -194,6 +194,24 @@ def test_tracker_reads_armed_mode_and_landed_state_from_the_autopilot_only() -> 
     assert tr.on_ground
 
 
+def test_tracker_keeps_battery_and_sensor_health_from_sys_and_battery_status() -> None:
+    tr = TelemetryTracker(lambda: 0.0)
+    gyro, gps = mavlink2.MAV_SYS_STATUS_SENSOR_3D_GYRO, mavlink2.MAV_SYS_STATUS_SENSOR_GPS
+    tr(_msg("sys_status_encode", gyro | gps, gyro | gps, gyro, 250, 15_800, 120, 87,
+            0, 0, 0, 0, 0, 0))
+    assert tr.battery_v == pytest.approx(15.8) and tr.battery_remaining_pct == 87.0
+    assert tr.health == {"3d_gyro": True, "gps": False}  # present sensors only, by name
+    cells = [4100, 4050, 4000, 3950] + [0xFFFF] * 6  # UINT16_MAX: no such cell
+    tr(_msg("battery_status_encode", 0, 1, 3, 2500, cells, 120, -1, -1, 80))
+    assert tr.battery_v == pytest.approx(16.1) and tr.battery_remaining_pct == 80.0
+    tr(_msg("battery_status_encode", 1, 1, 3, 2500, [3000] + [0xFFFF] * 9, 0, -1, -1, 5))
+    assert tr.battery_v == pytest.approx(16.1)  # a second battery is not the main one
+    tr(_msg("sys_status_encode", gyro, gyro, gyro, 250, 0xFFFF, -1, -1, 0, 0, 0, 0, 0, 0))
+    # "not sent" values keep the last known battery
+    assert tr.battery_v == pytest.approx(16.1) and tr.battery_remaining_pct == 80.0
+    assert tr.health == {"3d_gyro": True}
+
+
 class _SysTime:
     def __init__(self, t_ms: int) -> None:
         self.time_boot_ms = t_ms
