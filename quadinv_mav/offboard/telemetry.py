@@ -1,8 +1,9 @@
 """PX4 telemetry -> the controller's :class:`~quadinv_mav.control.types.State`, with staleness.
 
-Sources (newest wins per quantity): position and velocity from LOCAL_POSITION_NED or ODOMETRY;
-attitude from ATTITUDE_QUATERNION, ODOMETRY or ATTITUDE; body rates from the same message, or
-HIGHRES_IMU's gyro. ODOMETRY velocities in a body child frame are rotated to NED. Every
+Sources: position and velocity from LOCAL_POSITION_NED, attitude and body rates from
+ATTITUDE_QUATERNION (the streams requested at the loop rate); ODOMETRY (position, velocity,
+attitude), HIGHRES_IMU's gyro and ATTITUDE only stand in while those are missing or older than
+``PRIMARY_STALE_S``. ODOMETRY velocities in a body child frame are rotated to NED. Every
 conversion from NED/FRD to NWU/FLU and the paper's angles goes through ``quadinv_mav.frames``.
 Receive times are on the flight's clock (simulated time in lockstep).
 
@@ -34,6 +35,11 @@ PX4_MAIN_AUTO = 4
 PX4_SUB_LOITER = 3
 PX4_SUB_LAND = 6
 _BODY_FRAMES = {mavlink2.MAV_FRAME_BODY_FRD, mavlink2.MAV_FRAME_BODY_NED}
+PRIMARY_STALE_S = 0.1
+"""ODOMETRY and HIGHRES_IMU stand in for LOCAL_POSITION_NED / ATTITUDE_QUATERNION (the streams
+requested at the loop rate) only when those are older than this (flight clock, s): mixing in
+lower-rate sources whenever they happen to arrive made the state depend on their phase (and
+on the rounding of ODOMETRY's body-frame velocity), so lockstep runs were not repeatable."""
 _UINT16_MAX = 0xFFFF
 _SENSOR_NAMES: tuple[tuple[int, str], ...] = tuple(
     (bit, e.name.removeprefix("MAV_SYS_STATUS_").removeprefix("SENSOR_").lower())
@@ -64,6 +70,10 @@ class TelemetryTracker:
         self.omega_frd_rad_s: Vec3 = (0.0, 0.0, 0.0)
         self.t_pos_s = -math.inf
         self.t_att_s = -math.inf
+        self.t_primary_pos_s = -math.inf
+        """Receive time of the newest LOCAL_POSITION_NED (the primary position source)."""
+        self.t_primary_att_s = -math.inf
+        """Receive time of the newest ATTITUDE_QUATERNION (the primary attitude source)."""
         self.t_pacing_mono = 0.0
         """time.monotonic() at the newest pacing message (telemetry-to-setpoint latency)."""
         self.armed = False
@@ -107,7 +117,7 @@ class TelemetryTracker:
     def _local_position(self, m: Any) -> None:
         self.pos_ned_m = (m.x, m.y, m.z)
         self.vel_ned_m_s = (m.vx, m.vy, m.vz)
-        self.t_pos_s = self._now()
+        self.t_pos_s = self.t_primary_pos_s = self._now()
 
     def _attitude_quaternion(self, m: Any) -> None:
         self.time_boot_s = m.time_boot_ms * 1e-3
@@ -117,6 +127,7 @@ class TelemetryTracker:
                     fut.set_result(None)
             self._update_waiters.clear()
         self._set_attitude((m.q1, m.q2, m.q3, m.q4), (m.rollspeed, m.pitchspeed, m.yawspeed))
+        self.t_primary_att_s = self.t_att_s
 
     def _attitude(self, m: Any) -> None:
         if self.counts.get("ATTITUDE_QUATERNION") or self.counts.get("ODOMETRY"):
@@ -137,7 +148,11 @@ class TelemetryTracker:
         q = (m.q[0], m.q[1], m.q[2], m.q[3])
         if m.frame_id not in (mavlink2.MAV_FRAME_LOCAL_NED, mavlink2.MAV_FRAME_LOCAL_FRD, 0):
             return  # a vision/mocap odometry in another frame: not ours to fuse
-        self._set_attitude(q, (m.rollspeed, m.pitchspeed, m.yawspeed))
+        now = self._now()
+        if now - self.t_primary_att_s > PRIMARY_STALE_S:
+            self._set_attitude(q, (m.rollspeed, m.pitchspeed, m.yawspeed))
+        if now - self.t_primary_pos_s <= PRIMARY_STALE_S:
+            return
         if self.q_ned_frd is None or not all(map(math.isfinite, (m.x, m.y, m.z))):
             return
         self.pos_ned_m = (m.x, m.y, m.z)
@@ -149,6 +164,8 @@ class TelemetryTracker:
     def _highres_imu(self, m: Any) -> None:
         if self.t_att_s == -math.inf:
             return  # rates without an attitude are of no use
+        if self._now() - self.t_primary_att_s <= PRIMARY_STALE_S:
+            return  # the attitude stream's own rates
         self.omega_frd_rad_s = (m.xgyro, m.ygyro, m.zgyro)
 
     def _heartbeat(self, m: Any) -> None:

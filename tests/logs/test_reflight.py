@@ -108,3 +108,18 @@ def test_summary_of_our_own_lockstep_flight(demo_tlog, capsys):
     assert abs(s["duration_s"] - px4["vehicle_clock_s"]) < 0.1
     assert ("OFFBOARD", True) in [(e["mode"], e["armed"]) for e in s["timeline"]]
     assert s["by_type"]["SET_ATTITUDE_TARGET"] > 5000 and not s["skipped"]
+
+
+@pytest.mark.io
+@pytest.mark.slow
+def test_two_lockstep_actuator_flights_send_identical_mission_setpoints(tmp_path, capsys):
+    """PX4 1.13 (the actuators output) streams ODOMETRY with body-frame velocities and
+    HIGHRES_IMU at their own rates: the state must not depend on when those happen to arrive
+    (they differed in the last float bits before, from setpoint 18-23 on in 3 of 5 runs)."""
+    logs = [tmp_path / f"f{i}" / "flight.tlog" for i in range(2)]
+    for log in logs:
+        assert main(["demo", "--mission", "paper_case1", "--vehicle", "paper", "--output",
+                     "actuators", "--log", str(log), "--no-figure", "--quiet", "--json"]) == 0
+    capsys.readouterr()
+    r = compare_streams(command_stream(logs[0]), command_stream(logs[1]))
+    assert r["identical"] and r["mission_setpoints"] == [6251, 6251], r
