@@ -416,10 +416,7 @@ class Flight:
         try:
             await self._fly_mission()
         finally:
-            if self._land_hold and not self._land_event.is_set():
-                self._land_hold = False
-                self._release_stream()
-            await self._land_and_disarm()
+            await self._land_and_disarm()  # releases a stream hold of request_land
 
     def _check_clock_kind(self, wall_s: float, autopilot_s: float) -> None:
         """The autopilot's clock against ours over the pre-stream: a lockstep emulator flown on
@@ -486,6 +483,7 @@ class Flight:
         try:
             traj = self.cfg.mission.trajectory(here, psi)
         except QuadinvError as exc:
+            self._mission_t0_s = None  # not again at the next tick
             self.request_land(f"mission: {exc}")
             return
         self._grounded = tr.on_ground
