@@ -141,7 +141,11 @@ async def fly(args: argparse.Namespace, cfg: FlightConfig, connect: str, *, lock
         print(f"connecting {spec} (pymavlink: {spec.pymavlink()}), backend {args.backend}",
               file=sys.stderr)
     tlog_path = Path(args.log) if args.log else default_tlog_path()
-    tlog_path.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        tlog_path.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise QuadinvError(f"--log {tlog_path}: cannot create its folder: {exc.strerror}"
+                           ) from None
     if args.backend == "mavsdk":
         from quadinv_mav.offboard.mavsdk_backend import fly_mavsdk
 

@@ -124,7 +124,11 @@ async def _main(args: argparse.Namespace) -> int:
             from quadinv_mav.logs.tlog import TlogWriter
 
             path = Path(args.log)
-            path.parent.mkdir(parents=True, exist_ok=True)
+            try:
+                path.parent.mkdir(parents=True, exist_ok=True)
+            except OSError as exc:
+                raise ConfigError(f"--log {path}: cannot create its folder: {exc.strerror}"
+                                  ) from None
             writer = stack.enter_context(TlogWriter(path))
             record_api_link(sim, writer, lockstep=args.lockstep)
             extra += f", recording {path}"

@@ -87,3 +87,13 @@ def test_sim_log_records_both_directions_like_the_clients_own_tlog(tmp_path, cap
     # lockstep stamps: the record times follow the simulated clock (the flight is ~8 s of
     # simulated time, run in about a second of wall time)
     assert abs(s["duration_s"] - px4["vehicle_clock_s"]) < 0.5
+
+
+def test_sim_log_into_an_impossible_folder_is_a_one_line_error(tmp_path, capsys):
+    blocker = tmp_path / "a_file"
+    blocker.write_text("")
+    rc = main(["sim", "--lockstep", "--no-gcs", "--api-port", "0", "--log",
+               str(blocker / "sim.tlog")])
+    err = capsys.readouterr().err
+    assert rc == 2 and "--log" in err and "cannot create its folder" in err
+    assert "Traceback" not in err
