@@ -213,7 +213,9 @@ class RealtimeSchedule:
     """
 
     SPIN_S = 1.0e-3
-    """How long before a deadline the clock stops sleeping and yields until it."""
+    """How long before a deadline the clock stops asyncio-sleeping and sleeps precisely."""
+    YIELD_S = 0.3e-3
+    """How long before a deadline it stops sleeping and yields to the event loop until it."""
 
     def __init__(self, quantum_wall_s: float, t0: float, max_backlog: int = 200) -> None:
         self.quantum_wall_s = quantum_wall_s
@@ -222,7 +224,8 @@ class RealtimeSchedule:
         self.max_backlog = max_backlog
         self.dropped = 0
         """Quanta dropped by re-anchoring so far."""
-        # yielding costs CPU: only worth it while a quantum is long against the timer error
+        # the blocking last stretch holds incoming datagrams back for up to SPIN_S: only
+        # worth it while a quantum is long against the timer error
         self.spin_s = self.SPIN_S if quantum_wall_s >= 3 * self.SPIN_S else 0.0
 
     @property
@@ -445,6 +448,7 @@ class SimBridge:
         sched = RealtimeSchedule(1.0 / (self.config.lockstep_rate_hz * self.config.speed),
                                  time.monotonic())
         spin_s = sched.spin_s
+        yield_s = sched.YIELD_S
         next_prune = time.monotonic() + 1.0
         mono = time.monotonic
         while True:
@@ -460,9 +464,16 @@ class SimBridge:
                         link.prune(now)
                 continue
             rem = sched.next_deadline - now
-            # asyncio's timers wake up to ~1 ms late (epoll rounds up to milliseconds): sleep
-            # to shortly before the deadline, then yield to the loop until it has passed
-            await asyncio.sleep(rem - spin_s if rem > spin_s else 0)
+            if rem > spin_s:
+                # asyncio's timers wake up to ~1 ms late (epoll rounds up to milliseconds)
+                await asyncio.sleep(rem - spin_s)
+                continue
+            # the last stretch (< 1 ms): a blocking sleep is precise and costs no CPU, up to
+            # YIELD_S before the deadline (datagrams arriving meanwhile wait in the socket);
+            # then yield to the loop (datagrams handled at once) until the deadline
+            if rem > yield_s:
+                time.sleep(rem - yield_s)  # noqa: ASYNC251 (bounded: < SPIN_S, see above)
+            await asyncio.sleep(0)
 
     # --- sending ---------------------------------------------------------------------------
 

@@ -8,13 +8,16 @@ setpoint written), missed deadlines, and the CPU share of this process during th
 
 Reference, same run, same emulator: a bare echo loop on the same link layer that answers each
 pacing message with a constant SET_ATTITUDE_TARGET (no controller, mapping, safety or record):
-the ``*_ratio`` keys are ours / reference.
+the ``*_ratio`` keys are ours / reference. With ``QUADINV_BENCH_REFERENCE_TREE=<dir>`` (a
+source tree of another version) the flight and the echo run again against that tree's
+emulator: ``*_reference_tree`` keys (e.g. the previous real-time scheduler).
 """
 
 from __future__ import annotations
 
 import asyncio
 import contextlib
+import os
 import socket
 import sys
 import time
@@ -48,11 +51,14 @@ def _mission(hover_s: float) -> Any:
         {"land": True, "speed_m_s": 1.0}]}})
 
 
-async def _start_sim(api: int, client: int) -> asyncio.subprocess.Process:
+async def _start_sim(api: int, client: int, tree: str | None = None
+                     ) -> asyncio.subprocess.Process:
+    """The emulator as a separate process; ``tree``: from that source tree (its working
+    directory comes first on the child's ``sys.path``), e.g. a previous version."""
     proc = await asyncio.create_subprocess_exec(
         sys.executable, "-m", "quadinv_mav.cli.main", "sim", "--vehicle", "sih_quadx",
         "--api-port", str(api), "--api-target", f"127.0.0.1:{client}", "--no-gcs",
-        "--param", "COM_RCL_EXCEPT=6",
+        "--param", "COM_RCL_EXCEPT=6", cwd=tree,
         stdout=asyncio.subprocess.DEVNULL, stderr=asyncio.subprocess.DEVNULL)
     await asyncio.sleep(1.5)  # let it bind (a benchmark, not a test: a plain startup delay)
     return proc
@@ -118,9 +124,10 @@ async def _reference(api: int, seconds: float) -> dict[str, Any]:
             "loop_ref_cpu_share": round(cpu, 4)}
 
 
-async def _bench(quick: bool) -> dict[str, Any]:
+async def _against(tree: str | None, quick: bool) -> dict[str, Any]:
+    """Our flight, then the bare echo, against one emulator process."""
     api, client = _free_port(), _free_port()
-    proc = await _start_sim(api, client)
+    proc = await _start_sim(api, client, tree)
     try:
         ours = await _fly(client, api, 2.0 if quick else 10.0)
         ref = await _reference(api, 2.0 if quick else 8.0)
@@ -128,7 +135,21 @@ async def _bench(quick: bool) -> dict[str, Any]:
         with contextlib.suppress(ProcessLookupError):
             proc.terminate()
         await proc.wait()
-    out = {**ours, **ref}
+    return {**ours, **ref}
+
+
+async def _bench(quick: bool) -> dict[str, Any]:
+    out = await _against(None, quick)
+    ours, ref = out, out
+    tree = os.environ.get("QUADINV_BENCH_REFERENCE_TREE")
+    if tree:  # the same flight and echo against another version's emulator, same run
+        prev = await _against(tree, quick)
+        for k in ("loop_rate_hz", "loop_jitter_p50_ms", "loop_jitter_p99_ms",
+                  "loop_missed_deadlines", "loop_ref_jitter_p99_ms"):
+            out[f"{k}_reference_tree"] = prev[k]
+        if prev["loop_ref_jitter_p99_ms"]:
+            out["loop_ref_jitter_p99_vs_reference_tree"] = round(
+                ref["loop_ref_jitter_p99_ms"] / prev["loop_ref_jitter_p99_ms"], 2)
     if ref["loop_ref_latency_p50_us"]:
         out["loop_latency_p50_ratio"] = round(ours["loop_latency_p50_us"]
                                               / ref["loop_ref_latency_p50_us"], 2)

@@ -9,7 +9,14 @@ RTF = simulated seconds / wall seconds of the 20 s offboard flight.
 
 Two figures: both processes free to move between the cores (``sim_lockstep_rtf``), and both
 pinned to one core (``sim_lockstep_rtf_pinned``: PERFORMANCE_FACTS measures the cross-core
-wake-up at ~83 us per round trip against ~10 us on one core).
+wake-up at ~83 us per round trip against ~10 us on one core). The client is lean (it walks
+frames by their header and CRC-checks/decodes only the four messages it uses); per quantum of
+the free flight the section also reports each process's CPU (``/proc`` and ``os.times``).
+
+Reference version in the same run: with ``QUADINV_BENCH_REFERENCE_TREE=<dir>`` (a source tree
+of another version, e.g. ``git archive <rev> | tar -x -C <dir>``) two more flights fly the
+same client against that tree's emulator, interleaved with two of this one
+(``sim_lockstep_rtf_vs_reference_tree`` = ours / theirs, sums of the pairs).
 """
 
 from __future__ import annotations
@@ -142,11 +149,14 @@ def _proc_cpu_s(pid: int) -> float:
         return math.nan
 
 
-def fly(pinned: bool, flight_s: float = FLIGHT_S, lean: bool = False) -> dict[str, float]:
+def fly(pinned: bool, flight_s: float = FLIGHT_S, lean: bool = False,
+        emulator_tree: str | None = None) -> dict[str, float]:
     """One lockstep flight against a separate emulator process; returns RTF and details.
 
     ``lean``: the client turns off every default stream but HEARTBEAT and ODOMETRY (with
-    SET_MESSAGE_INTERVAL -1, as a bandwidth-conscious offboard client may)."""
+    SET_MESSAGE_INTERVAL -1, as a bandwidth-conscious offboard client may).
+    ``emulator_tree``: run the emulator from that source tree instead (its working directory
+    comes first on the child's ``sys.path``), e.g. a previous version as the reference."""
     sim_port = _free_port()
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.bind(("127.0.0.1", 0))
@@ -159,7 +169,7 @@ def fly(pinned: bool, flight_s: float = FLIGHT_S, lean: bool = False) -> dict[st
         os.sched_setaffinity(0, {0})
         preexec = None  # the child inherits the affinity
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-                            preexec_fn=preexec)
+                            preexec_fn=preexec, cwd=emulator_tree)
     try:
         c = _Client(sim_port, sock)
         t_end = time.monotonic() + 20.0
@@ -285,13 +295,25 @@ def core_rtf(flight_s: float) -> float:
 
 def run(quick: bool) -> dict[str, object]:
     flight = 5.0 if quick else FLIGHT_S
+    ref_tree = os.environ.get("QUADINV_BENCH_REFERENCE_TREE")
+    ref: list[float] = []
+    if ref_tree:  # the previous version, interleaved with this one in the same run
+        ref.append(fly(pinned=False, flight_s=flight, emulator_tree=ref_tree)["rtf"])
     free = fly(pinned=False, flight_s=flight)
     ref_free = floor_rtf(pinned=False)
     pinned = fly(pinned=True, flight_s=flight)
     ref_pinned = floor_rtf(pinned=True)
     lean = fly(pinned=False, flight_s=flight, lean=True)
     core = core_rtf(flight)
-    return {
+    extra: dict[str, object] = {}
+    if ref_tree:
+        again = fly(pinned=False, flight_s=flight)
+        ref.append(fly(pinned=False, flight_s=flight, emulator_tree=ref_tree)["rtf"])
+        ours = sorted((free["rtf"], again["rtf"]))
+        extra = {"sim_lockstep_rtf_reference_tree": [round(r, 1) for r in ref],
+                 "sim_lockstep_rtf_repeat": round(again["rtf"], 1),
+                 "sim_lockstep_rtf_vs_reference_tree": round(sum(ours) / sum(ref), 2)}
+    return {**extra,
         "sim_lockstep_rtf": round(free["rtf"], 1),
         "sim_lockstep_rtf_pinned": round(pinned["rtf"], 1),
         "sim_lockstep_floor_rtf": round(ref_free, 1),
