@@ -200,7 +200,7 @@ def _run_reflight(args: argparse.Namespace, path: Path) -> int:
     else:
         for key, value in result.items():
             print(f"{key:20s} {value}")
-    return 0 if result["prefix_identical"] else 1
+    return 0 if result["identical"] else 1
 
 
 def _emit_summary(args: argparse.Namespace, s: dict[str, Any]) -> None:
