@@ -18,10 +18,11 @@ import asyncio
 import contextlib
 import logging
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any, Protocol
 
 from quadinv_mav.errors import LinkError
+from quadinv_mav.mavlink.codec import Codec
 from quadinv_mav.mavlink.connection import ConnectionSpec, parse_connection
 from quadinv_mav.mavlink.dialect import DEFAULT_COMPID, DEFAULT_SYSID, MAVLink, mavlink2
 from quadinv_mav.mavlink.transport import Transport, make_transport
@@ -38,6 +39,9 @@ class LinkClock(Protocol):
     """What the link needs from a clock: a sleep on the flight's time base."""
 
     async def sleep(self, seconds: float) -> None: ...
+
+
+_CODEC = Codec("common")
 
 
 class _MonotonicSleep:
@@ -70,6 +74,8 @@ class MavLink:
         self.rx_bad = 0
         self.tx_count = 0
         self.last_rx_mono: float | None = None
+        self.last_tx_mono = 0.0
+        """time.monotonic() right after the newest frame was handed to the transport."""
         self.heartbeats: dict[tuple[int, int], Any] = {}
         """Newest HEARTBEAT per (sysid, compid) of the peers."""
 
@@ -161,8 +167,17 @@ class MavLink:
         """Pack with our identity and sequence number and write (never blocks)."""
         self.send_bytes(msg.pack(self.mav))
 
+    def send_values(self, msgid: int, values: Sequence[Any]) -> None:
+        """Encode with the fast codec (field values in pymavlink's order) and write: the
+        setpoint hot path (about 4x cheaper than building and packing a pymavlink message)."""
+        mav = self.mav
+        frame = _CODEC.encode(msgid, values, seq=mav.seq, sysid=self.sysid, compid=self.compid)
+        mav.seq = (mav.seq + 1) % 256
+        self.send_bytes(frame)
+
     def send_bytes(self, frame: bytes) -> None:
         self.transport.write(frame)
+        self.last_tx_mono = time.monotonic()
         self.tx_count += 1
         for tap in self.taps:
             tap("out", frame)

@@ -83,6 +83,9 @@ STREAM_HOLD_GUARD_S = 3.0
 """Lockstep: the longest wall time the stream waits for a command's answer (the command layer
 re-sends every 0.5 s, 4 tries)."""
 
+MSG_SET_ATTITUDE_TARGET = mavlink2.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET
+MSG_SET_ACTUATOR_CONTROL_TARGET = mavlink2.MAVLINK_MSG_ID_SET_ACTUATOR_CONTROL_TARGET
+
 PHASES = ("connect", "prestream", "arming", "mission", "hold", "landing", "done")
 
 
@@ -679,20 +682,19 @@ class Flight:
         """Encode and send; ``fresh``: right after the pacing message (latency sample)."""
         tgt = self.target
         assert tgt is not None
-        mav = self.link.mav
-        t_ms = int(t * 1000) & 0xFFFFFFFF
+        link = self.link
         if self.mapper.mode == "rates":
             w = sp.omega_cmd_frd_rad_s
-            msg = mav.set_attitude_target_encode(t_ms, tgt.sysid, tgt.compid, 0x80,
-                                                 (1.0, 0.0, 0.0, 0.0), w[0], w[1], w[2],
-                                                 sp.thrust_norm)
+            link.send_values(MSG_SET_ATTITUDE_TARGET, (
+                int(t * 1000) & 0xFFFFFFFF, tgt.sysid, tgt.compid, 0x80,
+                (1.0, 0.0, 0.0, 0.0), w[0], w[1], w[2], sp.thrust_norm))
         else:
             c = sp.controls
-            msg = mav.set_actuator_control_target_encode(
+            link.send_values(MSG_SET_ACTUATOR_CONTROL_TARGET, (
                 int(t * 1e6), 0, tgt.sysid, tgt.compid,
-                (c[0], c[1], c[2], c[3], 0.0, 0.0, 0.0, 0.0))
-        self.link.send(msg)
-        now_wall = time.monotonic()
+                (c[0], c[1], c[2], c[3], 0.0, 0.0, 0.0, 0.0)))
+        # the setpoint left when the transport took it (the tlog tap runs after that)
+        now_wall = link.last_tx_mono
         latency = now_wall - self.tracker.t_pacing_mono if fresh else None
         mon = self.monitor
         mon.record_send(t, now_wall, latency, pace=pace)
