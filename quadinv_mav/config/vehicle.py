@@ -93,7 +93,8 @@ class VehicleParams:
     def rotor_positions_frd_m(self) -> tuple[tuple[float, float], ...]:
         """(x, y) of rotors 1..4 in body FRD, in PX4's motor order for the layout.
 
-        plus: paper eq 10 order (1 right... see docs/FRAMES.md); x: PX4 quadx order
+        plus: paper eq 10 order (1 left, 2 front, 3 right, 4 rear), so that
+        tau_phi = l (f3 - f1) and tau_theta = l (f2 - f4); x: PX4 quadx order
         (1 front-right, 2 rear-left, 3 front-left, 4 rear-right).
         """
         l = self.arm_length_m
