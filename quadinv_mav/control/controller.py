@@ -24,13 +24,12 @@ for speed (docs/BENCHMARKS.md "Controller step").
 
 from __future__ import annotations
 
-import dataclasses
 import math
-from collections.abc import Callable
 from typing import Any
 
 from quadinv_mav.config.vehicle import VehicleParams
 from quadinv_mav.control.allocation import Allocation
+from quadinv_mav.control.fastinit import fast_constructor
 from quadinv_mav.control.gains import Gains
 from quadinv_mav.control.limits import Limits
 from quadinv_mav.control.types import ControlOutput, Reference, State
@@ -53,41 +52,7 @@ def _clamp_limit(gain: float, limit: float) -> float:
     return limit / gain if gain > 0.0 else math.inf
 
 
-def _output_factory() -> Callable[..., ControlOutput]:
-    """Positional ControlOutput constructor that skips the frozen dataclass ``__init__``.
-
-    A frozen dataclass sets each field through ``object.__setattr__`` (about 3.7 us for
-    ControlOutput here); the slot descriptors' setters do the same in about a third of that.
-    """
-    names = [f.name for f in dataclasses.fields(ControlOutput)]
-    setters = [getattr(ControlOutput, n).__set__ for n in names]
-    if len(setters) != 13:  # types.py grew fields: use the plain constructor
-        return ControlOutput
-    new = object.__new__
-    s0, s1, s2, s3, s4, s5, s6, s7, s8, s9, s10, s11, s12 = setters
-
-    def make(a: Any, b: Any, c: Any, d: Any, e: Any, f: Any, g: Any, h: Any, i: Any, j: Any,
-             k: Any, l_: Any, m: Any) -> ControlOutput:
-        o = new(ControlOutput)
-        s0(o, a)
-        s1(o, b)
-        s2(o, c)
-        s3(o, d)
-        s4(o, e)
-        s5(o, f)
-        s6(o, g)
-        s7(o, h)
-        s8(o, i)
-        s9(o, j)
-        s10(o, k)
-        s11(o, l_)
-        s12(o, m)
-        return o
-
-    return make
-
-
-_make_output = _output_factory()
+_make_output = fast_constructor(ControlOutput)
 
 
 class DynamicInversionController:

@@ -9,14 +9,12 @@ holds the start, after the end the last point.
 from __future__ import annotations
 
 import bisect
-import dataclasses
 import math
-from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
 
 from quadinv_mav import frames
 from quadinv_mav.control import minjerk
+from quadinv_mav.control.fastinit import fast_constructor
 from quadinv_mav.control.types import Reference, Vec3
 from quadinv_mav.errors import QuadinvError
 
@@ -25,30 +23,7 @@ _TWO_PI = 2.0 * math.pi
 _ZERO3 = (0.0, 0.0, 0.0)
 
 
-def _reference_factory() -> Callable[..., Reference]:
-    """Positional Reference constructor that skips the frozen dataclass ``__init__`` (3x faster)."""
-    setters = [getattr(Reference, f.name).__set__ for f in dataclasses.fields(Reference)]
-    if len(setters) != 8:  # types.py grew fields: use the plain constructor
-        return Reference
-    new = object.__new__
-    s0, s1, s2, s3, s4, s5, s6, s7 = setters
-
-    def make(a: Any, b: Any, c: Any, d: Any, e: Any, f: Any, g: Any, h: Any) -> Reference:
-        o = new(Reference)
-        s0(o, a)
-        s1(o, b)
-        s2(o, c)
-        s3(o, d)
-        s4(o, e)
-        s5(o, f)
-        s6(o, g)
-        s7(o, h)
-        return o
-
-    return make
-
-
-_make_reference = _reference_factory()
+_make_reference = fast_constructor(Reference)
 
 
 class TrajectoryError(QuadinvError, ValueError):
