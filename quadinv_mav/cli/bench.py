@@ -38,12 +38,7 @@ def _machine() -> dict[str, Any]:
 def run(args: argparse.Namespace) -> int:
     result: dict[str, Any] = {"machine": _machine()}
     for name in args.only or SECTIONS:
-        try:
-            module = importlib.import_module(f"quadinv_mav.bench.{name}")
-        except ModuleNotFoundError as exc:
-            if exc.name == f"quadinv_mav.bench.{name}":
-                continue
-            raise
+        module = importlib.import_module(f"quadinv_mav.bench.{name}")
         if not args.json:
             print(f"running {name} ...", file=sys.stderr)
         result.update(module.run(quick=args.quick))

@@ -39,13 +39,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     for name in COMMANDS:
-        try:
-            module = importlib.import_module(f"quadinv_mav.cli.{name}")
-        except ModuleNotFoundError as exc:
-            if exc.name == f"quadinv_mav.cli.{name}":
-                continue  # subcommand not built yet
-            raise
-        module.register(sub)
+        importlib.import_module(f"quadinv_mav.cli.{name}").register(sub)
     return parser
 
 
