@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import asyncio
 import struct
+from collections.abc import Callable
 from typing import Any
 
 from quadinv_mav.mavlink.dialect import mavlink2
@@ -21,9 +23,8 @@ def decode_param_value(msg: Any) -> float | int:
     return float(msg.param_value)
 
 
-async def read_param(link: MavLink, target: Target, name: str, *, timeout_s: float = 0.5,
-                     retries: int = 3) -> float | int | None:
-    """The parameter's value, or None when the autopilot does not answer (unknown name)."""
+def _param_value_of(name: str) -> tuple[bytes, Callable[[Any], bool]]:
+    """The wire name (at most 16 bytes) and a predicate for its PARAM_VALUE."""
     wanted = name.encode()[:16]
 
     def match(m: Any) -> bool:
@@ -32,18 +33,33 @@ async def read_param(link: MavLink, target: Target, name: str, *, timeout_s: flo
         pid = m.param_id.encode() if isinstance(m.param_id, str) else bytes(m.param_id)
         return bool(pid.rstrip(b"\0") == wanted)
 
+    return wanted, match
+
+
+async def _request(link: MavLink, msg: Any, match: Callable[[Any], bool], timeout_s: float,
+                   retries: int) -> Any | None:
+    """Send ``msg`` up to ``retries`` times; the first reply matching, or None."""
     for _ in range(retries):
         fut = link.expect(match)
-        link.send(link.mav.param_request_read_encode(target.sysid, target.compid, wanted, -1))
+        link.send(msg)
         try:
-            import asyncio
             async with asyncio.timeout(timeout_s):
-                return decode_param_value(await fut)
+                return await fut
         except TimeoutError:
             continue
         finally:
             fut.cancel()
     return None
+
+
+async def read_param(link: MavLink, target: Target, name: str, *, timeout_s: float = 0.5,
+                     retries: int = 3) -> float | int | None:
+    """The parameter's value, or None when the autopilot does not answer (unknown name)."""
+    wanted, match = _param_value_of(name)
+    reply = await _request(
+        link, link.mav.param_request_read_encode(target.sysid, target.compid, wanted, -1),
+        match, timeout_s, retries)
+    return None if reply is None else decode_param_value(reply)
 
 
 def encode_param_value(value: float | int, param_type: int) -> float:
@@ -56,39 +72,15 @@ def encode_param_value(value: float | int, param_type: int) -> float:
 async def set_param(link: MavLink, target: Target, name: str, value: float | int, *,
                     timeout_s: float = 0.5, retries: int = 3) -> float | int | None:
     """PARAM_SET by name (type taken from a PARAM_VALUE read first); the echoed value or None."""
-    import asyncio
-
-    wanted = name.encode()[:16]
-
-    def match(m: Any) -> bool:
-        if m.get_type() != "PARAM_VALUE":
-            return False
-        pid = m.param_id.encode() if isinstance(m.param_id, str) else bytes(m.param_id)
-        return bool(pid.rstrip(b"\0") == wanted)
-
-    ptype: int | None = None
-    for _ in range(retries):
-        fut = link.expect(match)
-        link.send(link.mav.param_request_read_encode(target.sysid, target.compid, wanted, -1))
-        try:
-            async with asyncio.timeout(timeout_s):
-                ptype = int((await fut).param_type)
-                break
-        except TimeoutError:
-            continue
-        finally:
-            fut.cancel()
-    if ptype is None:
+    wanted, match = _param_value_of(name)
+    current = await _request(
+        link, link.mav.param_request_read_encode(target.sysid, target.compid, wanted, -1),
+        match, timeout_s, retries)
+    if current is None:
         return None
-    for _ in range(retries):
-        fut = link.expect(match)
-        link.send(link.mav.param_set_encode(target.sysid, target.compid, wanted,
-                                            encode_param_value(value, ptype), ptype))
-        try:
-            async with asyncio.timeout(timeout_s):
-                return decode_param_value(await fut)
-        except TimeoutError:
-            continue
-        finally:
-            fut.cancel()
-    return None
+    ptype = int(current.param_type)
+    reply = await _request(
+        link, link.mav.param_set_encode(target.sysid, target.compid, wanted,
+                                        encode_param_value(value, ptype), ptype),
+        match, timeout_s, retries)
+    return None if reply is None else decode_param_value(reply)
