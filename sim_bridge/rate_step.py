@@ -40,19 +40,9 @@ class StepResponse:
 def step_response(vehicle_name: str, step_rad_s: float = 0.5, duration_s: float = 0.6,
                   physics_rate_hz: int = 1000) -> StepResponse:
     """Roll-rate step from hover, in the air, with the vehicle file's [px4_params]."""
-    path = vehicle_path(vehicle_name)
-    vehicle = load_vehicle(path)
-    overrides = dict(read_toml(path).get("px4_params", {}))
-    overrides.setdefault("MPC_THR_HOVER", round(vehicle.hover_thrust_norm, 4))
-    params = ParamStore(overrides)
-    ap = Autopilot(vehicle, params, physics_rate_hz=physics_rate_hz)
-    ap.body.reset((0.0, 0.0, -50.0))
-    ap.commander.landed = False
-    ap.commander.armed = True
-    ap.commander.mode = Mode.OFFBOARD
-    hover = params["MPC_THR_HOVER"]
-    # spin the motors up to hover first
-    ap.body.u = [vehicle.hover_thrust_norm] * 4
+    ap, hover = _hovering(vehicle_name, physics_rate_hz)
+    vehicle = ap.vehicle
+    # let the motors and the loop settle at hover first
     ap.setpoint = Setpoint("rates", rates_frd=(0.0, 0.0, 0.0), thrust=hover)
     for _ in range(int(0.2 * physics_rate_hz)):
         ap.step()
