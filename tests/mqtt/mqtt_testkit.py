@@ -23,6 +23,7 @@ from typing import Any
 
 import aiomqtt
 
+from quadinv_mav.mqtt.backoff import Backoff
 from quadinv_mav.offboard.interfaces import (
     AbortCommand,
     Command,
@@ -54,6 +55,21 @@ def make_test_certificates(workdir: Path) -> Path:
     ssl_cmd("x509", "-req", "-in", "server.csr", "-CA", "ca.crt", "-CAkey", "ca.key",
             "-CAcreateserial", "-out", "server.crt", "-days", "2", "-extfile", "san.ext")
     return workdir / "ca.crt"
+
+
+class GatedBackoff(Backoff):
+    """Retries only once the test opens the gate, so events happen in a known order."""
+
+    def __init__(self) -> None:
+        super().__init__(initial_s=0.01, max_s=0.05)
+        self.gate = asyncio.Event()
+        self.gate.set()
+        self.waiting = asyncio.Event()
+
+    async def sleep(self, delay_s: float) -> None:
+        self.waiting.set()
+        await self.gate.wait()
+        await asyncio.sleep(delay_s)
 
 
 class Broker:

@@ -9,7 +9,7 @@ import time
 
 import aiomqtt
 import pytest
-from mqtt_testkit import Broker, FencedCommander, free_port, observer
+from mqtt_testkit import Broker, FencedCommander, GatedBackoff, free_port, observer
 
 from quadinv_mav.mqtt.adapter import MAX_QUEUED_COMMANDS, MqttAdapter
 from quadinv_mav.mqtt.backoff import Backoff
@@ -30,21 +30,6 @@ ACK = "quadinv/sys1/ack"
 
 def fast_backoff() -> Backoff:
     return Backoff(initial_s=0.05, max_s=0.5)
-
-
-class GatedBackoff(Backoff):
-    """Retries only once the test opens the gate, so events happen in a known order."""
-
-    def __init__(self) -> None:
-        super().__init__(initial_s=0.01, max_s=0.05)
-        self.gate = asyncio.Event()
-        self.gate.set()
-        self.waiting = asyncio.Event()
-
-    async def sleep(self, delay_s: float) -> None:
-        self.waiting.set()
-        await self.gate.wait()
-        await asyncio.sleep(delay_s)
 
 
 def state(i: int) -> dict[str, object]:

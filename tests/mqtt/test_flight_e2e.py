@@ -18,7 +18,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import pytest
-from mqtt_testkit import AckWaiter, Broker, observer
+from mqtt_testkit import AckWaiter, Broker, GatedBackoff, observer
 
 from quadinv_mav.cli.demo import emulator_params
 from quadinv_mav.config.vehicle import load_vehicle, vehicle_path
@@ -44,21 +44,6 @@ def free_udp_port() -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         s.bind(("127.0.0.1", 0))
         return int(s.getsockname()[1])
-
-
-class GatedBackoff(Backoff):
-    """Reconnect attempts wait for the test's gate (known order of events)."""
-
-    def __init__(self) -> None:
-        super().__init__(initial_s=0.01, max_s=0.05)
-        self.gate = asyncio.Event()
-        self.gate.set()
-        self.waiting = asyncio.Event()
-
-    async def sleep(self, delay_s: float) -> None:
-        self.waiting.set()
-        await self.gate.wait()
-        await asyncio.sleep(delay_s)
 
 
 @dataclass
