@@ -10,6 +10,7 @@ import signal
 import socket
 import subprocess
 import sys
+from typing import Any
 
 import pytest
 from simclient import LockstepClient, arm_offboard, mavlink, start
@@ -59,11 +60,8 @@ async def test_latency_delays_telemetry_by_simulated_time(lockstep) -> None:
     assert 36.0 <= age_ms <= 44.0
 
 
-async def test_duplication_sends_frames_twice(lockstep) -> None:
-    sim, client = lockstep
-    assert (await client.command(511, 331, 4000)).result == 0
-    await client.rates(n=2)
-    sim.faults.duplication = 1.0
+def _spy_odometry_stamps(client: Any) -> list[int]:
+    """time_usec of every ODOMETRY frame the client receives, in arrival order."""
     stamps: list[int] = []
     orig = client.datagram_received
 
@@ -73,7 +71,16 @@ async def test_duplication_sends_frames_twice(lockstep) -> None:
                 stamps.append(m.time_usec)
         orig(data, addr)
 
-    client.datagram_received = spy  # type: ignore[method-assign]
+    client.datagram_received = spy
+    return stamps
+
+
+async def test_duplication_sends_frames_twice(lockstep) -> None:
+    sim, client = lockstep
+    assert (await client.command(511, 331, 4000)).result == 0
+    await client.rates(n=2)
+    sim.faults.duplication = 1.0
+    stamps = _spy_odometry_stamps(client)
     await client.rates(n=20)
     assert len(stamps) == 40 and len(set(stamps)) == 20
 
@@ -83,16 +90,7 @@ async def test_reordering_swaps_neighbouring_frames(lockstep) -> None:
     assert (await client.command(511, 331, 4000)).result == 0
     await client.rates(n=2)
     sim.faults.reordering = 0.5
-    stamps: list[int] = []
-    orig = client.datagram_received
-
-    def spy(data: bytes, addr: object) -> None:
-        for m in mavlink.MAVLink(None).parse_buffer(data) or []:
-            if m.get_type() == "ODOMETRY":
-                stamps.append(m.time_usec)
-        orig(data, addr)
-
-    client.datagram_received = spy  # type: ignore[method-assign]
+    stamps = _spy_odometry_stamps(client)
     await client.rates(n=100)
     assert any(b < a for a, b in itertools.pairwise(stamps))
 
