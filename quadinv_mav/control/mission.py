@@ -21,6 +21,7 @@ from quadinv_mav.control.trajectory import (
     Trajectory,
     circle_piece,
     piece_end_nwu_m,
+    speed_segment_duration_s,
     unwrap_to,
 )
 from quadinv_mav.control.types import Vec3
@@ -51,8 +52,9 @@ class MoveSegment:
         "Segment end position, PX4 local NED", unit="m", min=-POS_LIMIT_M, max=POS_LIMIT_M)
     duration_s: float | None = param("Segment duration", unit="s", default=None,
                                      min=0.0, min_exclusive=True, max=86400.0)
-    speed_m_s: float | None = param("Mean speed along the segment", unit="m/s", default=None,
-                                    min=0.0, min_exclusive=True, max=100.0)
+    speed_m_s: float | None = param(
+        "Mean speed along the segment (it lasts at least 1 s and turns yaw at most 0.5 rad/s "
+        "on average)", unit="m/s", default=None, min=0.0, min_exclusive=True, max=100.0)
     yaw_deg: float | None = param("Yaw at the end of the segment (default: unchanged)",
                                   unit="deg", default=None, min=-360.0, max=360.0)
 
@@ -137,9 +139,8 @@ class Mission:
                     dur = seg.duration_s
                 else:
                     assert seg.speed_m_s is not None
-                    dur = math.dist(pos, target) / seg.speed_m_s
-                    if dur <= 0.0:
-                        dur = max(abs(psi1 - psi) / 0.5, 0.1)  # pure yaw turn at ~0.5 rad/s
+                    dur = speed_segment_duration_s(math.dist(pos, target), seg.speed_m_s,
+                                                   psi1 - psi)
                 pieces.append(Piece(f"move{i}", t, dur, pos, target, psi, psi1))
             elif isinstance(seg, CircleSegment):
                 pieces.append(circle_piece(f"circle{i}", t, pos, psi, seg.circle_radius_m,

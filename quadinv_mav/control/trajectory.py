@@ -220,9 +220,26 @@ def unwrap_to(psi_from: float, psi_to: float) -> float:
     return psi_from + frames.wrap_pi(psi_to - psi_from)
 
 
+MIN_SPEED_SEGMENT_S = 1.0
+"""Shortest segment a mean speed may produce (s): a 5 um move at 3 m/s must not become a
+2 us min-jerk segment with a mega-g acceleration peak."""
+YAW_RATE_MEAN_RAD_S = 0.5
+"""Mean yaw rate a speed-given segment allows (rad/s); long yaw turns get longer segments."""
+
+
+def speed_segment_duration_s(distance_m: float, speed_m_s: float, yaw_change_rad: float = 0.0,
+                             min_duration_s: float = MIN_SPEED_SEGMENT_S) -> float:
+    """Duration (s) of a min-jerk segment given its mean speed (m/s) along ``distance_m`` (m).
+
+    Bounded below by ``min_duration_s`` and by the yaw change at ``YAW_RATE_MEAN_RAD_S``.
+    """
+    return max(distance_m / speed_m_s, abs(yaw_change_rad) / YAW_RATE_MEAN_RAD_S, min_duration_s)
+
+
 def goto_trajectory(start_ned_m: Vec3, target_ned_m: Vec3, *, speed_m_s: float | None = None,
                     duration_s: float | None = None, start_yaw_rad: float = 0.0,
-                    yaw_rad: float | None = None, min_duration_s: float = 1.0) -> Trajectory:
+                    yaw_rad: float | None = None,
+                    min_duration_s: float = MIN_SPEED_SEGMENT_S) -> Trajectory:
     """One min-jerk segment from ``start_ned_m`` to ``target_ned_m`` (PX4 local NED, m).
 
     Give ``duration_s`` or ``speed_m_s`` (mean speed along the segment). Yaw in PX4 convention
@@ -232,15 +249,16 @@ def goto_trajectory(start_ned_m: Vec3, target_ned_m: Vec3, *, speed_m_s: float |
     b = _check_point("target_ned_m", target_ned_m)
     if (duration_s is None) == (speed_m_s is None):
         raise TrajectoryError("goto: give exactly one of duration_s or speed_m_s")
+    if not math.isfinite(start_yaw_rad) or (yaw_rad is not None and not math.isfinite(yaw_rad)):
+        raise TrajectoryError("yaw: must be finite")
+    psi1 = start_yaw_rad if yaw_rad is None else unwrap_to(start_yaw_rad, yaw_rad)
     if duration_s is None:
         assert speed_m_s is not None
         if not (math.isfinite(speed_m_s) and speed_m_s > 0.0):
             raise TrajectoryError(f"speed_m_s: must be > 0, got {speed_m_s!r}")
-        duration_s = max(math.dist(a, b) / speed_m_s, min_duration_s)
+        duration_s = speed_segment_duration_s(math.dist(a, b), speed_m_s, psi1 - start_yaw_rad,
+                                              min_duration_s)
     if not (math.isfinite(duration_s) and duration_s > 0.0):
         raise TrajectoryError(f"duration_s: must be > 0, got {duration_s!r}")
-    if not math.isfinite(start_yaw_rad) or (yaw_rad is not None and not math.isfinite(yaw_rad)):
-        raise TrajectoryError("yaw: must be finite")
-    psi1 = start_yaw_rad if yaw_rad is None else unwrap_to(start_yaw_rad, yaw_rad)
     return Trajectory([Piece("goto", 0.0, float(duration_s), frames.ned_to_nwu(a),
                              frames.ned_to_nwu(b), start_yaw_rad, psi1)])

@@ -1,7 +1,9 @@
 """Missions: the shipped files, full validation naming the field, trajectories from them."""
 
+import math
+
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from quadinv_mav.config.spec import ConfigError
@@ -113,6 +115,9 @@ segment = st.one_of(
 
 @settings(max_examples=100, deadline=None)
 @given(st.lists(segment, min_size=1, max_size=6))
+@example([{"land": True},  # found by CI: a 5 um move at 3 m/s used to last 2 us
+          {"to_position_ned_m": [0.0, 0.0, 5.291867004761161e-06], "speed_m_s": 3.0,
+           "yaw_deg": 0.0}])
 def test_random_valid_missions_give_continuous_trajectories(segments):
     m = mission_from_mapping(_m(*segments, start_position_ned_m=[0.0, 0.0, -1.0]))
     tr = m.trajectory()
@@ -124,3 +129,15 @@ def test_random_valid_missions_give_continuous_trajectories(segments):
     end = tr.reference_at(tr.duration_s)
     if "land" in segments[-1]:
         assert end.pos_nwu_m[2] == pytest.approx(0.0, abs=1e-9)
+
+
+def test_a_tiny_move_given_by_speed_lasts_at_least_one_second():
+    m = mission_from_mapping(_m({"to_position_ned_m": [0.0, 0.0, -1.000005], "speed_m_s": 3.0},
+                                start_position_ned_m=[0.0, 0.0, -1.0]))
+    assert m.trajectory().duration_s == pytest.approx(1.0)
+
+
+def test_a_move_given_by_speed_with_a_large_yaw_turn_turns_at_half_a_radian_per_second():
+    m = mission_from_mapping(_m({"to_position_ned_m": [1.0, 0.0, -1.0], "speed_m_s": 1.0,
+                                 "yaw_deg": 180.0}, start_position_ned_m=[0.0, 0.0, -1.0]))
+    assert m.trajectory().duration_s == pytest.approx(math.pi / 0.5)
