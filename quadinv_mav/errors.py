@@ -15,3 +15,7 @@ class FlightError(QuadinvError):
 
 class LogFormatError(QuadinvError):
     """A log file cannot be read at all (not a tlog/ulog, unreadable)."""
+
+
+class ControlInputError(QuadinvError, ValueError):
+    """The state or reference given to the controller is not finite (or singular)."""

@@ -3,10 +3,13 @@
 Both controllers see the same recorded states (a Case 3 run of the paper vehicle, so the
 disturbance keeps every quantity moving) and references; they are timed in interleaved rounds
 in the same process with the garbage collector off (as ``timeit`` does), one
-``perf_counter_ns`` pair per call. Keys: ``controller_step_us`` and ``rotorpy_se3_step_us``
-({median, p99}), ``controller_vs_rotorpy_ratio`` (rotorpy median / ours) and
-``reference_eval_us`` (one min-jerk ``reference_at``) and ``python_float_op_ns`` (one scalar
-float operation in a Python function, to compare absolute figures across machine loads).
+``perf_counter_ns`` pair per call. Keys: ``controller_step_us`` (the class in use: the
+compiled twin when it is built, ``controller_native`` says which) and ``rotorpy_se3_step_us``
+({median, p99}), ``controller_step_pure_us`` (the pure-Python class, same run, when the twin is
+in use), ``controller_native_speedup`` (pure median / compiled median),
+``controller_vs_rotorpy_ratio`` (rotorpy median / ours), ``reference_eval_us`` (one min-jerk
+``reference_at``) and ``python_float_op_ns`` (one scalar float operation in a Python function,
+to compare absolute figures across machine loads).
 """
 
 from __future__ import annotations
@@ -17,9 +20,9 @@ import math
 import time
 from typing import Any
 
-from quadinv_mav import frames
+from quadinv_mav import frames, native
 from quadinv_mav.config.vehicle import load_vehicle, vehicle_path
-from quadinv_mav.control.controller import DynamicInversionController
+from quadinv_mav.control.controller import NATIVE, DynamicInversionController
 from quadinv_mav.control.gains import gains_path, load_gains
 from quadinv_mav.control.limits import load_limits
 from quadinv_mav.control.types import Reference, State
@@ -95,9 +98,14 @@ def run(quick: bool) -> dict[str, Any]:
     vehicle = load_vehicle(vehicle_path("paper"))
     gp = gains_path("paper")
     ctl = DynamicInversionController(vehicle, load_gains(gp), load_limits(gp))
+    # the pure-Python class beside the compiled twin (quadinv_mav/native.py), same run
+    pure_cls = native.pure("quadinv_mav.control.controller", "DynamicInversionController")
+    pure_ctl = (pure_cls(vehicle, load_gains(gp), load_limits(gp))  # type: ignore[operator]
+                if NATIVE else None)
     rp = _rotorpy_inputs(states, refs)
     pc = time.perf_counter_ns
     ours: list[int] = []
+    ours_pure: list[int] = []
     theirs: list[int] = []
     ref_ns: list[int] = []
     per_round = len(states) // rounds
@@ -114,6 +122,14 @@ def run(quick: bool) -> dict[str, Any]:
                 t0 = pc()
                 upd(t, s, r)
                 ours.append(pc() - t0)
+            if pure_ctl is not None:
+                pure_ctl.reset()
+                upd = pure_ctl.update
+                for i in range(per_round // 4):
+                    t, s, r = times[i], states[i], refs[i]
+                    t0 = pc()
+                    upd(t, s, r)
+                    ours_pure.append(pc() - t0)
             for i in range(lo, lo + min(per_round, 2000)):
                 t0 = pc()
                 traj.reference_at(times[i])
@@ -130,7 +146,12 @@ def run(quick: bool) -> dict[str, Any]:
             gc.enable()
     out: dict[str, Any] = {"controller_step_us": {**_stats(ours), "calls": len(ours)},
                            "reference_eval_us": _stats(ref_ns),
-                           "python_float_op_ns": _float_op_ns()}
+                           "python_float_op_ns": _float_op_ns(),
+                           "controller_native": NATIVE}
+    if ours_pure:
+        out["controller_step_pure_us"] = {**_stats(ours_pure), "calls": len(ours_pure)}
+        out["controller_native_speedup"] = round(
+            out["controller_step_pure_us"]["median"] / out["controller_step_us"]["median"], 2)
     if theirs:
         out["rotorpy_se3_step_us"] = {**_stats(theirs), "calls": len(theirs)}
         out["controller_vs_rotorpy_ratio"] = round(

@@ -25,26 +25,18 @@ for speed (docs/BENCHMARKS.md "Controller step").
 from __future__ import annotations
 
 import math
-from typing import Any
 
+from quadinv_mav import native
 from quadinv_mav.config.vehicle import VehicleParams
 from quadinv_mav.control.allocation import Allocation
 from quadinv_mav.control.fastinit import fast_constructor
 from quadinv_mav.control.gains import Gains
 from quadinv_mav.control.limits import Limits
 from quadinv_mav.control.types import ControlOutput, Reference, State
-from quadinv_mav.errors import QuadinvError
+from quadinv_mav.errors import ControlInputError as ControlInputError
 
-_sqrt = math.sqrt
-_atan2 = math.atan2
-_sin = math.sin
-_cos = math.cos
 _PI = math.pi
 _TWO_PI = 2.0 * math.pi
-
-
-class ControlInputError(QuadinvError, ValueError):
-    """The state or reference given to the controller is not finite."""
 
 
 def _clamp_limit(gain: float, limit: float) -> float:
@@ -53,6 +45,23 @@ def _clamp_limit(gain: float, limit: float) -> float:
 
 
 _make_output = fast_constructor(ControlOutput)
+
+# The step's constants and state as fixed-length typed tuples: one unpack per step in pure
+# Python, and unboxed C doubles in the compiled twin (quadinv_mav/native.py; 5 us vs 17 us).
+_Constants = tuple[  # 75 floats, in the order of the unpack in update()
+    float, float, float, float, float, float, float, float, float, float, float, float,
+    float, float, float, float, float, float, float, float, float, float, float, float,
+    float, float, float, float, float, float, float, float, float, float, float, float,
+    float, float, float, float, float, float, float, float, float, float, float, float,
+    float, float, float, float, float, float, float, float, float, float, float, float,
+    float, float, float, float, float, float, float, float, float, float, float, float,
+    float, float, float,
+]
+_StepState = tuple[  # t_prev, 6 integrals, 15 observer, Omega, u_prev; 4 flags; Omega before
+    float, float, float, float, float, float, float, float, float, float, float, float,
+    float, float, float, float, float, float, float, float, float, float, float, float,
+    bool, bool, bool, bool, float,
+]
 
 
 class DynamicInversionController:
@@ -77,7 +86,7 @@ class DynamicInversionController:
         r1, r2, r3, r4 = alloc.inverse
         self._priority = lim.attitude_priority
         # every constant of the step, unpacked once per update (see update())
-        self._k = (
+        self._k: _Constants = (
             m, 1.0 / m, g, ix, iy, iz, vehicle.rotor_inertia_kg_m2, 1.0 / vehicle.thrust_coeff_n_s2,
             l1[0], l1[1], l1[2], l1[3], k1[0], k1[1], k1[2], k1[3], k2[0], k2[1], k2[2], k2[3],
             k3[0], k3[1], k3[2], k3[3], l2[0], l2[1], c1[0], c1[1], c2[0], c2[1], c3[0], c3[1],
@@ -88,7 +97,10 @@ class DynamicInversionController:
             u_max, u_min / m, lim.max_dt_s,
             _clamp_limit(k3[0], ia), _clamp_limit(k3[1], ig), _clamp_limit(k3[2], ig),
             _clamp_limit(k3[3], ig), _clamp_limit(c3[0], ia), _clamp_limit(c3[1], ia),
-            *r1, *r2, *r3, *r4, alloc.spins, alloc.f_min_n, alloc.f_max_n,
+            r1[0], r1[1], r1[2], r1[3], r2[0], r2[1], r2[2], r2[3],
+            r3[0], r3[1], r3[2], r3[3], r4[0], r4[1], r4[2], r4[3],
+            alloc.spins[0], alloc.spins[1], alloc.spins[2], alloc.spins[3],
+            alloc.f_min_n, alloc.f_max_n,
             vehicle.linear_drag_n_s_m / m,
         )
         self.reset()
@@ -99,10 +111,10 @@ class DynamicInversionController:
         # t_prev, integrals (z, phi, theta, psi, x, y), observer v-hat, d-hat, d-hat rate,
         # innovation, model acceleration (x, y, z each), Omega, u_prev, saturation flags,
         # observer initialised, the Omega before last (for the extrapolated warm start)
-        self._s: list[Any] = [math.nan, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
-                              0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
-                              0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
-                              0.0, m * g, False, False, False, False, 0.0]
+        self._s: _StepState = (math.nan, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
+                               0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
+                               0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
+                               0.0, m * g, False, False, False, False, 0.0)
 
     @property
     def disturbance_estimate_nwu_m_s2(self) -> tuple[float, float, float]:
@@ -136,7 +148,7 @@ class DynamicInversionController:
          k3z, k3phi, k3th, k3psi, lx, ly, c1x, c1y, c2x, c2y, c3x, c3y,
          p22, p33, q11, q22, eps, ol1, ol2, ol3, dmax, tan_tilt, cos_floor, u_max, fz_min, max_dt,
          imz, imphi, imth, impsi, imx, imy, m10, m11, m12, m13, m20, m21, m22, m23,
-         m30, m31, m32, m33, m40, m41, m42, m43, spins, f_lo, f_hi, kdv) = self._k
+         m30, m31, m32, m33, m40, m41, m42, m43, s1, s2, s3, s4, f_lo, f_hi, kdv) = self._k
         (t_prev, iz_, iphi, ith, ipsi, jx, jy, vhx, vhy, vhz, dhx, dhy, dhz, ddhx, ddhy, ddhz,
          inx, iny, inz, amx, amy, amz, om, u_prev, sat_thrust, sat_tilt, sat_torque,
          obs_init, om_prev) = self._s
@@ -144,7 +156,7 @@ class DynamicInversionController:
         if not 0.0 < dt <= max_dt:  # first call (t_prev NaN), time jump or time going back
             dt = 0.0
 
-        sphi, cphi, sth, cth = _sin(phi), _cos(phi), _sin(th), _cos(th)
+        sphi, cphi, sth, cth = math.sin(phi), math.cos(phi), math.sin(th), math.cos(th)
         b3x, b3y, b3z = -sth, cth * sphi, cth * cphi
 
         # 1. disturbance observer: propagate the last step (forward Euler), new innovation
@@ -216,14 +228,14 @@ class DynamicInversionController:
         if rest2 < hmax2:
             hmax2 = rest2
         if h2 > hmax2:
-            kk = _sqrt(hmax2 / h2)
+            kk = math.sqrt(hmax2 / h2)
             fx, fy, dfx, dfy = fx * kk, fy * kk, dfx * kk, dfy * kk
             ddfx, ddfy = ddfx * kk, ddfy * kk
             tilt_sat = True
 
         # 3. attitude demand as angles with derivatives (flatness.attitude_from_thrust, inlined)
         rho2 = fy * fy + fz * fz
-        rho = _sqrt(rho2)
+        rho = math.sqrt(rho2)
         n2 = rho2 + fx * fx
         fa = fz * dfy - fy * dfz
         fb = fy * dfy + fz * dfz
@@ -234,8 +246,8 @@ class DynamicInversionController:
         num = fx * drho - rho * dfx
         dthd = num / n2
         ddthd = ((fx * ddrho - rho * ddfx) * n2 - num * 2.0 * (fx * dfx + fb)) / (n2 * n2)
-        phid = _atan2(fy, fz)
-        thd = _atan2(-fx, rho)
+        phid = math.atan2(fy, fz)
+        thd = math.atan2(-fx, rho)
 
         # 4. collective thrust (eq 22, z row)
         u = m * fz / (b3z if b3z > cos_floor else cos_floor)
@@ -275,7 +287,6 @@ class DynamicInversionController:
         b0 = iy * vth + (iz - ix) * dphi * dpsi
         tpsi = iz * vpsi + (ix - iy) * dphi * dth
         gphi, gth = -jp * dth, jp * dphi
-        s1, s2, s3, s4 = spins
         f10 = m10 * u + m11 * a0 + m12 * b0 + m13 * tpsi
         f20 = m20 * u + m21 * a0 + m22 * b0 + m23 * tpsi
         f30 = m30 * u + m31 * a0 + m32 * b0 + m33 * tpsi
@@ -293,22 +304,22 @@ class DynamicInversionController:
             dh_ = 1.0
             f = f10 + g1 * om
             if f > 0.0:
-                w = _sqrt(f * inv_k)
+                w = math.sqrt(f * inv_k)
                 h += s1 * w
                 dh_ += s1 * g1 * hk / w
             f = f20 + g2 * om
             if f > 0.0:
-                w = _sqrt(f * inv_k)
+                w = math.sqrt(f * inv_k)
                 h += s2 * w
                 dh_ += s2 * g2 * hk / w
             f = f30 + g3 * om
             if f > 0.0:
-                w = _sqrt(f * inv_k)
+                w = math.sqrt(f * inv_k)
                 h += s3 * w
                 dh_ += s3 * g3 * hk / w
             f = f40 + g4 * om
             if f > 0.0:
-                w = _sqrt(f * inv_k)
+                w = math.sqrt(f * inv_k)
                 h += s4 * w
                 dh_ += s4 * g4 * hk / w
             # Newton; a plain fixed-point step only where the slope vanishes
@@ -349,12 +360,18 @@ class DynamicInversionController:
             raise ControlInputError(f"controller input not finite at t={t_s!r}: {state!r} {ref!r}")
         # remember for the next step: observer model acceleration, thrust, saturation
         uu = u * inv_m
-        self._s = [t_s, iz_, iphi, ith, ipsi, jx, jy, vhx, vhy, vhz, dhx, dhy, dhz,
+        self._s = (t_s, iz_, iphi, ith, ipsi, jx, jy, vhx, vhy, vhz, dhx, dhy, dhz,
                    ddhx, ddhy, ddhz, inx, iny, inz, uu * b3x - kdv * vx, uu * b3y - kdv * vy,
                    uu * b3z - g - kdv * vz, om, u,
-                   thrust_sat, tilt_sat, torque_sat, obs_init, om_last]
+                   thrust_sat, tilt_sat, torque_sat, obs_init, om_last)
         return _make_output(
             u, (tphi, tth, tpsi), (phid, thd, psid), (dphid, dthd, dpsid),
             (ddphid, ddthd, ddpsid), (vphi, vth, vpsi), (r1z, r1phi, r1th, r1psi), (r2x, r2y),
             (vrphi, vrth), om, thrust_sat, tilt_sat, frozen,
         )
+
+
+# The compiled twin (mypyc, built by setup.py from this very file) when it is present and
+# current; this module's own definitions otherwise (quadinv_mav/native.py).
+NATIVE = native.bind_twin(globals(), ("DynamicInversionController",))
+"""True when ``DynamicInversionController`` is the compiled twin's."""

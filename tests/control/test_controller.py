@@ -142,7 +142,7 @@ def test_non_finite_input_is_refused_and_leaves_the_controller_intact(bad):
     ctl = DynamicInversionController(PAPER, GAINS, Limits())
     ref = Reference((0.0, 0.0, 5.0))
     good = ctl.update(0.0, _hover(0.2), ref)
-    before = list(ctl._s)
+    before = ctl._s
     with pytest.raises(ControlInputError, match="not finite"):
         ctl.update(0.01, State((bad, 0.0, 5.0), (0.0, 0.0, 0.0), (0.0,) * 3, (0.0,) * 3), ref)
     with pytest.raises(ControlInputError):

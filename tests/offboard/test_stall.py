@@ -14,6 +14,7 @@ from quadinv_mav.control.controller import DynamicInversionController
 from quadinv_mav.control.gains import gains_path, load_gains
 from quadinv_mav.control.limits import load_limits
 from quadinv_mav.mavlink.link import MavLink
+from quadinv_mav.offboard import flight as flight_module
 from quadinv_mav.offboard.clock import WallClock
 from quadinv_mav.offboard.flight import Flight, FlightConfig
 from quadinv_mav.offboard.params import OffboardParams
@@ -28,16 +29,24 @@ SHORT = {"mission": {"name": "short", "segment": [
 
 async def test_a_stalled_controller_step_is_counted_and_the_flight_still_lands(
         monkeypatch: pytest.MonkeyPatch, caplog: pytest.LogCaptureFixture) -> None:
-    real_update = DynamicInversionController.update
     calls = [0]
 
-    def stalling_update(self, t_s, state, ref):  # type: ignore[no-untyped-def]
-        calls[0] += 1
-        if calls[0] == 300:  # 1.2 s into the mission: a 60 ms stall (15 periods)
-            time.sleep(0.060)
-        return real_update(self, t_s, state, ref)
+    class StallingController:
+        """The real controller, with one 60 ms stall (the compiled class cannot be patched)."""
 
-    monkeypatch.setattr(DynamicInversionController, "update", stalling_update)
+        def __init__(self, *args: object) -> None:
+            self._ctl = DynamicInversionController(*args)  # type: ignore[arg-type]
+
+        def update(self, t_s, state, ref):  # type: ignore[no-untyped-def]
+            calls[0] += 1
+            if calls[0] == 300:  # 1.2 s into the mission: a 60 ms stall (15 periods)
+                time.sleep(0.060)
+            return self._ctl.update(t_s, state, ref)
+
+        def __getattr__(self, name: str) -> object:
+            return getattr(self._ctl, name)
+
+    monkeypatch.setattr(flight_module, "DynamicInversionController", StallingController)
     port = free_udp_port()
     cfg = SimConfig.from_vehicle_file("sih_quadx", api_port=0, api_target=("127.0.0.1", port),
                                       gcs_link=False, lockstep=False,
