@@ -20,6 +20,8 @@ from setuptools import setup
 HERE = Path(__file__).resolve().parent
 NATIVE_MODULES = [
     "quadinv_mav/control/controller.py",
+    "sim_bridge/physics.py",
+    "sim_bridge/autopilot.py",
 ]
 
 
@@ -52,7 +54,8 @@ def _native_extensions() -> list[object]:
         # mypyc type-checks the copies; the build environment has none of the runtime
         # dependencies, so imports outside them are not followed into errors
         exts = mypycify(["--ignore-missing-imports", "--follow-imports=silent",
-                         *(str(c.relative_to(HERE)) for c in copies)], opt_level="3")
+                         *(str(c.relative_to(HERE)) for c in copies)],
+                        opt_level="3", group_name="quadinv_mav_native")
     except Exception as exc:  # a failed compile must not fail the install
         sys.stderr.write(f"quadinv-mav: mypyc failed ({exc}); installing the pure-Python "
                          "modules only\n")

@@ -13,6 +13,7 @@ import math
 import random
 from typing import NamedTuple
 
+from quadinv_mav import native
 from quadinv_mav.config.mixer import Mixer
 from quadinv_mav.config.spec import ConfigError
 from quadinv_mav.config.vehicle import VehicleParams
@@ -484,3 +485,7 @@ class Autopilot:
         b = self.body
         return dcm_z((b.qw, b.qx, b.qy, b.qz))
 
+
+# The compiled twin (mypyc, built by setup.py from this very file) when it is present and
+# current; this module's own definitions otherwise (quadinv_mav/native.py).
+NATIVE = native.bind_twin(globals(), ("Autopilot", "Setpoint"))

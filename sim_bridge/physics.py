@@ -26,10 +26,16 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from quadinv_mav import native
 from quadinv_mav.config.mixer import Mixer
 from quadinv_mav.config.vehicle import VehicleParams
 
 Vec3 = tuple[float, float, float]
+# RigidBody.step's constants (configure): a fixed-length float tuple is unpacked into C
+# doubles in the compiled twin (quadinv_mav/native.py)
+_Consts = tuple[float, float, float, float, float, float, float, float, float, float, float,
+                float, float, float, float, float, float, float, float, float, float, float,
+                float, float, float, float, float]
 
 
 @dataclass(frozen=True)
@@ -50,7 +56,7 @@ class TruthState:
 class RigidBody:
     """The simulated vehicle. Mutable by design: it is the simulation state, stepped in place."""
 
-    __slots__ = ("_a_dt", "_a_val", "_const", "_cx", "_cy", "_cz", "_h_gain", "ax", "ay", "az",
+    __slots__ = ("_a_dt", "_a_val", "_consts", "_cx", "_cy", "_cz", "_h_gain", "ax", "ay", "az",
                  "fac", "g", "ixx", "iyy", "izz", "jp", "k", "kdv", "kdw", "m", "mixer",
                  "on_ground", "px", "py", "pz", "qw", "qx", "qy", "qz", "spin", "t_max", "tau_m",
                  "thrust_n", "u", "vehicle", "vx", "vy", "vz", "wx", "wy", "wz")
@@ -80,12 +86,14 @@ class RigidBody:
         # torque per newton of each rotor (linear): columns of the wrench map
         cols = [mixer.wrench_from_rotor_thrusts(tuple(1.0 if j == i else 0.0  # type: ignore[arg-type]
                                                       for j in range(4))) for i in range(4)]
-        self._cx = tuple(c[0] for c in cols)
-        self._cy = tuple(c[1] for c in cols)
-        self._cz = tuple(c[2] for c in cols)
-        self._const = (self.m * self.g, 1.0 / self.m, self.kdv, self.kdw, self.ixx,
-                       self.iyy, self.izz, self.jp, self._h_gain, *self.spin, self.t_max,
-                       self.fac, *self._cx, *self._cy, *self._cz)
+        self._cx = cx = (cols[0][0], cols[1][0], cols[2][0], cols[3][0])
+        self._cy = cy = (cols[0][1], cols[1][1], cols[2][1], cols[3][1])
+        self._cz = cz = (cols[0][2], cols[1][2], cols[2][2], cols[3][2])
+        sp = self.spin
+        self._consts: _Consts = (
+            self.m * self.g, 1.0 / self.m, self.kdv, self.kdw, self.ixx, self.iyy, self.izz,
+            self.jp, self._h_gain, sp[0], sp[1], sp[2], sp[3], self.t_max, self.fac,
+            cx[0], cx[1], cx[2], cx[3], cy[0], cy[1], cy[2], cy[3], cz[0], cz[1], cz[2], cz[3])
 
     def reset(self, position_ned_m: Vec3 = (0.0, 0.0, 0.0), yaw_rad: float = 0.0) -> None:
         self.px, self.py, self.pz = position_ned_m
@@ -104,7 +112,7 @@ class RigidBody:
         # the hot loop of the emulator (4 calls per quantum): constants come as one tuple
         # (configure), state is read once into locals and written back once
         (mg, inv_m, kdv, kdw, ixx, iyy, izz, jp, h_gain, s0, s1, s2, s3, tm, fac,
-         cx0, cx1, cx2, cx3, cy0, cy1, cy2, cy3, cz0, cz1, cz2, cz3) = self._const
+         cx0, cx1, cx2, cx3, cy0, cy1, cy2, cy3, cz0, cz1, cz2, cz3) = self._consts
         if dt == self._a_dt:
             a = self._a_val
         else:
@@ -210,3 +218,8 @@ class RigidBody:
             motor_outputs=(self.u[0], self.u[1], self.u[2], self.u[3]),
             on_ground=self.on_ground,
         )
+
+
+# The compiled twin (mypyc, built by setup.py from this very file) when it is present and
+# current; this module's own definitions otherwise (quadinv_mav/native.py).
+NATIVE = native.bind_twin(globals(), ("RigidBody", "TruthState"))
