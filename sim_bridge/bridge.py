@@ -32,19 +32,19 @@ from pymavlink.dialects.v20 import common as mavlink
 from quadinv_mav.config.spec import ConfigError, read_toml
 from quadinv_mav.config.vehicle import VehicleParams, load_vehicle, vehicle_path
 from quadinv_mav.errors import LinkError
-from quadinv_mav.mavlink.codec import Codec, crc_x25, frame_length
+from quadinv_mav.mavlink.codec import Codec, frame_length
 from sim_bridge.autopilot import Autopilot, Setpoint, sih_params
 from sim_bridge.commander import SEV_CRITICAL, SEV_INFO, Event
 from sim_bridge.faults import FaultInjector
 from sim_bridge.modes import Mode
 from sim_bridge.params import ParamStore, decode_value
 from sim_bridge.physics import TruthState
+from sim_bridge.streams import Framer, Streams, send_due
 from sim_bridge.telemetry import (
     API_RATES_HZ,
     GCS_RATES_HZ,
     STREAMABLE,
     TelemetryBuilder,
-    odometry_payload,
 )
 
 log = logging.getLogger(__name__)
@@ -54,8 +54,6 @@ ACCEPTED, TEMP_REJECTED, DENIED, UNSUPPORTED, FAILED = 0, 1, 2, 3, 4
 FORCE_MAGIC = 21196
 SETPOINT_IDS = frozenset((82, 84, 86, 139))
 _THRUST_BODY = struct.Struct("<3f")
-_HEADER_V2 = struct.Struct("<BBBBBBBHB").pack  # MAVLink 2 header, as quadinv_mav's codec
-_CRC = struct.Struct("<H").pack
 _MAX_DATAGRAM = 1400  # MAVSDK reads datagrams into a 2 kB buffer; stay below a UDP MTU
 _CAPABILITIES = 1 | 4 | 8 | 16 | 64 | 128 | 256 | 1024 | 8192  # no FTP: clients use PARAM_*
 
@@ -128,8 +126,7 @@ class _Link(asyncio.DatagramProtocol):
         self.seq = 0
         self.parser = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
         self.parser.robust_parsing = True
-        self.intervals_us: dict[int, int] = {}
-        self.next_due_us: dict[int, int] = {}
+        self.streams = Streams()
         for mid, hz in rates_hz.items():
             self.set_interval(mid, int(1e6 / hz), 0)
         self.rx_frames = 0
@@ -154,12 +151,8 @@ class _Link(asyncio.DatagramProtocol):
         return int(self.transport.get_extra_info("sockname")[1])
 
     def set_interval(self, msgid: int, interval_us: int, now_us: int) -> None:
-        if interval_us < 0:
-            self.intervals_us.pop(msgid, None)
-            self.next_due_us.pop(msgid, None)
-            return
-        self.intervals_us[msgid] = interval_us
-        self.next_due_us[msgid] = now_us
+        """Stream ``msgid`` every ``interval_us`` from ``now_us`` on (< 0: stop it)."""
+        self.streams.set_interval(msgid, interval_us, now_us)
 
     def prune(self, now_wall: float, max_age_s: float = 10.0) -> None:
         """Forget peers not heard for ``max_age_s`` of wall time (a client that left)."""
@@ -274,9 +267,9 @@ class SimBridge:
         self.codec = Codec("common")
         self.telemetry = TelemetryBuilder(self)
         # streamed messages: precompiled payload packers and CRC seeds (codec specs)
-        self._packers = {mid: self.codec.spec(mid).pack for mid in self.telemetry.builders}
-        self._crc_extra = {mid: bytes((self.codec.spec(mid).crc_extra,))
-                           for mid in self.telemetry.builders}
+        self._framer = Framer(
+            self.sysid, {mid: self.codec.spec(mid).pack for mid in self.telemetry.builders},
+            {mid: bytes((self.codec.spec(mid).crc_extra,)) for mid in self.telemetry.builders})
         self.on_event = on_event
         self.boot_unix_us = int(time.time() * 1e6)
         self.steps_per_quantum = config.physics_rate_hz // config.lockstep_rate_hz
@@ -492,49 +485,21 @@ class SimBridge:
                 link.raw_send(data, d)
 
     def _send_due(self) -> None:
-        """Encode and queue every stream that is due now (the hot telemetry path: without
-        active link faults, frames go straight to the link's queue)."""
+        """Encode and queue every stream that is due now (the hot telemetry path, in
+        sim_bridge/streams.py: without active link faults, frames go straight to the link's
+        queue)."""
         ap = self.autopilot
-        now = ap.time_us
-        nxt = now + 10_000_000
-        build = self.telemetry.builders
-        faulty = self.faults.active
-        frame = self._frame
-        for link in self.links:
-            due = link.next_due_us
-            dests: list[Any] | None = None
-            for mid, interval in link.intervals_us.items():
-                t = due[mid]
-                if t <= now:
-                    if interval == 0:
-                        interval = ap.dt_us
-                    if faulty:
-                        self.send(link, mid, build[mid](), telemetry=True)
-                    else:
-                        data = frame(link, mid, build[mid]())
-                        if dests is None:
-                            dests = link.destinations()
-                        for d in dests:
-                            link.raw_send(data, d)
-                    t += interval
-                    if t <= now:
-                        t = now + interval
-                    due[mid] = t
-                if t < nxt:
-                    nxt = t
-        self._next_due_us = nxt
+        self._next_due_us = send_due(self.links, ap.time_us, ap.dt_us, self.telemetry.builders,
+                                     self._framer,
+                                     self._send_faulty if self.faults.active else None)
+
+    def _send_faulty(self, link: _Link, msgid: int, values: list[Any]) -> None:
+        self.send(link, msgid, values, telemetry=True)
 
     def _frame(self, link: _Link, msgid: int, values: list[Any]) -> bytes:
         """:meth:`_encode` for the emulator's own, well-formed telemetry values: the same
         bytes as ``Codec.encode`` without its argument checks (ODOMETRY precompiled)."""
-        link.seq = seq = (link.seq + 1) & 0xFF
-        payload = odometry_payload(values) if msgid == 331 else None
-        if payload is None:
-            payload = self._packers[msgid](values)
-        payload = payload.rstrip(b"\x00") or b"\x00"
-        body = _HEADER_V2(0xFD, len(payload), 0, 0, seq, self.sysid, 1, msgid & 0xFFFF,
-                          msgid >> 16) + payload
-        return body + _CRC(crc_x25(self._crc_extra[msgid], crc_x25(body[1:])))
+        return self._framer.frame_on(link, msgid, values)
 
     def statustext(self, text: str, severity: int = SEV_INFO) -> None:
         for link in self.links:

@@ -82,3 +82,77 @@ def test_the_compiled_controller_raises_the_shared_input_error() -> None:
     bad = State((float("nan"), 0.0, 1.0), (0.0, 0.0, 0.0), (0.0,) * 3, (0.0,) * 3)
     with pytest.raises(ControlInputError, match="not finite"):
         ctl.update(0.0, bad, Reference((0.0, 0.0, 1.0)))
+
+
+class _QueueLink:
+    """The duck-typed link of sim_bridge.streams: a sequence number, streams and a queue."""
+
+    def __init__(self, streams: object, dests: list[object]) -> None:
+        self.seq = 0
+        self.streams = streams
+        self.out: dict[object, list[bytes]] = {}
+        self._dests = dests
+
+    def destinations(self) -> list[object]:
+        return list(self._dests)
+
+
+def _pure_and_compiled(module: str, name: str) -> tuple[object, object]:
+    import importlib
+
+    mod = importlib.import_module(module)
+    pure_obj, fast_obj = native.pure(module, name), getattr(mod, name)
+    if mod.NATIVE or REQUIRE:
+        assert pure_obj is not fast_obj, f"{module}.{name} is not compiled"
+    else:
+        pytest.skip(f"the compiled {module} is not built here")
+    return pure_obj, fast_obj
+
+
+async def test_compiled_and_pure_streams_queue_bit_identical_frames_in_flight() -> None:
+    from sim_bridge import SimBridge, SimConfig, streams
+    from sim_bridge.autopilot import Setpoint
+    from sim_bridge.modes import Mode
+    from sim_bridge.telemetry import API_RATES_HZ, GCS_RATES_HZ
+
+    pure_send_due, fast_send_due = _pure_and_compiled("sim_bridge.streams", "send_due")
+    pure_framer_cls, fast_framer_cls = _pure_and_compiled("sim_bridge.streams", "Framer")
+    pure_streams_cls = native.pure("sim_bridge.streams", "Streams")
+    cfg = SimConfig.from_vehicle_file("sih_quadx", api_port=0, api_target=("127.0.0.1", 9),
+                                      gcs_link=False, px4_params=(("NAV_RCL_ACT", 0),))
+    async with SimBridge(cfg) as sim:
+        ap = sim.autopilot
+        ap.body.reset((0.5, -1.0, -5.0), yaw_rad=2.5)
+        ap.commander.landed = False
+        ap.commander.arm(0.0, 0.0, True)
+        ap.commander.mode = Mode.OFFBOARD
+        ap.setpoint = Setpoint("rates", rates_frd=(0.3, -0.2, 0.5), thrust=0.55)
+        fw = sim._framer
+        frames = [cls(fw.sysid, fw.packers, fw.crc_extra)
+                  for cls in (pure_framer_cls, fast_framer_cls)]
+        sets = []
+        for streams_cls in (pure_streams_cls, streams.Streams):
+            links = []
+            for rates, dests in ((API_RATES_HZ, [("127.0.0.1", 9)]),
+                                 (GCS_RATES_HZ, [("127.0.0.1", 7), ("10.0.0.2", 8)])):
+                s = streams_cls()  # type: ignore[operator]
+                for mid, hz in rates.items():
+                    s.set_interval(mid, int(1e6 / hz), 0)
+                s.set_interval(331, 0, 0)  # every physics step
+                s.set_interval(115, 2000, 0)
+                links.append(_QueueLink(s, dests))
+            sets.append(links)
+        queued = 0
+        for _ in range(3000):  # 3 s of flight, both versions on the same state at every step
+            ap.step()
+            nxt = [f(links, ap.time_us, ap.dt_us, sim.telemetry.builders, framer, None)
+                   for f, links, framer in zip((pure_send_due, fast_send_due), sets, frames,
+                                               strict=True)]
+            assert nxt[0] == nxt[1]
+            for a, b in zip(*sets, strict=True):
+                assert a.out == b.out and a.seq == b.seq, f"t = {ap.time_us} us"
+                queued += sum(len(q) for q in a.out.values())
+                a.out.clear()
+                b.out.clear()
+        assert queued > 3000 * 3  # ODOMETRY on both links (three destinations) every step
+        assert not ap.body.on_ground
