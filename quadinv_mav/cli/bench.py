@@ -31,8 +31,15 @@ def _machine() -> dict[str, Any]:
     except OSError:
         pass
     import os
+
+    from quadinv_mav import native
+    from quadinv_mav.cli import eventloop
+    # which hot modules run compiled (mypyc twins), and the emulator CLI's event loop
+    compiled = native.status(("quadinv_mav.control.controller", "sim_bridge.physics",
+                              "sim_bridge.autopilot"))
     return {"python": platform.python_version(), "cpu": cpu, "cores": os.cpu_count(),
-            "platform": platform.platform()}
+            "platform": platform.platform(), "compiled": compiled,
+            "sim_event_loop": eventloop.loop_name()}
 
 
 def run(args: argparse.Namespace) -> int:

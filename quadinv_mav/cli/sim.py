@@ -18,6 +18,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from quadinv_mav.cli import eventloop
 from quadinv_mav.config.spec import ConfigError
 from quadinv_mav.mavlink.relay import split_frames
 
@@ -213,4 +214,4 @@ def record_api_link(sim: Any, writer: Any, *, lockstep: bool) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    return asyncio.run(_main(args))
+    return eventloop.run(_main(args))
