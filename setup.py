@@ -22,6 +22,7 @@ NATIVE_MODULES = [
     "quadinv_mav/control/controller.py",
     "sim_bridge/physics.py",
     "sim_bridge/autopilot.py",
+    "sim_bridge/telemetry.py",
     "sim_bridge/streams.py",
 ]
 

@@ -6,6 +6,10 @@ configured home. ODOMETRY follows PX4's mavlink stream: frame_id LOCAL_NED, pose
 FRD; velocity in NED with child_frame_id LOCAL_NED on PX4 >= 1.14 (EKF2 publishes NED
 velocity), in body FRD with child_frame_id BODY_FRD on older versions. The reported state is
 the truth plus the optional fault-injection noise (the "estimate").
+
+Typed for mypyc and compiled by setup.py (the builders run for every streamed message);
+quadinv_mav/native.py chooses the twin. The bridge is duck-typed (``Any``): it is an asyncio
+protocol owner, not compiled, and imports this module.
 """
 
 from __future__ import annotations
@@ -13,12 +17,15 @@ from __future__ import annotations
 import math
 import struct
 from collections.abc import Callable
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
+from quadinv_mav import native
 from quadinv_mav.frames import q_ned_frd_to_euler_zyx
 
-if TYPE_CHECKING:
-    from sim_bridge.bridge import SimBridge
+Vec3 = tuple[float, float, float]
+Quat = tuple[float, float, float, float]
+Estimate = tuple[Vec3, Vec3, Quat, Vec3]
+"""(position NED m, velocity NED m/s, q_ned_frd, omega FRD rad/s)."""
 
 # msgid -> Hz: PX4's onboard (API) link defaults (PX4_EMULATION.md)
 API_RATES_HZ: dict[int, float] = {
@@ -58,7 +65,8 @@ _SENSORS = (_GYRO | _ACCEL | _MAG | _BARO | _GPS | _RATE | _ATT | _YAW | _Z | _X
 
 _EARTH_R_M = 6371000.0
 _NAN = float("nan")
-_COV_UNKNOWN = (_NAN, *([0.0] * 20))  # MAVLink: NaN first element = covariance unknown
+# MAVLink: NaN first element = covariance unknown
+_COV_UNKNOWN: tuple[float, ...] = (_NAN, *([0.0] * 20))
 # ODOMETRY on the wire: time_usec, x y z, q[4], vx vy vz, rates (13 floats), the two
 # covariances (constant: precompiled), then frame_id, child_frame_id, reset_counter,
 # estimator_type, quality
@@ -81,8 +89,9 @@ def odometry_payload(v: list[Any]) -> bytes | None:
 class TelemetryBuilder:
     """Builds the field values of each streamed message from the bridge's current state."""
 
-    def __init__(self, bridge: SimBridge) -> None:
-        self.b = bridge
+    def __init__(self, bridge: Any) -> None:
+        self.b: Any = bridge
+        """The SimBridge (autopilot, faults, config, battery(), prearm_failure())."""
         self.builders: dict[int, Callable[[], list[Any]]] = {
             0: self.heartbeat, 1: self.sys_status, 2: self.system_time, 30: self.attitude,
             31: self.attitude_quaternion, 32: self.local_position_ned,
@@ -93,34 +102,40 @@ class TelemetryBuilder:
             331: self.odometry,
         }
         self._est_t_us = -1
-        self._est: tuple[Any, ...] = ()
+        self._est: Estimate = ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0),
+                               (0.0, 0.0, 0.0))
 
     # --- the estimate (truth + optional noise), computed once per time step ----------------
 
-    def estimate(self) -> tuple[Any, ...]:
+    def estimate(self) -> Estimate:
         """(pos NED, vel NED, q, omega FRD) as the vehicle reports them now."""
         ap = self.b.autopilot
         if self._est_t_us == ap.time_us:
             return self._est
         bd = ap.body
         f = self.b.faults
-        pos = (bd.px, bd.py, bd.pz)
-        vel = (bd.vx, bd.vy, bd.vz)
-        q = (bd.qw, bd.qx, bd.qy, bd.qz)
-        om = (bd.wx, bd.wy, bd.wz)
+        pos: Vec3 = (bd.px, bd.py, bd.pz)
+        vel: Vec3 = (bd.vx, bd.vy, bd.vz)
+        q: Quat = (bd.qw, bd.qx, bd.qy, bd.qz)
+        om: Vec3 = (bd.wx, bd.wy, bd.wz)
         if f.noisy:
-            sp, sv, sa, sg = (f.noise_position_m, f.noise_velocity_m_s, f.noise_attitude_rad,
-                              f.noise_gyro_rad_s)
+            sp: float = f.noise_position_m
+            sv: float = f.noise_velocity_m_s
+            sa: float = f.noise_attitude_rad
+            sg: float = f.noise_gyro_rad_s
             n = f.noise
             pos = (pos[0] + n(sp), pos[1] + n(sp), pos[2] + n(sp))
             vel = (vel[0] + n(sv), vel[1] + n(sv), vel[2] + n(sv))
             om = (om[0] + n(sg), om[1] + n(sg), om[2] + n(sg))
             if sa:
-                ex, ey, ez = n(sa) / 2, n(sa) / 2, n(sa) / 2
+                ex: float = n(sa) / 2
+                ey: float = n(sa) / 2
+                ez: float = n(sa) / 2
                 w, x, y, z = q
                 q = (w - x * ex - y * ey - z * ez, x + w * ex + y * ez - z * ey,
                      y + w * ey - x * ez + z * ex, z + w * ez + x * ey - y * ex)
-                nn = math.sqrt(sum(c * c for c in q))
+                # the sum in order, as sum() adds: the same double in both builds
+                nn = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
                 q = (q[0] / nn, q[1] / nn, q[2] / nn, q[3] / nn)
         self._est_t_us = ap.time_us
         self._est = (pos, vel, q, om)
@@ -274,3 +289,8 @@ class TelemetryBuilder:
 
 def _i16(v: float) -> int:
     return max(-32768, min(32767, round(v)))
+
+
+# The compiled twin (mypyc, built by setup.py from this very file) when it is present and
+# current; this module's own definitions otherwise (quadinv_mav/native.py).
+NATIVE = native.bind_twin(globals(), ("TelemetryBuilder", "odometry_payload"))

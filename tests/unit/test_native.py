@@ -156,3 +156,37 @@ async def test_compiled_and_pure_streams_queue_bit_identical_frames_in_flight() 
                 b.out.clear()
         assert queued > 3000 * 3  # ODOMETRY on both links (three destinations) every step
         assert not ap.body.on_ground
+
+
+async def test_compiled_and_pure_telemetry_give_bit_identical_frames_with_noise() -> None:
+    from sim_bridge import SimBridge, SimConfig
+    from sim_bridge.autopilot import Setpoint
+    from sim_bridge.modes import Mode
+
+    pure_cls, fast_cls = _pure_and_compiled("sim_bridge.telemetry", "TelemetryBuilder")
+    noise = (("SIM_FI_NOISE_P", 0.05), ("SIM_FI_NOISE_V", 0.02), ("SIM_FI_NOISE_A", 0.01),
+             ("SIM_FI_NOISE_G", 0.003), ("SIM_FI_SEED", 7.0), ("NAV_RCL_ACT", 0))
+    frames: list[list[bytes]] = [[], []]
+    for cls, out in zip((pure_cls, fast_cls), frames, strict=True):
+        for version in ((1, 14, 3), (1, 13, 0)):  # ODOMETRY's two velocity frames
+            cfg = SimConfig.from_vehicle_file("sih_quadx", api_port=0,
+                                              api_target=("127.0.0.1", 9), gcs_link=False,
+                                              px4_version=version, px4_params=noise)
+            async with SimBridge(cfg) as sim:
+                ap = sim.autopilot
+                ap.body.reset((3.0, -4.0, -5.0), yaw_rad=-2.0)
+                ap.commander.landed = False
+                ap.commander.arm(0.0, 0.0, True)
+                ap.commander.mode = Mode.OFFBOARD
+                ap.setpoint = Setpoint("rates", rates_frd=(0.4, -0.3, 0.8), thrust=0.6)
+                sim.boot_unix_us = 1_765_000_000_000_000  # SYSTEM_TIME: not the wall clock
+                tb = cls(sim)  # type: ignore[operator]
+                for _ in range(400):
+                    ap.step()
+                    for mid, build in tb.builders.items():
+                        out.append(sim._framer.frame(0, mid, build()))
+    assert len(frames[0]) == 2 * 400 * 19
+    for i, (a, b) in enumerate(zip(*frames, strict=True)):
+        assert a == b, f"frame {i}: {a.hex()} != {b.hex()}"
+    odometry = frames[0][list(sim.telemetry.builders).index(331)::19]
+    assert len(set(odometry)) == len(odometry)  # the values move (noise and flight)
