@@ -24,6 +24,7 @@ NATIVE_MODULES = [
     "sim_bridge/autopilot.py",
     "sim_bridge/telemetry.py",
     "sim_bridge/streams.py",
+    "sim_bridge/inbound.py",
 ]
 
 

@@ -6,8 +6,10 @@ instance N (API link on 14580+N sending to 127.0.0.1:14540+N; GCS link on 18570+
 "The lockstep protocol", and sim_bridge/README.md).
 
 Inbound frames are split with the project codec (quadinv_mav/mavlink/codec.py); the hot
-setpoint messages are decoded with its precompiled structs, everything else goes through
-pymavlink's generated ``MAVLink.parse_buffer``. Outbound frames are encoded by the codec.
+setpoint messages are decoded with its precompiled structs (a datagram holding just one
+SET_ATTITUDE_TARGET, the lockstep client's, by sim_bridge/inbound.py), everything else goes
+through pymavlink's generated ``MAVLink.parse_buffer``. Outbound frames are encoded by the codec
+(telemetry streams: sim_bridge/streams.py).
 """
 
 from __future__ import annotations
@@ -18,7 +20,6 @@ import gc
 import logging
 import math
 import os
-import struct
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
@@ -36,6 +37,7 @@ from quadinv_mav.mavlink.codec import Codec, frame_length
 from sim_bridge.autopilot import Autopilot, Setpoint, sih_params
 from sim_bridge.commander import SEV_CRITICAL, SEV_INFO, Event
 from sim_bridge.faults import FaultInjector
+from sim_bridge.inbound import attitude_target, single_frame_payload
 from sim_bridge.modes import Mode
 from sim_bridge.params import ParamStore, decode_value
 from sim_bridge.physics import TruthState
@@ -53,7 +55,6 @@ log = logging.getLogger(__name__)
 ACCEPTED, TEMP_REJECTED, DENIED, UNSUPPORTED, FAILED = 0, 1, 2, 3, 4
 FORCE_MAGIC = 21196
 SETPOINT_IDS = frozenset((82, 84, 86, 139))
-_THRUST_BODY = struct.Struct("<3f")
 _MAX_DATAGRAM = 1400  # MAVSDK reads datagrams into a 2 kB buffer; stay below a UDP MTU
 _CAPABILITIES = 1 | 4 | 8 | 16 | 64 | 128 | 256 | 1024 | 8192  # no FTP: clients use PARAM_*
 
@@ -287,6 +288,7 @@ class SimBridge:
         for mid in (82, 84, 86, 139):
             self.codec.spec(mid)  # compile the hot setpoint decoders now, not mid-flight
         self._sysid_idx = {82: 1, 84: 1, 86: 1, 139: 2}
+        self._att_crc_extra = bytes((self.codec.spec(82).crc_extra,))
         self._rejected: dict[str, float] = {}
 
     # --- lifecycle -------------------------------------------------------------------------
@@ -530,6 +532,12 @@ class SimBridge:
         if len(link.peers) > 8:  # forget the oldest talkers
             for a in sorted(link.peers, key=link.peers.__getitem__)[:-8]:
                 del link.peers[a]
+        # the lockstep client's datagram: one SET_ATTITUDE_TARGET (fast path, same result)
+        payload = single_frame_payload(data, 82, self._att_crc_extra)
+        if payload is not None:
+            link.rx_frames += 1
+            self._on_setpoint(link, 82, payload, addr)
+            return
         codec = self.codec
         off = 0
         n = len(data)
@@ -565,7 +573,16 @@ class SimBridge:
         ap = self.autopilot
         cmd = ap.commander
         lost = self.faults.drop_incoming()
-        if mid == 86:
+        if mid == 82:
+            sp = attitude_target(payload, self.sysid)
+            if sp is None:
+                return
+            if not lost:
+                if isinstance(sp, str):
+                    self._reject_setpoint(sp)
+                else:
+                    ap.setpoint = sp
+        elif mid == 86:
             if not lost:
                 self._apply_global_setpoint(payload)
         else:
@@ -582,36 +599,14 @@ class SimBridge:
             self.run_quantum()
             # the tick acknowledgement, last in the datagram: never subject to fault injection
             t = ap.time_us
-            link.raw_send(self._frame(link, 2, [self.boot_unix_us + t, t // 1000]), addr)
+            link.raw_send(self._framer.frame_on(link, 2, [self.boot_unix_us + t, t // 1000]),
+                          addr)
             self.flush()
 
     def _apply_setpoint(self, mid: int, v: tuple[Any, ...], payload: bytes) -> None:
         ap = self.autopilot
         nan = math.nan
-        if mid == 82:  # SET_ATTITUDE_TARGET
-            _, _, _, mask, q, rr, pr, yr, thrust = v
-            if mask & 32 and len(payload) > 39:
-                tb = _THRUST_BODY.unpack((payload[39:51] + bytes(12))[:12])
-                thrust = -tb[2]
-            if mask & 64:
-                thrust = nan
-            isfinite = math.isfinite
-            if not (isfinite(rr) and isfinite(pr) and isfinite(yr)) or (not isfinite(thrust)
-                                                                       and not mask & 64):
-                self._reject_setpoint("SET_ATTITUDE_TARGET with non-finite values ignored")
-                return
-            if mask & 128:
-                rates = (nan if mask & 1 else rr, nan if mask & 2 else pr, nan if mask & 4 else yr)
-                ap.setpoint = Setpoint("rates", rates_frd=rates, thrust=thrust)
-            else:
-                n = math.sqrt(sum(c * c for c in q))
-                if not n > 0.5 or not math.isfinite(n):
-                    self._reject_setpoint("SET_ATTITUDE_TARGET with an invalid quaternion ignored")
-                    return
-                qn = (q[0] / n, q[1] / n, q[2] / n, q[3] / n)
-                ap.setpoint = Setpoint("attitude", q_ned_frd=qn, thrust=thrust,
-                                       yaw_rate_rad_s=nan if mask & 4 else yr)
-        elif mid == 84:  # SET_POSITION_TARGET_LOCAL_NED
+        if mid == 84:  # SET_POSITION_TARGET_LOCAL_NED
             _, _, _, frame, mask, x, y, z, vx, vy, vz, afx, afy, afz, yaw, yaw_rate = v
             if frame not in (1, 8):  # LOCAL_NED, BODY_NED (treated as local velocity frame)
                 self._reject_setpoint(f"SET_POSITION_TARGET_LOCAL_NED frame {frame} unsupported")

@@ -190,3 +190,59 @@ async def test_compiled_and_pure_telemetry_give_bit_identical_frames_with_noise(
         assert a == b, f"frame {i}: {a.hex()} != {b.hex()}"
     odometry = frames[0][list(sim.telemetry.builders).index(331)::19]
     assert len(set(odometry)) == len(odometry)  # the values move (noise and flight)
+
+
+def _attitude_target_payloads() -> list[bytes]:
+    """SET_ATTITUDE_TARGET payloads over the type mask, thrust_body, bad values, trimming."""
+    import random
+    import struct
+
+    rng = random.Random(3)
+    specials = (0.0, -0.0, 1.0, 0.3, -2.5, float("nan"), float("inf"), 1e-30, 0.2)
+    out = []
+    for k in range(3000):
+        def f() -> float:
+            return rng.choice(specials) if rng.random() < 0.2 else rng.uniform(-3.0, 3.0)
+        q = (f(), f(), f(), f()) if k % 3 else (0.9, 0.1, -0.2, 0.3)
+        mask = rng.choice((0, 1, 4, 7, 32, 64, 128, 128 | 32, 128 | 64, 128 | 5, 255))
+        target = rng.choice((0, 1, 1, 1, 2))
+        full = struct.pack("<I4fffffBBB3f", k, *q, f(), f(), f(), f(), target, 1, mask,
+                           f(), f(), f())
+        cut = rng.choice((51, 51, 39, 40, 45, 20, 60))
+        payload = (full + bytes(10))[:cut].rstrip(b"\x00") or b"\x00"
+        out.append(payload)
+    return out
+
+
+def test_compiled_and_pure_attitude_target_decoding_are_identical() -> None:
+    from sim_bridge.autopilot import Setpoint
+
+    pure_fn, fast_fn = _pure_and_compiled("sim_bridge.inbound", "attitude_target")
+    kinds = set()
+    for p in _attitude_target_payloads():
+        a, b = pure_fn(p, 1), fast_fn(p, 1)  # type: ignore[operator]
+        kinds.add(type(a).__name__ if not isinstance(a, Setpoint) else a.kind)
+        # NaN-aware: the same kind, text or floats bit for bit (repr shows nan and -0.0)
+        assert type(a) is type(b) and repr(a) == repr(b), p.hex()
+    assert kinds == {"NoneType", "str", "rates", "attitude"}
+
+
+def test_compiled_and_pure_single_frame_recognition_are_identical() -> None:
+    from quadinv_mav.mavlink.codec import Codec
+
+    pure_fn, fast_fn = _pure_and_compiled("sim_bridge.inbound", "single_frame_payload")
+    codec = Codec("common")
+    extra = bytes((codec.spec(82).crc_extra,))
+    good = codec.encode(82, [1, 1, 1, 128, [1.0, 0.0, 0.0, 0.0], 0.1, 0.0, 0.0, 0.5], seq=4,
+                        sysid=255, compid=190)
+    cases = [good, good + b"\x00", good[:-1], good[:5], b"", good + good,
+             codec.encode(0, [6, 8, 0, 0, 0, 3], seq=1, sysid=255, compid=190),
+             bytes((good[0], good[1], 1)) + good[3:]]  # signed flag
+    cases += [good[:i] + bytes((good[i] ^ 0x10,)) + good[i + 1:] for i in range(len(good))]
+    found = 0
+    for data in cases:
+        a, b = pure_fn(data, 82, extra), fast_fn(data, 82, extra)  # type: ignore[operator]
+        assert a == b, data.hex()
+        found += a is not None
+    assert pure_fn(good, 82, extra) == codec.parse_frame(good).payload  # type: ignore[operator]
+    assert found == 1  # only the intact single frame (a flipped bit fails the CRC or header)
