@@ -104,6 +104,8 @@ class TelemetryBuilder:
         self._est_t_us = -1
         self._est: Estimate = ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0),
                                (0.0, 0.0, 0.0))
+        self._eul_t_us = -1
+        self._eul: Vec3 = (0.0, 0.0, 0.0)
 
     # --- the estimate (truth + optional noise), computed once per time step ----------------
 
@@ -141,6 +143,15 @@ class TelemetryBuilder:
         self._est = (pos, vel, q, om)
         return self._est
 
+    def euler(self) -> Vec3:
+        """(roll, pitch, yaw) rad of the estimate's attitude (ATTITUDE, GLOBAL_POSITION_INT and
+        VFR_HUD share it when due at the same step)."""
+        q = self.estimate()[2]
+        if self._eul_t_us != self._est_t_us:
+            self._eul = q_ned_frd_to_euler_zyx(q)
+            self._eul_t_us = self._est_t_us
+        return self._eul
+
     # --- messages (pymavlink field order) ----------------------------------------------------
 
     def heartbeat(self) -> list[Any]:
@@ -165,8 +176,8 @@ class TelemetryBuilder:
         return [b.boot_unix_us + t, t // 1000]
 
     def attitude(self) -> list[Any]:
-        _, _, q, om = self.estimate()
-        r, p, y = q_ned_frd_to_euler_zyx(q)
+        om = self.estimate()[3]
+        r, p, y = self.euler()
         return [self.b.autopilot.time_us // 1000, r, p, y, om[0], om[1], om[2]]
 
     def attitude_quaternion(self) -> list[Any]:
@@ -204,10 +215,10 @@ class TelemetryBuilder:
         return round(lat * 1e7), round(lon * 1e7)
 
     def global_position_int(self) -> list[Any]:
-        pos, vel, q, _ = self.estimate()
+        pos, vel, _, _ = self.estimate()
         lat, lon = self._latlon(pos[0], pos[1])
         alt0 = self.b.config.home[2]
-        yaw = math.degrees(q_ned_frd_to_euler_zyx(q)[2]) % 360.0
+        yaw = math.degrees(self.euler()[2]) % 360.0
         return [self.b.autopilot.time_us // 1000, lat, lon, round((alt0 - pos[2]) * 1000),
                 round(-pos[2] * 1000), _i16(vel[0] * 100), _i16(vel[1] * 100),
                 _i16(vel[2] * 100), int(yaw * 100) % 36000]
@@ -234,9 +245,9 @@ class TelemetryBuilder:
                 ap._hold_yaw, 0.0]
 
     def vfr_hud(self) -> list[Any]:
-        pos, vel, q, _ = self.estimate()
+        pos, vel, _, _ = self.estimate()
         gs = math.hypot(vel[0], vel[1])
-        yaw = int(math.degrees(q_ned_frd_to_euler_zyx(q)[2]) % 360)
+        yaw = int(math.degrees(self.euler()[2]) % 360)
         return [gs, gs, yaw, round(self.b.autopilot.thrust_sp * 100),
                 self.b.config.home[2] - pos[2], -vel[2]]
 
