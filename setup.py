@@ -25,6 +25,7 @@ NATIVE_MODULES = [
     "sim_bridge/telemetry.py",
     "sim_bridge/streams.py",
     "sim_bridge/inbound.py",
+    "sim_bridge/commander.py",
 ]
 
 

@@ -3,6 +3,8 @@
 Pure state machine on simulated time (seconds); no sockets, no clocks. Decisions return a
 ``(accepted, reason)`` pair; events (mode changes, arming, failsafes, STATUSTEXTs) are queued in
 ``events`` for the bridge to announce (extra HEARTBEAT, STATUSTEXT, console line).
+:meth:`Commander.update` and :meth:`Commander.setpoint_received` run every lockstep quantum:
+the module is compiled by mypyc (setup.py; quadinv_mav/native.py chooses the twin).
 """
 
 from __future__ import annotations
@@ -10,6 +12,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from quadinv_mav import native
 from sim_bridge.modes import NAV_ACTIONS, OBL_ACTIONS, Mode
 from sim_bridge.params import ParamStore
 
@@ -196,3 +199,8 @@ class Commander:
         self.mode = mode
         self.failsafe = why
         self._emit("mode", f"Mode: {mode.label} (failsafe)")
+
+
+# The compiled twin (mypyc, built by setup.py from this very file) when it is present and
+# current; this module's own definitions otherwise (quadinv_mav/native.py).
+NATIVE = native.bind_twin(globals(), ("Commander", "Event"))

@@ -246,3 +246,45 @@ def test_compiled_and_pure_single_frame_recognition_are_identical() -> None:
         found += a is not None
     assert pure_fn(good, 82, extra) == codec.parse_frame(good).payload  # type: ignore[operator]
     assert found == 1  # only the intact single frame (a flipped bit fails the CRC or header)
+
+
+def _commander_trace(cls: object) -> list[object]:
+    """A scripted flight of a Commander: stream, arm, offboard, loss, landing, auto-disarm."""
+    from sim_bridge.modes import Mode
+    from sim_bridge.params import ParamStore
+
+    params = ParamStore()
+    params.set("COM_DISARM_LAND", 1.0)
+    params.set("NAV_RCL_ACT", 0)  # no RC failsafe: the offboard loss one
+    cmd = cls(params)  # type: ignore[operator]
+    trace: list[object] = []
+    t = 0.0
+    for k in range(4000):  # 16 s at 250 Hz
+        t = k * 0.004
+        if k < 1500 or 1600 <= k < 2500:
+            cmd.setpoint_received(t)
+        if k == 10:
+            trace.append(cmd.set_mode(t, Mode.OFFBOARD))  # refused: stream too short
+        if k == 400:
+            trace.append(cmd.arm(t, 0.0, False))
+            trace.append(cmd.set_mode(t, Mode.OFFBOARD))
+        on_ground = k < 700 or k > 3000
+        cmd.update(t, on_ground, k > 3000)
+        trace.append((cmd.mode, cmd.armed, cmd.landed, cmd.failsafe, cmd.took_off,
+                      cmd.stream_ok(t), cmd.prearm_failure(t, 0.1)))
+        trace.extend(cmd.events)
+        cmd.events = []
+    return trace
+
+
+def test_compiled_and_pure_commanders_make_the_same_decisions() -> None:
+    pure_cls, fast_cls = _pure_and_compiled("sim_bridge.commander", "Commander")
+    a, b = _commander_trace(pure_cls), _commander_trace(fast_cls)
+    assert a == b
+    from sim_bridge.commander import Event
+
+    texts = [e.text for e in a if isinstance(e, Event)]  # one Event class for both builds
+    assert "Switching to Offboard is currently not available" in texts
+    assert "Armed by external command" in texts and "Mode: Offboard" in texts
+    assert any("Offboard signal lost" in x for x in texts), texts
+    assert "Landing detected" in texts and "Disarmed by landing" in texts, texts
