@@ -18,15 +18,10 @@ from pathlib import Path
 from setuptools import setup
 
 HERE = Path(__file__).resolve().parent
-NATIVE_MODULES = [
-    "quadinv_mav/control/controller.py",
-    "sim_bridge/physics.py",
-    "sim_bridge/autopilot.py",
-    "sim_bridge/telemetry.py",
-    "sim_bridge/streams.py",
-    "sim_bridge/inbound.py",
-    "sim_bridge/commander.py",
-]
+sys.path.insert(0, str(HERE))
+from quadinv_mav.native import HOT_MODULES  # noqa: E402 - the one list (stdlib-only module)
+
+NATIVE_MODULES = [m.replace(".", "/") + ".py" for m in HOT_MODULES]
 
 
 def _twin_copy(rel: str) -> Path:

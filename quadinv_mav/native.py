@@ -29,6 +29,16 @@ from types import ModuleType
 
 logger = logging.getLogger(__name__)
 
+HOT_MODULES: tuple[str, ...] = (
+    "quadinv_mav.control.controller",  # the control law
+    "sim_bridge.physics",  # the emulator's rigid body
+    "sim_bridge.autopilot",  # rate loop, mixer, the cascade per physics step
+    "sim_bridge.telemetry",  # stream contents
+    "sim_bridge.streams",  # due-stream scheduling and MAVLink 2 framing
+    "sim_bridge.inbound",  # the lockstep client's setpoint datagram
+    "sim_bridge.commander",  # modes, arming, failsafes per quantum
+)
+"""The modules setup.py compiles (each ends with ``NATIVE = native.bind_twin(...)``)."""
 TWIN_SUFFIX = "_native"
 """``pkg.mod`` has the twin ``pkg._mod_native``."""
 DISABLE_ENV = "QUADINV_NATIVE"

@@ -35,8 +35,7 @@ def _machine() -> dict[str, Any]:
     from quadinv_mav import native
     from quadinv_mav.cli import eventloop
     # which hot modules run compiled (mypyc twins), and the emulator CLI's event loop
-    compiled = native.status(("quadinv_mav.control.controller", "sim_bridge.physics",
-                              "sim_bridge.autopilot"))
+    compiled = native.status(native.HOT_MODULES)
     return {"python": platform.python_version(), "cpu": cpu, "cores": os.cpu_count(),
             "platform": platform.platform(), "compiled": compiled,
             "sim_event_loop": eventloop.loop_name()}

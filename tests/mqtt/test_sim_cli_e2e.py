@@ -49,4 +49,7 @@ async def test_sim_publishes_ground_truth_under_sys_of_its_sysid(broker: Broker)
         assert max(map(abs, body["velocity_ned_m_s"])) < 0.01
         assert abs(math.hypot(*body["q_ned_frd"]) - 1.0) < 1e-4
         assert len(body["euler_deg"]) == 3 and len(body["omega_frd_rad_s"]) == 3
-        assert body["t_s"] > 0.0
+        # simulated time: 0.0 is the real boot instant (uvloop may publish before the first
+        # quantum), and the later message is 0.2 s of simulated time on
+        assert body["t_s"] >= 0.0
+    assert later[1]["t_s"] > 0.2

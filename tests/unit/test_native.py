@@ -288,3 +288,10 @@ def test_compiled_and_pure_commanders_make_the_same_decisions() -> None:
     assert "Armed by external command" in texts and "Mode: Offboard" in texts
     assert any("Offboard signal lost" in x for x in texts), texts
     assert "Landing detected" in texts and "Disarmed by landing" in texts, texts
+
+
+def test_every_hot_module_runs_compiled_where_the_build_requires_it() -> None:
+    if not REQUIRE:
+        pytest.skip("QUADINV_REQUIRE_NATIVE is not set (CI sets it)")
+    status = native.status(native.HOT_MODULES)
+    assert all(status.values()), f"modules running pure Python: {status}"
