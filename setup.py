@@ -1,9 +1,10 @@
 """Build the compiled twins of the hot modules with mypyc (everything else is pyproject.toml).
 
-Each module in NATIVE_MODULES stays pure Python and is the only source. For the build it is
-copied to ``_<name>_native.py`` beside itself, stamped with the SHA-256 of the source, compiled
-by mypyc, and the copy is removed; ``quadinv_mav/native.py`` uses the twin only when its stamp
-matches the installed source. The extensions are optional: without a C compiler, or with
+Each module in ``quadinv_mav.native.HOT_MODULES`` stays pure Python and is the only source. For
+the build it is copied to ``_<name>_native.py`` beside itself, with its imports of the other hot
+modules pointed at their twins, stamped with the SHA-256 of its source and of the whole group,
+compiled by mypyc, and the copy is removed; ``quadinv_mav/native.py`` uses a twin only when both
+stamps match the installed sources. The extensions are optional: without a C compiler, or with
 ``QUADINV_BUILD_NATIVE=0``, the install is pure Python and works the same, only slower
 (docs/BENCHMARKS.md).
 """
@@ -12,6 +13,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import re
 import sys
 from pathlib import Path
 
@@ -19,17 +21,27 @@ from setuptools import setup
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
-from quadinv_mav.native import HOT_MODULES  # noqa: E402 - the one list (stdlib-only module)
+# the one list and the group stamp (a stdlib-only module)
+from quadinv_mav.native import HOT_MODULES, group_sha256  # noqa: E402
 
-NATIVE_MODULES = [m.replace(".", "/") + ".py" for m in HOT_MODULES]
+
+def _twin_name(module: str) -> str:
+    pkg, _, leaf = module.rpartition(".")
+    return f"{pkg}._{leaf}_native"
 
 
-def _twin_copy(rel: str) -> Path:
-    src = HERE / rel
+def _twin_copy(module: str, group: str) -> Path:
+    src = HERE / (module.replace(".", "/") + ".py")
     data = src.read_bytes()
     dst = src.with_name(f"_{src.stem}_native.py")
     stamp = hashlib.sha256(data).hexdigest()
-    dst.write_bytes(data + f'\n\nSOURCE_SHA256 = "{stamp}"\n'.encode())
+    text = data.decode()
+    # twins import each other's compiled classes directly: mypyc then reads and writes their
+    # attributes as C struct fields instead of Python attribute lookups
+    for other in HOT_MODULES:
+        text = re.sub(rf"^from {re.escape(other)} import ", f"from {_twin_name(other)} import ",
+                      text, flags=re.M)
+    dst.write_text(text + f'\n\nSOURCE_SHA256 = "{stamp}"\nGROUP_SHA256 = "{group}"\n')
     return dst
 
 
@@ -49,7 +61,8 @@ def _native_extensions() -> list[object]:
     os.chdir(HERE)
     copies: list[Path] = []
     try:
-        copies = [_twin_copy(m) for m in NATIVE_MODULES]
+        group = group_sha256()
+        copies = [_twin_copy(m, group) for m in HOT_MODULES]
         # mypyc type-checks the copies; the build environment has none of the runtime
         # dependencies, so imports outside them are not followed into errors
         exts = mypycify(["--ignore-missing-imports", "--follow-imports=silent",

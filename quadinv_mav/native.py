@@ -33,6 +33,7 @@ HOT_MODULES: tuple[str, ...] = (
     "quadinv_mav.control.controller",  # the control law
     "sim_bridge.physics",  # the emulator's rigid body
     "sim_bridge.autopilot",  # rate loop, mixer, the cascade per physics step
+    "sim_bridge.rate_control",  # PX4's rate PID (its state is read by the fused step)
     "sim_bridge.telemetry",  # stream contents
     "sim_bridge.streams",  # due-stream scheduling and MAVLink 2 framing
     "sim_bridge.inbound",  # the lockstep client's setpoint datagram
@@ -62,6 +63,25 @@ def source_sha256(path: str | os.PathLike[str]) -> str:
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
+_ROOT = Path(__file__).resolve().parent.parent
+"""The folder holding the ``quadinv_mav`` and ``sim_bridge`` packages (repo or site-packages)."""
+_GROUP: list[str] = []
+_GROUP_WARNED: list[str] = []
+
+
+def group_sha256() -> str:
+    """SHA-256 over the sources of every module in HOT_MODULES, in order (computed once).
+
+    The twins import each other's compiled classes directly, so one stale source makes every
+    twin stale: each twin carries this stamp of the build beside its own."""
+    if not _GROUP:
+        h = hashlib.sha256()
+        for m in HOT_MODULES:
+            h.update(source_sha256(_ROOT / (m.replace(".", "/") + ".py")).encode())
+        _GROUP.append(h.hexdigest())
+    return _GROUP[0]
+
+
 def twin(module_name: str, source_file: str) -> ModuleType | None:
     """The compiled twin of the pure module ``module_name`` (whose file is ``source_file``),
     or None when it is not built, is disabled, or was built from another version of the source.
@@ -75,14 +95,21 @@ def twin(module_name: str, source_file: str) -> ModuleType | None:
         logger.debug("no compiled %s (%s): running the pure module", name, exc)
         return None
     try:
-        current = source_sha256(source_file)
+        current, group = source_sha256(source_file), group_sha256()
     except OSError as exc:  # a zipped or source-less install: nothing to compare against
-        logger.warning("cannot read %s to check the compiled %s (%s): running the pure module",
-                       source_file, name, exc)
+        logger.warning("cannot read the sources to check the compiled %s (%s): running the "
+                       "pure module", name, exc)
         return None
     if getattr(mod, "SOURCE_SHA256", None) != current:
         logger.warning("compiled %s is stale (built from another version of %s): running the "
                        "pure module; `pip install -e .` rebuilds it", name, source_file)
+        return None
+    if getattr(mod, "GROUP_SHA256", None) != group:
+        log = logger.warning if not _GROUP_WARNED else logger.debug
+        _GROUP_WARNED.append(name)
+        log("compiled %s was built with other versions of the hot modules (one of "
+            "native.HOT_MODULES changed since the build): running the pure modules; "
+            "`pip install -e .` rebuilds them", name)
         return None
     return mod
 

@@ -14,6 +14,8 @@ import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
+from quadinv_mav import native
+
 if TYPE_CHECKING:
     from sim_bridge.params import ParamStore
 
@@ -104,3 +106,8 @@ def _integrate(v: float, e: float, ki: float, lim: float, dt: float, sat_pos: bo
     f = 1.0 - f * f
     v += (f if f > 0.0 else 0.0) * ki * e * dt
     return -lim if v < -lim else (lim if v > lim else v)
+
+
+# The compiled twin (mypyc, built by setup.py from this very file) when it is present and
+# current; this module's own definitions otherwise (quadinv_mav/native.py).
+NATIVE = native.bind_twin(globals(), ("RateController", "RateGains"))

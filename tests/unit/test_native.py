@@ -47,6 +47,23 @@ def test_a_twin_built_from_another_source_is_refused_with_a_warning(
         assert any("stale" in r.message for r in caplog.records)
 
 
+def test_twins_built_beside_another_version_of_any_hot_module_are_refused(
+        monkeypatch: pytest.MonkeyPatch, caplog: pytest.LogCaptureFixture) -> None:
+    # the twins import each other's compiled classes: one edited hot source (here: a changed
+    # group stamp) must retire every twin, even those whose own source is unchanged
+    monkeypatch.setattr(native, "_GROUP", ["0" * 64])
+    caplog.set_level(logging.WARNING, logger="quadinv_mav.native")
+    assert native.twin("quadinv_mav.control.controller", controller.__file__) is None
+    if controller.NATIVE:
+        assert any("other versions of the hot modules" in r.message for r in caplog.records)
+
+
+def test_the_group_stamp_covers_every_hot_module_source(tmp_path: Path) -> None:
+    assert len(native.group_sha256()) == 64
+    for m in native.HOT_MODULES:
+        assert (native._ROOT / (m.replace(".", "/") + ".py")).is_file(), m
+
+
 def test_a_module_without_a_twin_runs_pure() -> None:
     assert native.twin("quadinv_mav.frames", native.__file__) is None
 
