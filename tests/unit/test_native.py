@@ -58,7 +58,7 @@ def test_twins_built_beside_another_version_of_any_hot_module_are_refused(
         assert any("other versions of the hot modules" in r.message for r in caplog.records)
 
 
-def test_the_group_stamp_covers_every_hot_module_source(tmp_path: Path) -> None:
+def test_the_group_stamp_covers_every_hot_module_source() -> None:
     assert len(native.group_sha256()) == 64
     for m in native.HOT_MODULES:
         assert (native._ROOT / (m.replace(".", "/") + ".py")).is_file(), m
