@@ -1,9 +1,13 @@
 """JSON for MQTT payloads: strict decoding of untrusted input, safe encoding of telemetry.
 
 Decoding rejects what Python's ``json`` would otherwise accept but no other JSON parser does
-(``NaN``, ``Infinity``), payloads over a size limit, non-UTF-8 bytes and absurd nesting, always
-with a :class:`PayloadError` whose message is fit for a rejection ack. Encoding turns
-non-finite floats into ``null`` (a telemetry value that is NaN is "unknown", not a crash).
+(``NaN``, ``Infinity``), duplicate keys in an object (which one would count is parser-dependent),
+payloads over a size limit, non-UTF-8 bytes and absurd nesting, always with a
+:class:`PayloadError` whose message is fit for a rejection ack. Integers longer than 19 digits
+become floats (JSON numbers have no size; ``1`` followed by 400 zeros is then ``inf``, which
+the field checks reject as not finite, like ``1e999``), so no number can overflow later.
+Encoding turns non-finite floats into ``null`` (a telemetry value that is NaN is "unknown",
+not a crash).
 """
 
 from __future__ import annotations
@@ -26,6 +30,26 @@ def _reject_constant(name: str) -> Any:
     raise PayloadError(f"not finite JSON: {name} is not allowed")
 
 
+_MAX_INT_DIGITS = 19
+"""Longest integer kept as an int (2**63 has 19 digits); longer ones are parsed as floats."""
+
+
+def _parse_int(text: str) -> int | float:
+    digits = len(text) - (text[0] == "-")
+    return int(text) if digits <= _MAX_INT_DIGITS else float(text)
+
+
+def _unique_keys(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+    doc = dict(pairs)
+    if len(doc) != len(pairs):
+        seen: set[str] = set()
+        for key, _ in pairs:
+            if key in seen:
+                raise PayloadError(f"not acceptable JSON: duplicate key {key[:40]!r}")
+            seen.add(key)
+    return doc
+
+
 def decode_json(payload: bytes | bytearray | str, *, max_bytes: int = MAX_PAYLOAD_BYTES) -> Any:
     """Decode one JSON document, or raise PayloadError saying why not."""
     if len(payload) > max_bytes:
@@ -40,7 +64,8 @@ def decode_json(payload: bytes | bytearray | str, *, max_bytes: int = MAX_PAYLOA
     if not text.strip():
         raise PayloadError("empty payload, expected a JSON object")
     try:
-        return json.loads(text, parse_constant=_reject_constant)
+        return json.loads(text, parse_constant=_reject_constant, parse_int=_parse_int,
+                          object_pairs_hook=_unique_keys)
     except json.JSONDecodeError as exc:
         raise PayloadError(f"not JSON: {exc.msg} at line {exc.lineno} column {exc.colno}") from None
     except RecursionError:

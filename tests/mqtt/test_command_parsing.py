@@ -96,9 +96,29 @@ def test_invalid_commands_are_rejected_naming_the_field(doc: dict[str, object],
     (b"[" * 60000, "nested too deeply"),
     (b'{"id": "a", "command": "hold"} trailing', "not JSON: Extra data"),
     (b'\xef\xbb\xbf{"id": 1}', "not JSON"),
+    # integers beyond any float: "not finite" like 1e999, never an OverflowError later
+    (b'{"id":"n","command":"goto","position_ned_m":[' + b"9" * 400 + b',0,0]}',
+     "position_ned_m[0]: must be finite, got inf"),
+    (b'{"id":"n","command":"goto","position_ned_m":[1,0,-' + b"9" * 5000 + b']}',
+     "position_ned_m[2]: must be finite, got -inf"),
+    (b'{"id":"n","command":"goto","position_ned_m":[1,0,0],"yaw_deg":' + b"9" * 30 + b"}",
+     "yaw_deg: 1e+30 deg must be <= 360.0 deg"),
+    (b'{"id":' + b"9" * 5000 + b',"command":"hold"}', "id: expected a string or an integer"),
+    # which of two values would count is parser-dependent: refuse the ambiguity
+    (b'{"id": "a", "command": "goto", "command": "abort"}', "duplicate key 'command'"),
+    (b'{"id": "a", "id": "b", "command": "hold"}', "duplicate key 'id'"),
+    (b'{"id": "a", "command": "mission", "mission": {"name": "m", "name": "n", "segment": '
+     b'[{"hover_s": 1}]}}', "duplicate key 'name'"),
 ])
 def test_non_json_and_non_finite_payloads_are_rejected(payload: bytes, expected: str) -> None:
     assert expected in reason(payload)
+
+
+def test_integer_ids_up_to_64_bits_are_kept_exactly() -> None:
+    for cid in (2**63 - 1, -(2**63 - 1), 0):
+        assert parse_command(json.dumps({"id": cid, "command": "hold"}).encode()).command_id \
+            == cid
+    assert "id: integer out of range" in reason({"id": 2**63, "command": "hold"})
 
 
 def test_the_id_is_kept_in_the_rejection_when_it_could_be_read() -> None:
