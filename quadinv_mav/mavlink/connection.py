@@ -10,7 +10,8 @@ pymavlink                MAVSDK                      meaning
 ``udpout:HOST:PORT``     ``udpout://HOST:PORT``      send to HOST:PORT from an ephemeral port
 ``tcp:HOST:PORT``        ``tcp://`` / ``tcpout://``  connect to a TCP server
 ``tcpin:HOST:PORT``      ``tcpin://HOST:PORT``       accept one TCP client
-``/dev/ttyUSB0[,BAUD]``  ``serial:///dev/X[:BAUD]``  serial device (default 57600 baud)
+``/dev/ttyUSB0[,BAUD]``  ``serial:///dev/X[:BAUD]``  serial device (default 57600 baud);
+                                                     the bare form also takes ``:BAUD``
 =======================  ==========================  ===================================
 
 :func:`parse_connection` raises :class:`~quadinv_mav.errors.LinkError` with the accepted forms
@@ -28,6 +29,7 @@ from quadinv_mav.errors import LinkError
 
 Kind = Literal["udpin", "udpout", "tcpout", "tcpin", "serial"]
 DEFAULT_BAUD = 57600
+MIN_BAUD, MAX_BAUD = 50, 20_000_000
 
 _FORMS = (
     "udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT, tcpin:HOST:PORT, /dev/ttyX,BAUD "
@@ -39,7 +41,7 @@ _ALIASES: dict[str, Kind] = {
     "tcp": "tcpout", "tcpout": "tcpout", "tcpin": "tcpin",
     "serial": "serial",
 }
-_SERIAL_RE = re.compile(r"^(?P<dev>(/dev/|COM)[^,:]+)(?:[,:](?P<baud>\d+))?$")
+_SERIAL_RE = re.compile(r"^(/dev/|COM)\S")
 
 
 @dataclass(frozen=True)
@@ -94,15 +96,20 @@ def _host_port(rest: str, url: str, kind: Kind) -> ConnectionSpec:
     return ConnectionSpec(kind, host=host, port=_port(port, url))
 
 
-def _serial(rest: str, url: str, baud_sep: str) -> ConnectionSpec:
-    dev, sep, baud = rest.rpartition(baud_sep)
-    if not sep or not baud.isdigit():
-        dev, baud = rest, ""
+def _serial(rest: str, url: str, baud_seps: str) -> ConnectionSpec:
+    """``DEVICE[<sep>BAUD]``: the baud is the digits after the last of ``baud_seps`` (a
+    device path may hold a colon itself, e.g. ``/dev/serial/by-path/pci-0000:00:14.0-...``)."""
+    dev, baud = rest, ""
+    for sep in baud_seps:
+        head, found, tail = rest.rpartition(sep)
+        if found and tail.isdigit():
+            dev, baud = head, tail
+            break
     if not dev:
         raise LinkError(f"connection {url!r}: no serial device")
     b = int(baud) if baud else DEFAULT_BAUD
-    if not 50 <= b <= 20_000_000:
-        raise LinkError(f"connection {url!r}: baud {b} out of range 50..20000000")
+    if not MIN_BAUD <= b <= MAX_BAUD:
+        raise LinkError(f"connection {url!r}: baud {b} out of range {MIN_BAUD}..{MAX_BAUD}")
     return ConnectionSpec("serial", device=dev, baud=b)
 
 
@@ -119,7 +126,7 @@ def parse_connection(url: str, *, baud: int | None = None) -> ConnectionSpec:
                 f"connection {url!r}: unknown scheme {scheme!r}; expected one of: {_FORMS}")
         spec = _serial(rest, url, ":") if kind == "serial" else _host_port(rest, url, kind)
     elif _SERIAL_RE.match(text):
-        spec = _serial(text, url, ",")
+        spec = _serial(text, url, ",:")
     else:
         scheme, sep, rest = text.partition(":")
         kind = _ALIASES.get(scheme.lower())
@@ -129,5 +136,8 @@ def parse_connection(url: str, *, baud: int | None = None) -> ConnectionSpec:
     if baud is not None:
         if spec.kind != "serial":
             raise LinkError(f"connection {url!r}: a baud rate only applies to a serial device")
+        if not MIN_BAUD <= baud <= MAX_BAUD:
+            raise LinkError(f"connection {url!r}: baud {baud} out of range "
+                            f"{MIN_BAUD}..{MAX_BAUD}")
         spec = ConnectionSpec("serial", device=spec.device, baud=baud)
     return spec

@@ -24,6 +24,8 @@ from quadinv_mav.mavlink.connection import ConnectionSpec, parse_connection
     ("/dev/ttyACM0,921600", ConnectionSpec("serial", device="/dev/ttyACM0", baud=921600)),
     ("serial:///dev/ttyAMA0:115200", ConnectionSpec("serial", device="/dev/ttyAMA0", baud=115200)),
     ("serial://COM3:57600", ConnectionSpec("serial", device="COM3", baud=57600)),
+    ("/dev/ttyUSB0:921600", ConnectionSpec("serial", device="/dev/ttyUSB0", baud=921600)),
+    ("COM3,115200", ConnectionSpec("serial", device="COM3", baud=115200)),
 ])
 def test_both_syntaxes_parse_to_the_same_spec(text: str, expected: ConnectionSpec) -> None:
     assert parse_connection(text) == expected
@@ -41,10 +43,20 @@ def test_normalized_forms_round_trip_through_both_libraries_syntax() -> None:
     assert ser.pymavlink() == "/dev/ttyUSB0,115200"
 
 
+def test_a_device_path_with_colons_keeps_them_and_takes_the_baud_after_the_last() -> None:
+    dev = "/dev/serial/by-path/pci-0000:00:14.0-usb-0:1.2:1.0-port0"
+    assert parse_connection(dev) == ConnectionSpec("serial", device=dev, baud=57600)
+    assert parse_connection(f"{dev},115200").baud == 115200
+    assert parse_connection(f"serial://{dev}:921600") == ConnectionSpec(
+        "serial", device=dev, baud=921600)
+
+
 def test_baud_override_applies_to_serial_only() -> None:
     assert parse_connection("/dev/ttyUSB0", baud=921600).baud == 921600
     with pytest.raises(LinkError, match="only applies to a serial"):
         parse_connection("udpin:0.0.0.0:14540", baud=57600)
+    with pytest.raises(LinkError, match="baud -3 out of range"):
+        parse_connection("/dev/ttyUSB0", baud=-3)
 
 
 @pytest.mark.parametrize(("text", "fragment"), [
