@@ -300,3 +300,38 @@ async def test_broker_restart_is_survived_and_no_acknowledged_command_is_lost(
             if isinstance(c, GotoCommand)] == [1.0, 2.0, 3.0, 4.0]
     assert adapter.link.slot_counts["quadinv/sys1/state"]["taken"] >= 1
     assert worst < 0.01  # a dict store; generous bound, a blocked call would take seconds
+
+
+async def test_an_ack_made_while_the_broker_is_away_is_delivered_when_it_is_back(
+        broker: Broker) -> None:
+    class GatedCommander(FencedCommander):
+        gate = asyncio.Event()
+        entered = asyncio.Event()
+
+        async def submit(self, command: Command) -> CommandResult:
+            self.entered.set()
+            await self.gate.wait()
+            return await super().submit(command)
+
+    commander = GatedCommander()
+    backoff = GatedBackoff()
+    async with MqttAdapter(broker.url, "sys1", commander, backoff=backoff) as adapter:
+        async with observer(broker, ACK) as (client, _):
+            await send(client, {"id": "slow", "command": "goto", "position_ned_m": [2, 0, -5]})
+            async with asyncio.timeout(10):
+                await commander.entered.wait()  # taken from the broker, being applied
+        backoff.gate.clear()
+        broker.stop()
+        async with asyncio.timeout(10):
+            await backoff.waiting.wait()
+        commander.gate.set()  # the flight accepts it while the broker is away
+        async with asyncio.timeout(10):
+            while adapter.acks_sent == 0:  # noqa: ASYNC110 - no broker, no message to await
+                await asyncio.sleep(0.01)
+        assert not adapter.link.connected.is_set()
+        broker.start()
+        async with observer(broker, ACK) as (_, obs):
+            backoff.gate.set()
+            ack = await obs.ack_for(ACK, "slow", timeout_s=20)
+    assert ack == {"id": "slow", "status": "accepted", "reason": ""}
+    assert commander.applied == [GotoCommand((2.0, 0.0, -5.0), None, None, None)]

@@ -25,6 +25,7 @@ from quadinv_mav.config.vehicle import load_vehicle, vehicle_path
 from quadinv_mav.control.gains import gains_path, load_gains
 from quadinv_mav.control.limits import load_limits
 from quadinv_mav.control.mission import mission_from_mapping
+from quadinv_mav.frames import q_ned_frd_to_euler_zyx
 from quadinv_mav.mavlink.link import MavLink
 from quadinv_mav.mqtt.adapter import MqttAdapter
 from quadinv_mav.mqtt.backoff import Backoff
@@ -182,19 +183,71 @@ async def test_bad_commands_in_flight_are_rejected_with_a_reason_and_change_noth
             await f.command('{"id": "inf", "command": "goto", "position_ned_m": [1e999, 0, -5]}'),
             await f.command({"id": "what", "command": "flip"}),
         ]
+        # valid up to its last segment, which leaves the 200 m fence: nothing of it is flown
+        acks.append(await f.command({"id": "half", "command": "mission", "mission": {
+            "name": "half", "segment": [{"to_position_ned_m": [2.0, 0.0, -3.0], "duration_s": 2},
+                                        {"to_position_ned_m": [400.0, 0.0, -3.0],
+                                         "speed_m_s": 5}]}}))
+        acks.append(await f.command('{"id": "big", "command": "goto", "position_ned_m": [1, 0, -'
+                                    + "9" * 400 + "]}"))
         await f.client.publish(CMD, b"\x89PNG not json", qos=1)
         garbage = await f.obs.wait_for(lambda m: m[0] == ACK and m[1]["id"] is None)
+        huge = json.dumps({"id": "huge", "command": "goto", "position_ned_m": [1.0, 0.0, -4.0],
+                           "note": "x" * 1_000_000}).encode()  # 1 MB, valid but for its size
+        await f.client.publish(CMD, huge, qos=1)
+        too_large = await f.obs.wait_for(lambda m: m[0] == ACK and m[1]["id"] is None
+                                         and "too large" in m[1]["reason"])
         t0 = f.sim.time_s
         await f.until(lambda: f.sim.time_s - t0 > 2.0)
         assert f.flight._traj is before
         assert f.truth_distance_m(HOVER_NED_M) < 0.3
         assert f.flight.phase == "mission"
-    assert [a["status"] for a in acks] == ["rejected"] * 4
+    assert [a["status"] for a in acks] == ["rejected"] * 6
     assert "geofence" in acks[0]["reason"]
     assert "altitude" in acks[1]["reason"] or "500" in acks[1]["reason"]
     assert "must be finite" in acks[2]["reason"]
     assert "unknown command" in acks[3]["reason"]
+    assert "geofence" in acks[4]["reason"]
+    assert acks[5]["reason"] == "goto: position_ned_m[2]: must be finite, got -inf"
     assert garbage[1]["status"] == "rejected" and "UTF-8" in garbage[1]["reason"]
+    assert too_large[1] == {"id": None, "status": "rejected",
+                            "reason": f"payload too large: {len(huge)} bytes > 65536"}
+    assert f.adapter.link.stats.connects == 1  # no reconnect: the link took it in its stride
+    assert f.adapter.commands_applied == 0
+
+
+async def test_mission_hold_and_abort_over_mqtt_are_flown_by_the_emulated_vehicle(
+        broker: Broker) -> None:
+    a, b = (3.0, 0.0, -4.0), (3.0, 6.0, -4.0)
+    async with flying(broker) as f:
+        mission = await f.command({"id": "m1", "command": "mission", "mission": {
+            "name": "hop", "segment": [
+                {"to_position_ned_m": list(a), "duration_s": 3.0, "yaw_deg": 30.0},
+                {"hover_s": 600.0}]}})
+        t0 = f.sim.time_s
+        await f.until(lambda: f.sim.time_s - t0 > 5.0)
+        assert f.truth_distance_m(a) < 0.25
+        yaw_deg = math.degrees(q_ned_frd_to_euler_zyx(f.sim.truth.q_ned_frd)[2])
+        assert abs(yaw_deg - 30.0) < 2.0
+        # a slow goto towards b (6 m at 1 m/s), held on the way
+        goto = await f.command({"id": "g1", "command": "goto", "position_ned_m": list(b),
+                                "speed_m_s": 1.0})
+        t1 = f.sim.time_s
+        await f.until(lambda: f.sim.time_s - t1 > 2.5)
+        hold = await f.command({"id": "h1", "command": "hold"})
+        held_at = f.sim.truth.position_ned_m
+        t2 = f.sim.time_s
+        await f.until(lambda: f.sim.time_s - t2 > 5.0)
+        assert math.dist(f.sim.truth.position_ned_m, held_at) < 0.5
+        assert f.truth_distance_m(a) > 1.0 and f.truth_distance_m(b) > 2.0
+        stopped_at = f.sim.truth.position_ned_m
+        abort = await f.command({"id": "x1", "command": "abort"})
+        async with asyncio.timeout(120):
+            result = await f.task
+    assert [ack["status"] for ack in (mission, goto, hold, abort)] == ["accepted"] * 4
+    assert result.landed and result.disarmed and result.failsafe == "remote abort"
+    assert math.dist(f.sim.truth.position_ned_m[:2], stopped_at[:2]) < 0.3  # landed in place
+    assert f.adapter.commands_applied == 4
 
 
 async def test_broker_restart_mid_flight_is_survived_and_no_acknowledged_command_is_lost(
@@ -206,12 +259,17 @@ async def test_broker_restart_mid_flight_is_survived_and_no_acknowledged_command
         broker.stop()
         async with asyncio.timeout(10):
             await backoff.waiting.wait()
-        # The flight goes on in simulated time while the broker is away.
+        # The flight goes on in simulated time while the broker is away, undisturbed: it
+        # holds its hover all along, no deadline is missed, nothing happens to it.
         t0 = f.sim.time_s
+        misses, events, worst_m = f.flight.monitor.missed, list(f.flight.events), 0.0
         async with asyncio.timeout(60):
-            while f.sim.time_s - t0 < 3.0:  # noqa: ASYNC110 - no broker, no messages to wait on
-                await asyncio.sleep(0.05)
-        assert f.flight.phase == "mission" and f.truth_distance_m(HOVER_NED_M) < 0.3
+            while f.sim.time_s - t0 < 3.0:  # sampled: no broker, no messages to wait on
+                worst_m = max(worst_m, f.truth_distance_m(HOVER_NED_M))
+                await asyncio.sleep(0.01)
+        assert f.flight.phase == "mission" and worst_m < 0.3
+        assert f.flight.monitor.missed == misses and f.flight.events == events
+        assert f.flight.failsafe == ""
         broker.start()
         async with observer(broker, ACK) as (client, obs):
             # Acknowledged by the broker while the vehicle's adapter is still away: kept for
