@@ -9,10 +9,11 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import contextlib
 import json
 import signal
 import sys
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -153,8 +154,11 @@ async def fly(args: argparse.Namespace, cfg: FlightConfig, connect: str, *, lock
             def tap(direction: str, frame: bytes) -> None:
                 tlog.write(frame, link_id=LINK_OUTGOING if direction == "out" else LINK_VEHICLE)
 
-            res, record = await fly_mavsdk(spec, cfg, tap=tap,
-                                           progress=None if args.quiet else print_progress)
+            holder: list[Any] = []
+            with ctrl_c_lands(lambda: holder[0] if holder else None, enabled=handle_sigint):
+                res, record = await fly_mavsdk(
+                    spec, cfg, tap=tap, on_flight=holder.append,
+                    progress=None if args.quiet or args.json else print_progress)
     else:
         res, record = await _fly_pymavlink(args, cfg, spec, lockstep, sysid, compid,
                                            tlog_path, LINK_VEHICLE, LINK_OUTGOING, TlogWriter,
@@ -187,34 +191,46 @@ async def _fly_pymavlink(args: argparse.Namespace, cfg: FlightConfig, spec: Any,
         async with MavLink(spec, sysid=sysid, compid=compid, clock=clock, tap=tap) as link:
             progress = None if args.quiet or args.json else print_progress
             flight = Flight(link, cfg, clock, progress=progress, vehicle_id=args.mqtt_id)
-            loop = asyncio.get_running_loop()
-            if handle_sigint:
-                presses = [0]
-                main_task = asyncio.current_task()
-
-                def on_sigint() -> None:
-                    presses[0] += 1
-                    if flight.phase in ("connect", "prestream") and not flight.tracker.armed:
-                        print("Ctrl-C before takeoff: stopping", file=sys.stderr)
-                        if main_task is not None:
-                            main_task.cancel()
-                    elif presses[0] == 1:
-                        print("Ctrl-C: landing and disarming (again to abort)", file=sys.stderr)
-                        flight.request_land("Ctrl-C")
-                    else:
-                        for t in asyncio.all_tasks(loop):
-                            t.cancel()
-
-                loop.add_signal_handler(signal.SIGINT, on_sigint)
-            try:
+            with ctrl_c_lands(lambda: flight, enabled=handle_sigint):
                 if args.mqtt:
                     res = await _with_mqtt(flight, args.mqtt)
                 else:
                     res = await flight.run()
-            finally:
-                if handle_sigint:
-                    loop.remove_signal_handler(signal.SIGINT)
     return res, flight.record
+
+
+@contextlib.contextmanager
+def ctrl_c_lands(flight: Callable[[], Any], *, enabled: bool = True) -> Iterator[None]:
+    """SIGINT while flying: the first lands and disarms (``flight().request_land("Ctrl-C")``),
+    a second aborts (every task cancelled). Before takeoff (no flight yet, or phase connect /
+    prestream and not armed) it cancels the running task: KeyboardInterrupt, exit 130.
+    ``flight`` returns the running ``Flight`` or ``MavsdkFlight`` (None until it exists)."""
+    if not enabled:
+        yield
+        return
+    loop = asyncio.get_running_loop()
+    main_task = asyncio.current_task()
+    presses = [0]
+
+    def on_sigint() -> None:
+        presses[0] += 1
+        f = flight()
+        if f is None or (f.phase in ("connect", "prestream") and not f.tracker.armed):
+            print("Ctrl-C before takeoff: stopping", file=sys.stderr)
+            if main_task is not None:
+                main_task.cancel()
+        elif presses[0] == 1:
+            print("Ctrl-C: landing and disarming (again to abort)", file=sys.stderr)
+            f.request_land("Ctrl-C")
+        else:
+            for t in asyncio.all_tasks(loop):
+                t.cancel()
+
+    loop.add_signal_handler(signal.SIGINT, on_sigint)
+    try:
+        yield
+    finally:
+        loop.remove_signal_handler(signal.SIGINT)
 
 
 def lockstep_stamp(clock: Any, start_unix_us: int | None = None) -> Callable[[], int]:

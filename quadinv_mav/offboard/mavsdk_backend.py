@@ -13,10 +13,11 @@ Telemetry comes from the ``position_velocity_ned``, ``attitude_quaternion`` and
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import logging
 import math
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from typing import Any
 
 from quadinv_mav import frames
@@ -84,12 +85,31 @@ async def _bandwidth(param: Any, cfg: FlightConfig) -> tuple[float, float, float
     return rate_loop_bandwidth(cfg.vehicle, trio("P"), trio("D"), trio("K"))
 
 
+class MavsdkFlight:
+    """A running MAVSDK flight as the CLI's Ctrl-C handler sees an ``offboard.Flight``:
+    ``phase`` (connect, prestream, arming, mission, landing, done), ``tracker.armed`` and
+    ``request_land(reason)`` (ends the mission: MAVSDK's land, then wait for disarm)."""
+
+    def __init__(self, state: dict[str, Any], tracker: TelemetryTracker,
+                 request_land: Callable[[str], None]) -> None:
+        self._state = state
+        self.tracker = tracker
+        self.request_land = request_land
+
+    @property
+    def phase(self) -> str:
+        return str(self._state["phase"])
+
+
 async def fly_mavsdk(spec: ConnectionSpec, cfg: FlightConfig, *, progress: Progress | None = None,
                      discover_timeout_s: float = 10.0,
                      tap: Callable[[str, bytes], None] | None = None,
+                     on_flight: Callable[[MavsdkFlight], None] | None = None,
                      ) -> tuple[FlightResult, FlightRecord]:
     """Fly ``cfg.mission`` through MAVSDK (rates output only). With ``tap``, MAVSDK talks to
-    the vehicle through a recording relay (``mavlink/relay.py``) so the tlog has both ways."""
+    the vehicle through a recording relay (``mavlink/relay.py``) so the tlog has both ways.
+    ``on_flight`` receives the :class:`MavsdkFlight` before the autopilot is searched for
+    (the CLI's Ctrl-C handler lands through it)."""
     if cfg.output != "rates":
         raise FlightError("--backend mavsdk flies --output rates (Offboard.set_attitude_rate)")
     if tap is not None:
@@ -98,7 +118,36 @@ async def fly_mavsdk(spec: ConnectionSpec, cfg: FlightConfig, *, progress: Progr
 
         async with TapRelay(spec, tap) as relay:
             return await fly_mavsdk(parse_connection(relay.client_url), cfg, progress=progress,
-                                    discover_timeout_s=discover_timeout_s)
+                                    discover_timeout_s=discover_timeout_s, on_flight=on_flight)
+    with _mavsdk_log_to_logging():
+        return await _fly_mavsdk(spec, cfg, progress, discover_timeout_s, on_flight)
+
+
+@contextlib.contextmanager
+def _mavsdk_log_to_logging() -> Iterator[None]:
+    """MAVSDK's C++ log (its own coloured lines on stderr, Debug included) through this
+    package's logger instead: debug/info/warning/error by MAVSDK's level (``-v`` shows it)."""
+    from mavsdk.logging import LogLevel, log_subscribe, log_unsubscribe
+
+    levels = {LogLevel.DEBUG: logging.DEBUG, LogLevel.INFO: logging.INFO,
+              LogLevel.WARN: logging.WARNING, LogLevel.ERROR: logging.ERROR}
+    sdk_log = logging.getLogger(f"{__name__}.mavsdk")
+
+    def on_log(level: LogLevel, message: str, file: str | None, line: int) -> bool:
+        sdk_log.log(levels.get(level, logging.INFO), "%s", message)
+        return True  # handled: not printed by MAVSDK itself
+
+    log_subscribe(on_log)
+    try:
+        yield
+    finally:
+        log_unsubscribe()
+
+
+async def _fly_mavsdk(spec: ConnectionSpec, cfg: FlightConfig, progress: Progress | None,
+                      discover_timeout_s: float,
+                      on_flight: Callable[[MavsdkFlight], None] | None,
+                      ) -> tuple[FlightResult, FlightRecord]:
     from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
     from mavsdk.asyncio.plugins.action import ActionAsync
     from mavsdk.asyncio.plugins.offboard import AttitudeRate, OffboardAsync
@@ -126,6 +175,8 @@ async def fly_mavsdk(spec: ConnectionSpec, cfg: FlightConfig, *, progress: Progr
                 state["failsafe"] = state["failsafe"] or reason
             land.set()
 
+    if on_flight is not None:
+        on_flight(MavsdkFlight(state, tr, request_land))
     conf = Configuration.create_with_component_type(ComponentType.COMPANION_COMPUTER)
     async with Mavsdk(conf) as sdk:
         try:
@@ -221,6 +272,9 @@ async def fly_mavsdk(spec: ConnectionSpec, cfg: FlightConfig, *, progress: Progr
                 raise FlightError("no position/attitude telemetry through MAVSDK in 5 s") from None
             state["phase"] = "prestream"
             await asyncio.sleep(p.prestream_s)
+            if land.is_set():  # a land request before takeoff: do not arm
+                raise FlightError(f"flight aborted before takeoff: {state['failsafe']}")
+            state["phase"] = "arming"
             try:
                 await off.start()
             except Exception as exc:
@@ -261,6 +315,7 @@ async def fly_mavsdk(spec: ConnectionSpec, cfg: FlightConfig, *, progress: Progr
                         await disarmed.wait()
                 except TimeoutError:
                     log.error("not disarmed %.0f s after landing started", p.land_timeout_s)
+                state["phase"] = "done"
                 stop.set()
 
         t_start = clock.now()

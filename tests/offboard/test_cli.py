@@ -85,3 +85,42 @@ def test_ctrl_c_lands_and_disarms(tmp_path: Path) -> None:
     assert "landing and disarming" in err
     assert "landed True, disarmed True, failsafe: Ctrl-C" in out
     assert "NOT completed" in out
+
+
+@pytest.mark.io
+@pytest.mark.mavsdk
+@pytest.mark.slow
+def test_ctrl_c_lands_and_disarms_with_the_mavsdk_backend(tmp_path: Path) -> None:
+    from offboard_sim import free_udp_port
+
+    api, client = free_udp_port(), free_udp_port()
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    sim = subprocess.Popen(
+        [sys.executable, "-m", "quadinv_mav.cli.main", "sim", "--api-port", str(api),
+         "--api-target", f"127.0.0.1:{client}", "--no-gcs", "--param", "COM_RCL_EXCEPT=6"],
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
+    try:
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "quadinv_mav.cli.main", "fly", "--backend", "mavsdk",
+             "--connect", f"udpin://127.0.0.1:{client}", "--mission", "hover", "--no-figure",
+             "--log", str(tmp_path / "flight.tlog")],
+            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+        assert proc.stderr is not None
+        seen = []
+        for line in proc.stderr:  # progress lines: wait until the mission is under way
+            seen.append(line)
+            if " mission " in line and "move" in line:
+                break
+        proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=120)
+    finally:
+        sim.terminate()
+        sim.wait(timeout=10)
+    err = "".join(seen) + err
+    assert proc.returncode == 130, err
+    assert "landing and disarming" in err
+    assert "landed True, disarmed True, failsafe: Ctrl-C" in out
+    assert "NOT completed" in out
+    assert (tmp_path / "control.csv").exists() and (tmp_path / "summary.json").exists()
+    # MAVSDK's C++ log goes through `logging` (hidden at the default level), not its own lines
+    assert "system_impl.cpp" not in err and "MAVSDK version" not in err
