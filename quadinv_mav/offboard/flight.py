@@ -128,14 +128,20 @@ class FlightResult:
     events: list[tuple[float, str]] = field(default_factory=list)
 
     def to_json(self) -> dict[str, Any]:
+        """Plain JSON values; a figure that does not exist (no mission sample: the errors
+        are NaN) is ``null``, so the object stays strict JSON."""
         d = dict(self.__dict__)
         d["events"] = [[round(t, 3), what] for t, what in self.events]
-        d["rms_pos_err_m"] = [round(v, 6) for v in self.rms_pos_err_m]
-        d["max_pos_err_m"] = [round(v, 6) for v in self.max_pos_err_m]
+        d["rms_pos_err_m"] = [_json_float(v, 6) for v in self.rms_pos_err_m]
+        d["max_pos_err_m"] = [_json_float(v, 6) for v in self.max_pos_err_m]
         for k in ("loop_rate_hz", "duration_s", "jitter_p50_ms", "jitter_p99_ms",
                   "latency_p50_us", "latency_p99_us"):
-            d[k] = round(float(d[k]), 4)
+            d[k] = _json_float(d[k], 4)
         return d
+
+
+def _json_float(v: float, digits: int) -> float | None:
+    return round(float(v), digits) if math.isfinite(v) else None
 
 
 class Flight:

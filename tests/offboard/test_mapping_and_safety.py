@@ -3,6 +3,7 @@ telemetry -> State conversion. No network."""
 
 from __future__ import annotations
 
+import json
 import math
 from pathlib import Path
 
@@ -17,9 +18,11 @@ from quadinv_mav.control.types import ControlOutput
 from quadinv_mav.errors import FlightError
 from quadinv_mav.mavlink.discovery import Target
 from quadinv_mav.offboard.deadline import DeadlineMonitor
+from quadinv_mav.offboard.flight import FlightResult
 from quadinv_mav.offboard.output import ActuatorsMapper, RatesMapper, ThrustModel
 from quadinv_mav.offboard.params import OffboardParams, load_offboard_params
 from quadinv_mav.offboard.px4 import check_actuator_output_supported
+from quadinv_mav.offboard.record import FlightRecord
 from quadinv_mav.offboard.safety import SafetySupervisor
 from quadinv_mav.offboard.telemetry import TelemetryTracker, px4_version
 
@@ -231,3 +234,38 @@ async def test_lockstep_tick_is_a_system_time_that_advances_time() -> None:
     assert not await c.wait_tick(0.01)
     asyncio.get_running_loop().call_later(0.001, c.on_message, _SysTime(8))
     assert await c.wait_tick(1.0) and c.acks == 2
+
+
+def test_odometry_and_highres_imu_alone_give_the_state_until_the_primary_streams_come() -> None:
+    clock = [0.0]
+    tr = TelemetryTracker(lambda: clock[0])
+    q = frames.paper_angles_to_q_ned_frd(0.05, 0.1, -0.2)
+    tr(_msg("odometry_encode", 1, mavlink2.MAV_FRAME_LOCAL_NED, mavlink2.MAV_FRAME_LOCAL_NED,
+            4.0, -1.0, -6.0, q, 0.5, 0.0, -0.2, 0.3, 0.2, 0.1, [math.nan] * 21,
+            [math.nan] * 21))
+    assert tr.has_state  # no LOCAL_POSITION_NED, no ATTITUDE_QUATERNION
+    s = tr.state()
+    assert s.pos_nwu_m == pytest.approx((4.0, 1.0, 6.0))
+    assert s.vel_nwu_m_s == pytest.approx((0.5, 0.0, 0.2), abs=1e-6)
+    assert s.eta_rad == pytest.approx((0.05, 0.1, -0.2), abs=1e-6)
+    assert tr.omega_frd_rad_s == pytest.approx((0.3, 0.2, 0.1))
+    tr(_msg("highres_imu_encode", 2, 0, 0, -9.8, -0.01, 0.02, 0.03, 0, 0, 0, 0, 0, 0, 0, 0))
+    assert tr.omega_frd_rad_s == pytest.approx((-0.01, 0.02, 0.03))  # the gyro's body rates
+    clock[0] = 0.01
+    tr(_msg("attitude_quaternion_encode", 10, *q, 0.4, 0.5, 0.6))
+    tr(_msg("highres_imu_encode", 12, 0, 0, -9.8, -0.01, 0.02, 0.03, 0, 0, 0, 0, 0, 0, 0, 0))
+    assert tr.omega_frd_rad_s == pytest.approx((0.4, 0.5, 0.6))  # the fresh primary wins
+
+
+def test_a_flight_without_mission_samples_gives_null_errors_in_strict_json() -> None:
+    rms, mx = FlightRecord().errors()
+    assert all(math.isnan(v) for v in (*rms, *mx))
+    res = FlightResult(
+        mission="m", output="rates", lockstep=True, rms_pos_err_m=rms, max_pos_err_m=mx,
+        loop_rate_hz=250.0, missed_deadlines=0, landed=True, disarmed=True,
+        mission_completed=False, failsafe="Ctrl-C", duration_s=3.0, jitter_p50_ms=0.0,
+        jitter_p99_ms=0.0, latency_p50_us=math.nan, latency_p99_us=0.0, watchdog_sends=0,
+        setpoints_sent=10, telemetry_rates_hz={}, autopilot_version="1.14.3")
+    d = json.loads(json.dumps(res.to_json(), allow_nan=False))
+    assert d["rms_pos_err_m"] == [None, None, None] and d["max_pos_err_m"] == [None] * 3
+    assert d["latency_p50_us"] is None and d["loop_rate_hz"] == 250.0
