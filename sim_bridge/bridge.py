@@ -82,12 +82,18 @@ class SimConfig:
     px4_params: tuple[tuple[str, float], ...] = ()
     """PX4 parameter overrides applied at boot (e.g. the vehicle file's [px4_params])."""
     idle_grant_s: float = 0.02
+    lockstep_pipeline: bool = False
+    """Lockstep only: compute the next quantum while the client computes its setpoint. Each
+    setpoint then takes effect one quantum after the tick that it answers (a fixed,
+    deterministic link delay of 1 / lockstep_rate_hz); see docs/ARCHITECTURE.md."""
 
     def __post_init__(self) -> None:
         if not 0 <= self.instance <= 200:
             raise ConfigError(f"instance: {self.instance} must be in 0..200")
         if not (self.speed > 0 and math.isfinite(self.speed)) or self.speed > 1000:
             raise ConfigError(f"speed: {self.speed} must be in (0, 1000]")
+        if self.lockstep_pipeline and not self.lockstep:
+            raise ConfigError("lockstep_pipeline: needs lockstep (not real time)")
         if self.physics_rate_hz <= 0 or self.lockstep_rate_hz <= 0 \
                 or self.physics_rate_hz % self.lockstep_rate_hz:
             raise ConfigError(f"physics_rate_hz: {self.physics_rate_hz} Hz must be a multiple of "
@@ -290,6 +296,9 @@ class SimBridge:
         self._sysid_idx = {82: 1, 84: 1, 86: 1, 139: 2}
         self._att_crc_extra = bytes((self.codec.spec(82).crc_extra,))
         self._rejected: dict[str, float] = {}
+        self._held: list[tuple[_Link, dict[Any, list[bytes]]]] | None = None
+        """Pipelined lockstep: the output of the quantum computed ahead, per link."""
+        self._held_tick_us = 0
 
     # --- lifecycle -------------------------------------------------------------------------
 
@@ -344,6 +353,7 @@ class SimBridge:
             with contextlib.suppress(asyncio.CancelledError):
                 await t
         self._tasks.clear()
+        self._release_held()
         self._close_links()
         self._closed.set()
 
@@ -435,6 +445,7 @@ class SimBridge:
             if self.armed:
                 continue
             if time.monotonic() - self._last_setpoint_wall > self.config.idle_grant_s:
+                self._release_held()
                 self.run_quantum()
                 self.flush()
 
@@ -596,11 +607,60 @@ class SimBridge:
         self.setpoints_received += 1
         if self.config.lockstep:
             self._last_setpoint_wall = time.monotonic()
+            if self.config.lockstep_pipeline:
+                self._pipelined_quantum(link, addr)
+                return
             self.run_quantum()
-            # the tick acknowledgement, last in the datagram: never subject to fault injection
-            t = ap.time_us
-            link.raw_send(self._framer.frame_on(link, 2, [self.boot_unix_us + t, t // 1000]),
-                          addr)
+            self._send_tick(link, addr, ap.time_us)
+            self.flush()
+
+    def _send_tick(self, link: _Link, addr: Any, t_us: int) -> None:
+        """Queue the tick acknowledgement (SYSTEM_TIME at simulated ``t_us``), last in the
+        datagram: never subject to fault injection."""
+        link.raw_send(self._framer.frame_on(link, 2, [self.boot_unix_us + t_us, t_us // 1000]),
+                      addr)
+
+    def _pipelined_quantum(self, link: _Link, addr: Any) -> None:
+        """Pipelined lockstep, for the setpoint just applied: send the output of the quantum
+        computed ahead and its tick, then compute the next quantum with this setpoint and hold
+        its output until the next setpoint. With nothing held (the first setpoint, or after an
+        idle grant) the quantum is run first, as in strict lockstep."""
+        held = self._held
+        if held is None:
+            self.run_quantum()
+            tick_us = self.autopilot.time_us
+        else:
+            self._held = None
+            self._restore(held)
+            tick_us = self._held_tick_us
+        self._send_tick(link, addr, tick_us)
+        self.flush()  # the client computes its next setpoint from here on ...
+        self.run_quantum()  # ... while this runs
+        links = self.links
+        self._held = [(lk, lk.out) for lk in links]
+        for lk in links:
+            lk.out = {}
+        self._held_tick_us = self.autopilot.time_us
+
+    @staticmethod
+    def _restore(held: list[tuple[_Link, dict[Any, list[bytes]]]]) -> None:
+        """Put held frames back in front of whatever the links queued since."""
+        for lk, out in held:
+            for a, frames in lk.out.items():
+                q = out.get(a)
+                if q is None:
+                    out[a] = frames
+                else:
+                    q.extend(frames)
+            lk.out = out
+
+    def _release_held(self) -> None:
+        """Pipelined lockstep: send what the quantum computed ahead produced, without a tick
+        (before the emulator grants itself time, and at close)."""
+        held = self._held
+        if held is not None:
+            self._held = None
+            self._restore(held)
             self.flush()
 
     def _apply_setpoint(self, mid: int, v: tuple[Any, ...], payload: bytes) -> None:

@@ -150,7 +150,7 @@ def _proc_cpu_s(pid: int) -> float:
 
 
 def fly(pinned: bool, flight_s: float = FLIGHT_S, lean: bool = False,
-        emulator_tree: str | None = None) -> dict[str, float]:
+        emulator_tree: str | None = None, pipeline: bool = False) -> dict[str, float]:
     """One lockstep flight against a separate emulator process; returns RTF and details.
 
     ``lean``: the client turns off every default stream but HEARTBEAT and ODOMETRY (with
@@ -164,6 +164,8 @@ def fly(pinned: bool, flight_s: float = FLIGHT_S, lean: bool = False,
     cmd = [sys.executable, "-m", "sim_bridge", "--lockstep", "--no-gcs", "--vehicle", "sih_quadx",
            "--api-port", str(sim_port), "--api-target", f"127.0.0.1:{my_port}",
            "--param", "NAV_RCL_ACT=0", "--param", "COM_RCL_EXCEPT=4"]
+    if pipeline:
+        cmd.append("--pipeline")
     preexec = None
     if pinned and hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {0})

@@ -53,6 +53,9 @@ def register(sub: Any) -> None:
     clock.add_argument("--speed", type=float, default=1.0,
                        help="real-time mode: simulated seconds per wall second (default 1)")
     p.add_argument("--lockstep-rate", type=int, default=250, help="lockstep quantum rate, Hz")
+    p.add_argument("--pipeline", action="store_true",
+                   help="with --lockstep: compute the next quantum while the client computes; "
+                        "each setpoint takes effect one quantum later (a fixed link delay)")
     p.add_argument("--physics-rate", type=int, default=1000, help="physics rate, Hz")
     p.add_argument("--home", type=_home, default=None, help="home LAT,LON,ALT (deg, deg, m AMSL)")
     p.add_argument("--px4-version", type=_version, default=(1, 14, 3),
@@ -103,7 +106,7 @@ async def _main(args: argparse.Namespace) -> int:
     kwargs: dict[str, Any] = dict(
         instance=args.instance, lockstep=args.lockstep, speed=args.speed,
         lockstep_rate_hz=args.lockstep_rate, physics_rate_hz=args.physics_rate,
-        px4_version=args.px4_version, api_port=args.api_port,
+        lockstep_pipeline=args.pipeline, px4_version=args.px4_version, api_port=args.api_port,
         api_target=_target(args.api_target), gcs_link=not args.no_gcs,
         px4_params=_params(args.param),
     )

@@ -5,6 +5,7 @@ from __future__ import annotations
 import asyncio
 import shutil
 import socket
+import sys
 from pathlib import Path
 
 import pytest
@@ -14,7 +15,16 @@ from sim_bridge import SimBridge, SimConfig
 pytestmark = [pytest.mark.io, pytest.mark.slow]
 
 
-@pytest.mark.skipif(shutil.which("mavproxy.py") is None, reason="MAVProxy is not installed")
+def _mavproxy() -> str | None:
+    """mavproxy.py beside this interpreter (a venv not on PATH) or on PATH."""
+    beside = Path(sys.executable).parent / "mavproxy.py"
+    return str(beside) if beside.is_file() else shutil.which("mavproxy.py")
+
+
+MAVPROXY = _mavproxy()
+
+
+@pytest.mark.skipif(MAVPROXY is None, reason="MAVProxy is not installed")
 async def test_mavproxy_connects_and_receives_every_parameter(tmp_path: Path) -> None:
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         s.bind(("127.0.0.1", 0))
@@ -23,7 +33,7 @@ async def test_mavproxy_connects_and_receives_every_parameter(tmp_path: Path) ->
                                       api_target=("127.0.0.1", port), gcs_link=False)
     async with SimBridge(cfg) as sim:
         proc = await asyncio.create_subprocess_exec(
-            "mavproxy.py", f"--master=udpin:127.0.0.1:{port}", "--non-interactive",
+            sys.executable, str(MAVPROXY), f"--master=udpin:127.0.0.1:{port}", "--non-interactive",
             stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.STDOUT, cwd=tmp_path)
         lines: list[str] = []
         try:

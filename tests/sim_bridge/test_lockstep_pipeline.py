@@ -1,0 +1,102 @@
+"""Pipelined lockstep (`--pipeline`): the next quantum is computed while the client computes.
+
+The contract: every setpoint (and command) takes effect exactly one quantum later than in
+strict lockstep, and nothing else changes. So a pipelined flight equals, bit for bit, a strict
+flight whose client sent one more setpoint before its first command.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import itertools
+import math
+import subprocess
+import sys
+
+import pytest
+from pymavlink.dialects.v20 import common as mavlink
+from simclient import LockstepClient, start
+
+from quadinv_mav.config.spec import ConfigError
+from sim_bridge import SimConfig
+from sim_bridge.physics import TruthState
+
+pytestmark = pytest.mark.io
+
+_FLIGHT_QUANTA = 500
+
+
+def _flight_setpoint(k: int, hover: float) -> tuple[tuple[float, float, float], float]:
+    """An open-loop, ever-changing body-rate + thrust sequence (so any shift shows)."""
+    rates = (0.4 * math.sin(k / 17.0), 0.3 * math.sin(k / 29.0), 0.2 * math.cos(k / 41.0))
+    return rates, hover + 0.15 + 0.1 * math.sin(k / 23.0)
+
+
+async def _fly(pipeline: bool) -> tuple[TruthState, LockstepClient, list[int]]:
+    sim, client, tr = await start(lockstep_pipeline=pipeline,
+                                  px4_params=(("NAV_RCL_ACT", 0), ("SIM_FI_NOISE_P", 0.01)))
+    odom_us: list[int] = []
+    try:
+        client.send(mavlink.MAVLink_command_long_message(1, 1, 511, 0, 331, 4000, 0, 0, 0, 0, 0))
+        # the strict client grants one quantum more before its first command (see module doc)
+        await client.rates(n=261 if not pipeline else 260)
+        assert (await client.command(400, 1)).result == 0
+        await client.rates()
+        assert (await client.command(176, 1, 6, 0)).result == 0
+        hover = sim.params["MPC_THR_HOVER"]
+        for k in range(_FLIGHT_QUANTA):
+            rates, thrust = _flight_setpoint(k, hover)
+            await client.rates(rates, thrust)
+            odom_us.append(client.last["ODOMETRY"].time_usec)
+        return sim.truth, client, odom_us
+    finally:
+        await sim.aclose()
+        tr.close()
+
+
+async def test_pipelined_lockstep_applies_every_setpoint_one_quantum_later() -> None:
+    strict, c_strict, odom_strict = await _fly(pipeline=False)
+    piped, c_piped, odom_piped = await _fly(pipeline=True)
+    # the vehicle really flew (climbing, turning), and both runs are the same flight
+    assert strict.position_ned_m[2] < -0.5
+    assert strict.omega_frd_rad_s != (0.0, 0.0, 0.0)
+    for field in ("time_s", "position_ned_m", "velocity_ned_m_s", "q_ned_frd",
+                  "omega_frd_rad_s", "motor_outputs"):
+        assert getattr(piped, field) == getattr(strict, field), field
+    # the pipelined client's clock runs one quantum behind the state computed ahead ...
+    assert c_piped.time_ms == c_strict.time_ms - 4
+    # ... and each tick closes the telemetry of its own instant, never of the next one
+    assert odom_piped[-1] == c_piped.time_ms * 1000
+    assert odom_piped == [t - 4000 for t in odom_strict]
+    assert all(b - a == 4000 for a, b in itertools.pairwise(odom_piped))
+
+
+async def test_pipelined_lockstep_hands_over_to_idle_grants_in_time_order() -> None:
+    """Disarmed and silent, the emulator grants itself time again: what it had computed ahead
+    goes out first, so the client sees time move forward only."""
+    sim, client, tr = await start(lockstep_pipeline=True)
+    try:
+        await client.rates(n=10)
+        t_tick = client.time_ms
+        times: list[int] = []
+        for _ in range(5):  # the idle grants' telemetry (20 ms of silence each time)
+            m = await asyncio.wait_for(client.expect("ATTITUDE"), 2.0)
+            times.append(m.time_boot_ms)
+        assert times == sorted(times)
+        assert times[0] > t_tick
+    finally:
+        await sim.aclose()
+        tr.close()
+
+
+def test_pipeline_needs_lockstep() -> None:
+    with pytest.raises(ConfigError, match="lockstep_pipeline"):
+        SimConfig.from_vehicle_file("sih_quadx", lockstep=False, lockstep_pipeline=True)
+
+
+def test_sim_cli_refuses_pipeline_in_real_time() -> None:
+    r = subprocess.run([sys.executable, "-m", "quadinv_mav.cli.main", "sim", "--pipeline",
+                        "--no-gcs"], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2
+    assert "lockstep_pipeline: needs lockstep" in r.stderr
+    assert "Traceback" not in r.stderr
