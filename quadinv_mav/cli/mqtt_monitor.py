@@ -23,7 +23,8 @@ def register(sub: Any) -> None:
     p = sub.add_parser("mqtt-monitor", help="live table of all vehicles on an MQTT broker")
     p.add_argument("--mqtt", required=True, metavar="URL",
                    help="broker, mqtt://[user[:pass]@]HOST[:PORT] or mqtts://...")
-    p.add_argument("--prefix", default="quadinv", help="topic prefix (default: quadinv)")
+    p.add_argument("--prefix", default=None,
+                   help="topic prefix (default: the URL's ?prefix=, else quadinv)")
     mode = p.add_mutually_exclusive_group()
     mode.add_argument("--once", action="store_true", help="print one table and exit")
     mode.add_argument("--count", type=int, metavar="N", help="print N tables and exit")
@@ -58,8 +59,10 @@ async def _monitor(args: argparse.Namespace) -> int:
     from quadinv_mav.mqtt.connection import MqttLink
     from quadinv_mav.mqtt.monitor import FleetView, render_table
     from quadinv_mav.mqtt.settings import TlsOptions, check_prefix, parse_broker_url
+    from quadinv_mav.mqtt.topics import DEFAULT_PREFIX
 
-    check_prefix(args.prefix)
+    if args.prefix is not None:
+        check_prefix(args.prefix)
     password = None
     if args.password_env:
         password = os.environ.get(args.password_env)
@@ -68,7 +71,8 @@ async def _monitor(args: argparse.Namespace) -> int:
     tls = TlsOptions(args.tls_ca, insecure=args.tls_insecure) \
         if (args.tls_ca or args.tls_insecure) else None
     broker = parse_broker_url(args.mqtt, username=args.username, password=password, tls=tls)
-    view = FleetView(args.prefix)
+    view = FleetView(args.prefix if args.prefix is not None
+                     else broker.options.prefix or DEFAULT_PREFIX)
     link = MqttLink(
         broker, client_id=f"quadinv-monitor-{secrets.token_hex(4)}",
         subscriptions=view.subscriptions(),

@@ -32,6 +32,7 @@ log = logging.getLogger(__name__)
 
 _RETAINED_KINDS = {"state": True, "control": False, "stats": True}
 MAX_QUEUED_COMMANDS = 256
+DEFAULT_RATES_HZ = {"state": 10.0, "control": 10.0, "stats": 1.0}
 
 
 def status_payload(vehicle_id: str, online: bool) -> bytes:
@@ -48,6 +49,8 @@ class MqttAdapter:
 
     Rates in Hz (wall clock); ``connect_timeout_s`` bounds the wait for the first connection
     on entry (MqttConnectError after it); later outages are ridden out by reconnecting.
+    ``prefix`` and the rates not given (None) come from the URL's query (``?prefix=lab&
+    state_hz=20``), else the defaults: ``quadinv``, state 10 Hz, control 10 Hz, stats 1 Hz.
     """
 
     def __init__(
@@ -56,10 +59,10 @@ class MqttAdapter:
         vehicle_id: str,
         commander: VehicleCommander,
         *,
-        prefix: str = DEFAULT_PREFIX,
-        state_hz: float = 10.0,
-        control_hz: float = 10.0,
-        stats_hz: float = 1.0,
+        prefix: str | None = None,
+        state_hz: float | None = None,
+        control_hz: float | None = None,
+        stats_hz: float | None = None,
         username: str | None = None,
         password: str | None = None,
         tls: TlsOptions | None = None,
@@ -67,12 +70,20 @@ class MqttAdapter:
         keepalive_s: int = 10,
         backoff: Backoff | None = None,
     ) -> None:
+        self.broker = parse_broker_url(url, username=username, password=password, tls=tls)
+        opts = self.broker.options
+        prefix = prefix if prefix is not None else opts.prefix or DEFAULT_PREFIX
         self.topics = VehicleTopics(prefix, vehicle_id)
         self.vehicle_id = vehicle_id
-        self.broker = parse_broker_url(url, username=username, password=password, tls=tls)
-        rates = {"state": state_hz, "control": control_hz, "stats": stats_hz}
+        given = {"state": (state_hz, opts.state_hz), "control": (control_hz, opts.control_hz),
+                 "stats": (stats_hz, opts.stats_hz)}
+        rates: dict[str, float] = {}
+        for kind, (arg, in_url) in given.items():
+            chosen = arg if arg is not None else in_url
+            rates[kind] = DEFAULT_RATES_HZ[kind] if chosen is None else chosen
         for kind, hz in rates.items():
             check_positive(f"{kind}_hz", hz, "Hz", 1000.0)
+        self.rates_hz = rates
         check_positive("connect_timeout_s", connect_timeout_s, "s", 3600.0)
         check_positive("keepalive_s", keepalive_s, "s", 65535.0)
         self._commander = commander

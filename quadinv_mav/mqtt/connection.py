@@ -99,6 +99,9 @@ class MqttLink:
     ) -> None:
         latest = dict(latest or {})
         self.broker = broker
+        # Built once, here: a missing or bad certificate file is a ConfigError at start-up,
+        # not a link that silently never connects.
+        self._tls_context = broker.tls.context() if broker.tls else None
         self.client_id = client_id
         self._slots = LatestSlots({t: hz for t, (hz, _) in latest.items()},
                                   {t: r for t, (_, r) in latest.items()})
@@ -149,7 +152,7 @@ class MqttLink:
             b.host, b.port, username=b.username, password=b.password,
             identifier=self.client_id, protocol=aiomqtt.ProtocolVersion.V5,
             clean_start=clean_start, properties=props, will=will,
-            tls_context=b.tls.context() if b.tls else None,
+            tls_context=self._tls_context,
             keepalive=self._keepalive_s, timeout=PUBLISH_TIMEOUT_S,
             logger=logging.getLogger(f"{__name__}.paho"),
             # Small QoS 1 packets back to back (PUBACK, then the ack) otherwise wait for the

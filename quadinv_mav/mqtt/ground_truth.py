@@ -2,7 +2,8 @@
 
 ``GroundTruthPublisher`` is an async context manager; the emulator calls ``publish(...)``
 (never blocks, latest value wins) as often as it likes, and the link sends at ``rate_hz``.
-Use the same vehicle id as the flight's adapter so the monitor puts both in one row.
+Use the same vehicle id as the flight's adapter so the monitor puts both in one row; the
+prefix, when not given, is the URL's ``?prefix=`` (else ``quadinv``), like the adapter's.
 """
 
 from __future__ import annotations
@@ -29,7 +30,7 @@ class GroundTruthPublisher:
         url: str,
         vehicle_id: str,
         *,
-        prefix: str = DEFAULT_PREFIX,
+        prefix: str | None = None,
         rate_hz: float = 10.0,
         username: str | None = None,
         password: str | None = None,
@@ -39,12 +40,14 @@ class GroundTruthPublisher:
     ) -> None:
         check_positive("rate_hz", rate_hz, "Hz", 1000.0)
         check_positive("connect_timeout_s", connect_timeout_s, "s", 3600.0)
+        broker = parse_broker_url(url, username=username, password=password, tls=tls)
+        prefix = prefix if prefix is not None else broker.options.prefix or DEFAULT_PREFIX
         self.topics = VehicleTopics(prefix, vehicle_id)
         self.topic = self.topics.topic("ground_truth")
         self.vehicle_id = vehicle_id
         self._connect_timeout_s = connect_timeout_s
         self.link = MqttLink(
-            parse_broker_url(url, username=username, password=password, tls=tls),
+            broker,
             client_id=f"quadinv-{prefix.replace('/', '-')}-{vehicle_id}-truth",
             latest={self.topic: (rate_hz, True)},
             stamp=self._stamp,

@@ -1,10 +1,15 @@
 """Broker connection settings: `mqtt://` / `mqtts://` URLs, credentials, TLS, topic names.
 
-``mqtt://[user[:password]@]host[:port]`` (default port 1883) or ``mqtts://...`` (TLS, default
-port 8883). Explicit keyword options override what the URL says; a user name without a
+``mqtt://[user[:password]@]host[:port][?options]`` (default port 1883) or ``mqtts://...`` (TLS,
+default port 8883). The query may carry the options of every tool that takes a broker URL
+(``fly``/``demo``/``sim --mqtt``, ``mqtt-monitor``): ``prefix``, ``state_hz``, ``control_hz``,
+``stats_hz``, ``ca_file``, ``cert_file``, ``key_file``, ``tls_insecure`` (see
+:data:`URL_OPTIONS`); a tool ignores the ones that do not concern it, an unknown key is an
+error. Explicit keyword options override what the URL says; a user name without a
 password takes ``$QUADINV_MQTT_PASSWORD``, and ``mqtts://`` without TLS options trusts
-``$QUADINV_MQTT_CA_FILE`` (else the system store). Vehicle ids and prefixes are
-validated so that they are one literal MQTT topic level each (no ``/``, ``+``, ``#``).
+``$QUADINV_MQTT_CA_FILE`` (else the system store). Error messages never repeat a password.
+Vehicle ids and prefixes are validated so that they are one literal MQTT topic level each
+(no ``/``, ``+``, ``#``).
 """
 
 from __future__ import annotations
@@ -13,7 +18,7 @@ import os
 import re
 import ssl
 from dataclasses import dataclass
-from urllib.parse import unquote, urlsplit
+from urllib.parse import parse_qsl, unquote, urlsplit
 
 from quadinv_mav.config.spec import ConfigError
 
@@ -63,6 +68,11 @@ class TlsOptions:
     """Skip certificate and host-name verification (test brokers with self-signed certs)."""
 
     def context(self) -> ssl.SSLContext:
+        """The SSL context; ConfigError naming the file if a certificate cannot be loaded."""
+        for name in ("ca_file", "cert_file", "key_file"):
+            path = getattr(self, name)
+            if path is not None and not os.path.isfile(path):
+                raise ConfigError(f"mqtt tls {name}: {path!r} is not a readable file")
         try:
             ctx = ssl.create_default_context(cafile=self.ca_file)
             if self.cert_file is not None:
@@ -76,16 +86,78 @@ class TlsOptions:
 
 
 @dataclass(frozen=True)
+class UrlOptions:
+    """Topic prefix and telemetry rates (Hz) from a broker URL's query; None: not given."""
+
+    prefix: str | None = None
+    state_hz: float | None = None
+    control_hz: float | None = None
+    stats_hz: float | None = None
+
+
+URL_OPTIONS = {
+    "prefix": "topic prefix, e.g. lab/quadinv (default quadinv)",
+    "state_hz": "state publish rate, Hz", "control_hz": "control publish rate, Hz",
+    "stats_hz": "stats publish rate, Hz",
+    "ca_file": "CA certificate file (turns TLS on)", "cert_file": "client certificate file",
+    "key_file": "client key file", "tls_insecure": "true: skip certificate checks (tests only)",
+}
+_RATE_MAX_HZ = 1000.0
+
+
+@dataclass(frozen=True)
 class BrokerSettings:
     host: str
     port: int
     username: str | None = None
     password: str | None = None
     tls: TlsOptions | None = None
+    options: UrlOptions = UrlOptions()
 
     def describe(self) -> str:
         """``mqtt://host:port`` without credentials (for logs and errors)."""
         return f"{'mqtts' if self.tls else 'mqtt'}://{self.host}:{self.port}"
+
+
+def _redacted(url: str) -> str:
+    """The URL with its password replaced by ``***`` (for error messages)."""
+    head, sep, rest = url.partition("://")
+    userinfo, at, hostpart = rest.rpartition("@")
+    if not sep or not at or ":" not in userinfo:
+        return url
+    return f"{head}://{userinfo.split(':', 1)[0]}:***@{hostpart}"
+
+
+def _query_options(query: str, shown: str) -> tuple[UrlOptions, TlsOptions | None]:
+    try:
+        pairs = parse_qsl(query, keep_blank_values=True, strict_parsing=True)
+    except ValueError:
+        raise ConfigError(f"mqtt url: query of {shown!r} is not key=value&...") from None
+    given: dict[str, str] = {}
+    for key, value in pairs:
+        if key not in URL_OPTIONS:
+            raise ConfigError(f"mqtt url {key}: unknown option (known: {', '.join(URL_OPTIONS)};"
+                              " a password goes after the user name or in $" + PASSWORD_ENV + ")")
+        if key in given:
+            raise ConfigError(f"mqtt url {key}: given twice")
+        given[key] = value
+    rates: dict[str, float] = {}
+    for key in ("state_hz", "control_hz", "stats_hz"):
+        if key in given:
+            try:
+                hz = float(given[key])
+            except ValueError:
+                raise ConfigError(f"mqtt url {key}: {given[key]!r} is not a number") from None
+            rates[key] = check_positive(f"mqtt url {key}", hz, "Hz", _RATE_MAX_HZ)
+    prefix = check_prefix(given["prefix"]) if "prefix" in given else None
+    tls = None
+    if given.keys() & {"ca_file", "cert_file", "key_file", "tls_insecure"}:
+        flag = given.get("tls_insecure", "false").lower()
+        if flag not in ("true", "false", "1", "0"):
+            raise ConfigError(f"mqtt url tls_insecure: {flag!r} must be true or false")
+        tls = TlsOptions(given.get("ca_file") or None, given.get("cert_file") or None,
+                         given.get("key_file") or None, insecure=flag in ("true", "1"))
+    return UrlOptions(prefix, **rates), tls
 
 
 def parse_broker_url(
@@ -95,27 +167,35 @@ def parse_broker_url(
     password: str | None = None,
     tls: TlsOptions | None = None,
 ) -> BrokerSettings:
-    """Parse a broker URL; ``tls`` given with an ``mqtt://`` URL turns TLS on as well."""
+    """Parse a broker URL; ``tls`` given (or TLS keys in the query) with an ``mqtt://`` URL
+    turns TLS on as well."""
     if not isinstance(url, str) or "://" not in url:
         raise ConfigError(f"mqtt url: {url!r} is not mqtt://HOST[:PORT] or mqtts://HOST[:PORT]")
-    parts = urlsplit(url)
+    shown = _redacted(url)
+    try:
+        parts = urlsplit(url)
+    except ValueError as exc:  # e.g. an unclosed IPv6 bracket
+        raise ConfigError(f"mqtt url: {shown!r}: {exc}") from None
     scheme = parts.scheme.lower()
     if scheme not in ("mqtt", "mqtts", "tcp", "ssl"):
-        raise ConfigError(f"mqtt url: scheme {parts.scheme!r} is not mqtt or mqtts ({url!r})")
-    if parts.path not in ("", "/") or parts.query or parts.fragment:
-        raise ConfigError(f"mqtt url: {url!r} must not have a path, query or fragment")
+        raise ConfigError(f"mqtt url: scheme {parts.scheme!r} is not mqtt or mqtts ({shown!r})")
+    if parts.path not in ("", "/") or parts.fragment:
+        raise ConfigError(f"mqtt url: {shown!r} must not have a path or fragment")
+    options, url_tls = _query_options(parts.query, shown) if parts.query else (UrlOptions(), None)
     host = parts.hostname
     if not host:
-        raise ConfigError(f"mqtt url: {url!r} has no host")
+        raise ConfigError(f"mqtt url: {shown!r} has no host")
     try:
         port = parts.port
     except ValueError:
-        raise ConfigError(f"mqtt url: {url!r} has an invalid port") from None
+        raise ConfigError(f"mqtt url: {shown!r} has an invalid port") from None
+    if tls is None:
+        tls = url_tls
     use_tls = scheme in ("mqtts", "ssl") or tls is not None
     if port is None:
         port = 8883 if use_tls else 1883
     if port == 0:
-        raise ConfigError(f"mqtt url: port must be 1-65535, got 0 ({url!r})")
+        raise ConfigError(f"mqtt url: port must be 1-65535, got 0 ({shown!r})")
     url_user = unquote(parts.username) if parts.username else None
     url_pw = unquote(parts.password) if parts.password else None
     user = username if username is not None else url_user
@@ -126,4 +206,4 @@ def parse_broker_url(
         raise ConfigError("mqtt password: given without a username")
     if use_tls and tls is None:
         tls = TlsOptions(ca_file=os.environ.get(CA_FILE_ENV) or None)
-    return BrokerSettings(host, port, user, pw, tls if use_tls else None)
+    return BrokerSettings(host, port, user, pw, tls if use_tls else None, options)

@@ -68,6 +68,28 @@ async def test_monitor_shows_every_vehicle_with_its_state_and_status(broker: Bro
     assert "(1.0, 2.0, -3.0)" in table
 
 
+async def test_one_url_with_a_prefix_serves_the_vehicle_and_the_monitor(broker: Broker) -> None:
+    url = f"{broker.url}/?prefix=lab/quadinv&state_hz=50"
+    commander = FencedCommander()
+    async with MqttAdapter(url, "sys7", commander) as v, \
+            observer(broker, "lab/quadinv/sys7/+", "quadinv/#") as (client, obs):
+        v.publish("state", {"mode": "HOLD", "armed": True, "position_ned_m": [1.0, 0.0, -2.0]})
+        await obs.wait_for(lambda m: m[0] == "lab/quadinv/sys7/state")
+        await client.publish("lab/quadinv/sys7/cmd", json.dumps({"id": 1, "command": "hold"}),
+                             qos=1)
+        ack = await obs.wait_for(lambda m: m[0] == "lab/quadinv/sys7/ack")
+        rc, out, err = await run_cli("mqtt-monitor", "--mqtt", url, "--once", "--json",
+                                     "--wait", "0.3")
+        rc_d, out_d, _ = await run_cli("mqtt-monitor", "--mqtt", broker.url, "--once", "--json",
+                                       "--wait", "0.3")
+    assert ack[1] == {"id": 1, "status": "accepted", "reason": ""}
+    assert rc == 0, err
+    assert [(r["vehicle_id"], r["mode"], r["status"]) for r in json.loads(out)["vehicles"]] == \
+        [("sys7", "HOLD", "online")]
+    assert rc_d == 0 and json.loads(out_d)["vehicles"] == []  # nothing under quadinv/
+    assert not any(t.startswith("quadinv/") for t, _, _ in obs.messages)
+
+
 async def test_monitor_reports_an_unreachable_broker_as_one_line() -> None:
     from mqtt_testkit import free_port
     rc, out, err = await run_cli("mqtt-monitor", "--mqtt", f"mqtt://127.0.0.1:{free_port()}",

@@ -5,6 +5,8 @@ from __future__ import annotations
 import json
 import math
 import random
+import re
+from pathlib import Path
 
 import pytest
 
@@ -15,7 +17,7 @@ from quadinv_mav.mqtt.jsonio import encode_json
 from quadinv_mav.mqtt.ledger import AckLedger
 from quadinv_mav.mqtt.monitor import FleetView, render_table
 from quadinv_mav.mqtt.payloads import control_payload, state_payload
-from quadinv_mav.mqtt.settings import TlsOptions, parse_broker_url
+from quadinv_mav.mqtt.settings import TlsOptions, UrlOptions, parse_broker_url
 from quadinv_mav.mqtt.slots import LatestSlots
 from quadinv_mav.mqtt.topics import VehicleTopics, split_vehicle_topic
 
@@ -44,14 +46,54 @@ def test_password_and_ca_file_can_come_from_the_environment(
         TlsOptions(insecure=True)
 
 
+def test_the_url_query_carries_prefix_rates_and_tls_files() -> None:
+    b = parse_broker_url("mqtt://h:1884/?prefix=lab/quadinv&state_hz=20&stats_hz=0.5")
+    assert (b.host, b.port, b.tls) == ("h", 1884, None)
+    assert b.options == UrlOptions("lab/quadinv", state_hz=20.0, stats_hz=0.5)
+    b = parse_broker_url("mqtt://h?ca_file=/etc/ca.pem&cert_file=c.pem&key_file=k.pem")
+    assert (b.port, b.tls) == (8883, TlsOptions("/etc/ca.pem", "c.pem", "k.pem"))
+    assert parse_broker_url("mqtts://h?tls_insecure=true").tls == TlsOptions(insecure=True)
+    # explicit options win over the URL's
+    assert parse_broker_url("mqtts://h?ca_file=a.pem", tls=TlsOptions("b.pem")).tls == \
+        TlsOptions("b.pem")
+    assert parse_broker_url("mqtt://h").options == UrlOptions()
+
+
 @pytest.mark.parametrize(("url", "msg"), [
     ("localhost:1883", "is not mqtt://"), ("http://h", "scheme 'http'"),
     ("mqtt://h:99999", "invalid port"), ("mqtt://:1883", "no host"),
     ("mqtt://h/topic", "must not have a path"), ("mqtt://:pw@h", "without a username"),
+    ("mqtt://[::1", "Invalid IPv6 URL"),
+    ("mqtt://h?colour=red", "mqtt url colour: unknown option"),
+    ("mqtt://h?password=x", "mqtt url password: unknown option"),
+    ("mqtt://h?state_hz=fast", "mqtt url state_hz: 'fast' is not a number"),
+    ("mqtt://h?state_hz=nan", "mqtt url state_hz: nan Hz must be in"),
+    ("mqtt://h?control_hz=0", "mqtt url control_hz: 0.0 Hz must be in"),
+    ("mqtt://h?stats_hz=1&stats_hz=2", "mqtt url stats_hz: given twice"),
+    ("mqtt://h?prefix=a/%2B", "prefix: '\\+' must be"),
+    ("mqtt://h?prefix", "is not key=value"),
+    ("mqtts://h?tls_insecure=maybe", "tls_insecure: 'maybe' must be true or false"),
 ])
 def test_bad_broker_urls_are_config_errors(url: str, msg: str) -> None:
     with pytest.raises(ConfigError, match=msg):
         parse_broker_url(url)
+
+
+def test_errors_about_a_url_never_repeat_its_password() -> None:
+    with pytest.raises(ConfigError) as info:
+        parse_broker_url("mqtt://pilot:hunter2@h:99999")
+    assert "hunter2" not in str(info.value) and "pilot:***@h:99999" in str(info.value)
+
+
+def test_a_missing_or_bad_certificate_file_is_an_error_naming_it(tmp_path: Path) -> None:
+    from quadinv_mav.mqtt.connection import MqttLink
+    with pytest.raises(ConfigError, match=re.escape(
+            "mqtt tls ca_file: '/no/such/ca.pem' is not a readable file")):
+        MqttLink(parse_broker_url("mqtts://h?ca_file=/no/such/ca.pem"), client_id="t")
+    not_pem = tmp_path / "ca.pem"
+    not_pem.write_text("hello")
+    with pytest.raises(ConfigError, match="mqtt tls: cannot load certificates"):
+        MqttLink(parse_broker_url("mqtts://h", tls=TlsOptions(str(not_pem))), client_id="t")
 
 
 @pytest.mark.parametrize("vid", ["", "a/b", "sys+", "#", "with space", "x" * 65])
@@ -184,3 +226,21 @@ def test_adapter_options_are_validated_naming_the_field(kwargs: dict[str, object
         MqttAdapter("mqtt://localhost", "sys1", FencedCommander(), **kwargs)  # type: ignore[arg-type]
     with pytest.raises(ConfigError, match="vehicle_id"):
         MqttAdapter("mqtt://localhost", "sys/1", FencedCommander())
+
+
+def test_the_adapter_takes_prefix_and_rates_from_the_url_unless_given() -> None:
+    from mqtt_testkit import FencedCommander
+
+    from quadinv_mav.mqtt.adapter import MqttAdapter
+    from quadinv_mav.mqtt.ground_truth import GroundTruthPublisher
+    url = "mqtt://localhost?prefix=lab/q&state_hz=20&stats_hz=2"
+    a = MqttAdapter(url, "sys1", FencedCommander())
+    assert a.topics.cmd == "lab/q/sys1/cmd"
+    assert a.rates_hz == {"state": 20.0, "control": 10.0, "stats": 2.0}
+    b = MqttAdapter(url, "sys1", FencedCommander(), prefix="other", state_hz=5.0)
+    assert b.topics.cmd == "other/sys1/cmd"
+    assert b.rates_hz == {"state": 5.0, "control": 10.0, "stats": 2.0}
+    c = MqttAdapter("mqtt://localhost", "sys1", FencedCommander())
+    assert c.topics.cmd == "quadinv/sys1/cmd"
+    assert c.rates_hz == {"state": 10.0, "control": 10.0, "stats": 1.0}
+    assert GroundTruthPublisher(url, "sys1").topic == "lab/q/sys1/ground_truth"

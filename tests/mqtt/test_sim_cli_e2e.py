@@ -24,18 +24,19 @@ def _free_udp_port() -> int:
 
 
 async def test_sim_publishes_ground_truth_under_sys_of_its_sysid(broker: Broker) -> None:
-    # instance 1 is sysid 2: the default id is sys2 (what `fly` against it uses by default)
+    # instance 1 is sysid 2: the default id is sys2 (what `fly` against it uses by default);
+    # the prefix comes from the URL, as it would for `fly` given the same URL
     sim = await asyncio.create_subprocess_exec(
         sys.executable, "-m", "quadinv_mav.cli.main", "sim", "--lockstep", "--instance", "1",
         "--no-gcs", "--api-port", str(_free_udp_port()),
-        "--api-target", f"127.0.0.1:{_free_udp_port()}", "--mqtt", broker.url,
+        "--api-target", f"127.0.0.1:{_free_udp_port()}", "--mqtt", f"{broker.url}?prefix=lab/sim",
         "--mqtt-rate", "20", cwd=REPO, stdout=asyncio.subprocess.DEVNULL,
         stderr=asyncio.subprocess.PIPE)
     try:
-        async with observer(broker, "quadinv/+/ground_truth") as (_client, obs):
-            first = await obs.wait_for(lambda m: m[0] == "quadinv/sys2/ground_truth"
+        async with observer(broker, "+/+/+/ground_truth") as (_client, obs):
+            first = await obs.wait_for(lambda m: m[0] == "lab/sim/sys2/ground_truth"
                                        and isinstance(m[1], dict), timeout_s=30)
-            later = await obs.wait_for(lambda m: m[0] == "quadinv/sys2/ground_truth"
+            later = await obs.wait_for(lambda m: m[0] == "lab/sim/sys2/ground_truth"
                                        and m[1]["t_s"] > first[1]["t_s"] + 0.2, timeout_s=30)
     finally:
         sim.send_signal(signal.SIGINT)
