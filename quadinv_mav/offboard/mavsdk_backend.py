@@ -42,18 +42,35 @@ Progress = Callable[[Mapping[str, Any]], None]
 class _Telemetry(TelemetryTracker):
     """The tracker fed from MAVSDK subscription objects instead of MAVLink messages."""
 
+    def __init__(self, now: Callable[[], float]) -> None:
+        super().__init__(now)
+        self._arrivals: dict[str, tuple[int, float, float]] = {}
+        """Stream (the MAVLink message behind it) -> (count, first, last arrival, wall s)."""
+
+    def _arrived(self, stream: str) -> None:
+        t = time.monotonic()
+        n, first, _last = self._arrivals.get(stream, (0, t, t))
+        self._arrivals[stream] = (n + 1, first, t)
+
+    def achieved_rates_hz(self) -> dict[str, float]:
+        """Arrival rate of each subscription, Hz (MAVSDK's objects carry no message time)."""
+        return {k: round((n - 1) / (last - first), 2) if n > 1 and last > first else 0.0
+                for k, (n, first, last) in self._arrivals.items()}
+
     def position_velocity(self, pv: Any) -> None:
         p, v = pv.position, pv.velocity
         if math.isfinite(p.north_m):
             self.pos_ned_m = (p.north_m, p.east_m, p.down_m)
             self.vel_ned_m_s = (v.north_m_s, v.east_m_s, v.down_m_s)
             self.t_pos_s = self._now()
+            self._arrived("LOCAL_POSITION_NED")
             self._ready()
 
     def quaternion(self, q: Any) -> None:
         if math.isfinite(q.w):
             self._set_attitude((q.w, q.x, q.y, q.z), self.omega_frd_rad_s)
             self.t_pacing_mono = time.monotonic()
+            self._arrived("ATTITUDE_QUATERNION")
             self._ready()
 
     def angular_velocity(self, w: Any) -> None:
@@ -63,6 +80,19 @@ class _Telemetry(TelemetryTracker):
     def _ready(self) -> None:
         if self.has_state and not self.state_ready.is_set():
             self.state_ready.set()
+
+
+async def _version(info: Any) -> str:
+    """The flight software version through MAVSDK's Info plugin ("unknown" when it fails)."""
+    try:
+        async with asyncio.timeout(3.0):
+            v = await info.get_version()
+    except Exception as exc:  # MAVSDK raises its own InfoError; a timeout
+        log.info("MAVSDK Info.get_version: %s", exc or "timeout")
+        return "unknown"
+    if not (v.flight_sw_major or v.flight_sw_minor or v.flight_sw_patch):
+        return "unknown"
+    return f"{v.flight_sw_major}.{v.flight_sw_minor}.{v.flight_sw_patch}"
 
 
 async def _bandwidth(param: Any, cfg: FlightConfig) -> tuple[float, float, float]:
@@ -150,6 +180,7 @@ async def _fly_mavsdk(spec: ConnectionSpec, cfg: FlightConfig, progress: Progres
                       ) -> tuple[FlightResult, FlightRecord]:
     from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
     from mavsdk.asyncio.plugins.action import ActionAsync
+    from mavsdk.asyncio.plugins.info import InfoAsync
     from mavsdk.asyncio.plugins.offboard import AttitudeRate, OffboardAsync
     from mavsdk.asyncio.plugins.param import ParamAsync
     from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
@@ -189,6 +220,7 @@ async def _fly_mavsdk(spec: ConnectionSpec, cfg: FlightConfig, progress: Progres
         tel, off = TelemetryAsync(system), OffboardAsync(system)
         act, prm = ActionAsync(system), ParamAsync(system)
         mapper.set_bandwidth(await _bandwidth(prm, cfg))
+        version = await _version(InfoAsync(system))
         for setter in (tel.set_rate_position_velocity_ned, tel.set_rate_attitude_quaternion):
             try:
                 await setter(min(p.rate_hz, 250.0))
@@ -350,5 +382,5 @@ async def _fly_mavsdk(spec: ConnectionSpec, cfg: FlightConfig, progress: Progres
         failsafe=state["failsafe"], duration_s=clock.now() - t_start,
         jitter_p50_ms=st.jitter_p50_ms, jitter_p99_ms=st.jitter_p99_ms,
         latency_p50_us=st.latency_p50_us, latency_p99_us=st.latency_p99_us,
-        watchdog_sends=0, setpoints_sent=st.sent, telemetry_rates_hz={},
-        autopilot_version="unknown", events=events), record
+        watchdog_sends=0, setpoints_sent=st.sent, telemetry_rates_hz=tr.achieved_rates_hz(),
+        autopilot_version=version, events=events), record

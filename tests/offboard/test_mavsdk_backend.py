@@ -46,6 +46,11 @@ async def test_mavsdk_backend_flies_hover_and_lands() -> None:
     assert all(e <= 0.05 for e in res.rms_pos_err_m), res.rms_pos_err_m
     assert res.loop_rate_hz == pytest.approx(100.0, rel=0.05)
     assert len(record.rows) > 1000
+    # what MAVSDK's Info plugin and the subscriptions' arrivals say (set_rate asked 100 Hz)
+    assert res.autopilot_version == "1.14.3"
+    rates = res.telemetry_rates_hz
+    assert set(rates) == {"LOCAL_POSITION_NED", "ATTITUDE_QUATERNION"}
+    assert all(80.0 < r < 120.0 for r in rates.values()), rates
 
 
 async def test_mavsdk_backend_refuses_the_actuator_output() -> None:
