@@ -6,6 +6,8 @@ from __future__ import annotations
 import asyncio
 import json
 import math
+import signal
+import socket
 import sys
 from pathlib import Path
 from typing import Any
@@ -109,3 +111,83 @@ async def test_two_fly_processes_on_one_broker_are_commanded_and_monitored(
         assert results[v]["landed"] and results[v]["disarmed"], results[v]
         assert results[v]["failsafe"] == "remote land"
     assert len(offline) == 2
+
+
+SHORT_HOP = """
+[mission]
+name = "short_hop"
+description = "1 m up in 2 s, hover 2 s, land"
+
+[[mission.segment]]
+to_position_ned_m = [0.0, 0.0, -1.0]
+duration_s = 2.0
+
+[[mission.segment]]
+hover_s = 2.0
+
+[[mission.segment]]
+land = true
+speed_m_s = 0.5
+"""
+
+
+def free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+async def test_fly_with_mqtt_is_sys_of_the_vehicle_under_the_urls_prefix(
+        broker: Broker, tmp_path: Path) -> None:
+    """`quadinv-mav fly --mqtt URL` against `sim --mqtt URL` (instance 1: sysid 2), no
+    --mqtt-id: both publish as sys2 (the vehicle's sysid, not our own 1) under ?prefix=."""
+    mission = tmp_path / "short_hop.toml"
+    mission.write_text(SHORT_HOP)
+    url = f"{broker.url}?prefix=lab/fleet"
+    api, client = free_udp_port(), free_udp_port()
+    sim = await cli("sim", "--lockstep", "--instance", "1", "--no-gcs", "--api-port", str(api),
+                    "--api-target", f"127.0.0.1:{client}", "--param", "COM_RCL_EXCEPT=6",
+                    "--mqtt", url, "--mqtt-rate", "20")
+    assert sim.stdout is not None
+    console: list[bytes] = []
+
+    async def drain() -> None:  # the emulator's console must never block on a full pipe
+        assert sim.stdout is not None
+        while line := await sim.stdout.readline():
+            console.append(line)
+
+    fly = None
+    try:
+        async with observer(broker, "#") as (_, obs), asyncio.TaskGroup() as tg:
+            tg.create_task(drain(), name="sim-console")
+            await obs.wait_for(lambda m: m[0] == "lab/fleet/sys2/ground_truth", timeout_s=30)
+            fly = await cli("fly", "--connect", f"udpin://127.0.0.1:{client}", "--lockstep",
+                            "--mission", str(mission), "--mqtt", url, "--no-figure", "--quiet",
+                            "--json", "--log", str(tmp_path / "fly" / "flight.tlog"))
+            async with asyncio.timeout(120):
+                out, err = await fly.communicate()
+            offline = await obs.wait_for(lambda m: m[0] == "lab/fleet/sys2/status"
+                                         and m[1]["status"] == "offline", timeout_s=30)
+            sim.send_signal(signal.SIGINT)
+            async with asyncio.timeout(30):
+                await sim.wait()
+    finally:
+        for p in (sim, fly):
+            if p is not None and p.returncode is None:
+                p.kill()
+                await p.wait()
+    assert fly.returncode == 0, err.decode()[-2000:]
+    result = json.loads(out)
+    assert result["mission_completed"] and result["landed"] and result["disarmed"], result
+    topics = {t for t, _, _ in obs.messages}
+    assert {"lab/fleet/sys2/state", "lab/fleet/sys2/control", "lab/fleet/sys2/stats",
+            "lab/fleet/sys2/status", "lab/fleet/sys2/ground_truth"} <= topics
+    assert all(t.startswith("lab/fleet/sys2/") for t in topics)  # nothing as sys1 or elsewhere
+    states = [b for t, b, _ in obs.messages if t == "lab/fleet/sys2/state"]
+    assert all(b["vehicle_id"] == "sys2" for b in states)
+    assert min(b["position_ned_m"][2] for b in states) < -0.8  # it flew the 1 m hop
+    assert offline[1]["vehicle_id"] == "sys2"
+    assert sim.returncode == 0
+    async with observer(broker, "lab/fleet/+/status") as (_, late):  # a later subscriber
+        kept = await late.wait_for(lambda m: m[0] == "lab/fleet/sys2/status")
+    assert kept[2] is True and kept[1]["status"] == "offline"
