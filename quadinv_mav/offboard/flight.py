@@ -24,6 +24,7 @@ missed periods. The clock is injected: wall time, or the emulator's simulated ti
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import logging
 import math
 import time
@@ -39,7 +40,7 @@ from quadinv_mav.control.limits import Limits
 from quadinv_mav.control.mission import Mission, mission_from_mapping
 from quadinv_mav.control.trajectory import Trajectory, goto_trajectory
 from quadinv_mav.control.types import ControlOutput, Reference
-from quadinv_mav.errors import FlightError, QuadinvError
+from quadinv_mav.errors import FlightError, LinkError, QuadinvError
 from quadinv_mav.mavlink.dialect import mavlink2
 from quadinv_mav.mavlink.discovery import Target, discover
 from quadinv_mav.mavlink.intervals import StreamRate, set_message_intervals
@@ -417,7 +418,17 @@ class Flight:
         self._controller = DynamicInversionController(self.cfg.vehicle, self.cfg.gains,
                                                       self.cfg.limits)
         await px4.set_mode(link, target, "offboard", self.tracker)
-        await px4.arm(link, target, self.tracker)
+        try:
+            await px4.arm(link, target, self.tracker)
+        except LinkError:
+            # no ACK at all: the vehicle may have armed all the same (the ACKs were lost);
+            # it is still on the ground, so disarm (harmless if it did not arm) and fail
+            log.error("no answer to ARM: disarming in case it armed")
+            self._mission_t0_s = None
+            self._set_phase("done")  # idle setpoints; a late ARM ACK starts nothing
+            with contextlib.suppress(QuadinvError):
+                await px4.disarm(link, target)
+            raise
         # The control loop starts the mission at its first tick after the autopilot armed
         # (_on_command_ack set the instant); a fallback if that ACK was not seen.
         if self._mission_t0_s is None:
