@@ -15,6 +15,7 @@ from typing import Any
 
 from quadinv_mav.cli.fly import DEFAULT_CONNECT
 from quadinv_mav.config.vehicle import load_vehicle, vehicle_path
+from quadinv_mav.errors import QuadinvError
 from quadinv_mav.mavlink.connection import parse_connection
 from quadinv_mav.mavlink.discovery import discover
 from quadinv_mav.mavlink.link import MavLink
@@ -62,6 +63,8 @@ async def diagnose(connect: str, *, baud: int | None = None, vehicle: str = "sih
 
 
 def run(args: argparse.Namespace) -> int:
+    if not 0.0 < args.timeout <= 3600.0:  # also refuses nan
+        raise QuadinvError(f"--timeout: {args.timeout:g} s must be in (0, 3600]")
     report = asyncio.run(diagnose(args.connect, baud=args.baud, vehicle=args.vehicle,
                                   timeout_s=args.timeout))
     if args.json:

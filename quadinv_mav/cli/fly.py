@@ -95,9 +95,12 @@ def flight_config(args: argparse.Namespace) -> FlightConfig:
         if not info.min <= args.rate <= info.max:
             raise ConfigError(f"--rate: {args.rate:g} Hz must be in {info.min:g}..{info.max:g}")
         params = dataclasses.replace(params, rate_hz=float(args.rate))
+    target_sysid = getattr(args, "target_sysid", None)
+    if target_sysid is not None and not 1 <= target_sysid <= 255:
+        raise QuadinvError(f"--target-sysid: {target_sysid} must be a MAVLink system id, 1..255")
     return FlightConfig(vehicle=vehicle, gains=load_gains(gp), limits=load_limits(gp),
                         mission=load_mission(mission_path(args.mission)), params=params,
-                        output=args.output, target_sysid=getattr(args, "target_sysid", None))
+                        output=args.output, target_sysid=target_sysid)
 
 
 def print_progress(d: Mapping[str, Any]) -> None:

@@ -124,3 +124,17 @@ def test_ctrl_c_lands_and_disarms_with_the_mavsdk_backend(tmp_path: Path) -> Non
     assert (tmp_path / "control.csv").exists() and (tmp_path / "summary.json").exists()
     # MAVSDK's C++ log goes through `logging` (hidden at the default level), not its own lines
     assert "system_impl.cpp" not in err and "MAVSDK version" not in err
+
+
+@pytest.mark.parametrize(("argv", "fragment"), [
+    (["doctor", "--timeout", "-1"], "--timeout: -1 s must be in (0, 3600]"),
+    (["doctor", "--timeout", "nan"], "--timeout: nan s"),
+    (["fly", "--mission", "hover", "--target-sysid", "999"], "--target-sysid: 999 must be"),
+    (["fly", "--mission", "hover", "--connect", "/dev/ttyUSB0", "--baud", "-3"],
+     "baud -3 out of range"),
+])
+def test_bad_numbers_on_the_command_line_are_one_line_errors(
+        argv: list[str], fragment: str, capsys: pytest.CaptureFixture[str]) -> None:
+    rc = main(argv)
+    err = capsys.readouterr().err
+    assert rc == 2 and fragment in err and "Traceback" not in err
