@@ -5,6 +5,7 @@ from __future__ import annotations
 import asyncio
 import json
 import os
+import pty
 import signal
 import sys
 import textwrap
@@ -15,16 +16,18 @@ from mqtt_testkit import Broker, FencedCommander, observer
 
 from quadinv_mav.mqtt.adapter import MqttAdapter
 from quadinv_mav.mqtt.ground_truth import GroundTruthPublisher
+from quadinv_mav.mqtt.settings import TlsOptions
 
 pytestmark = [pytest.mark.io, pytest.mark.mqtt]
 
 REPO = Path(__file__).resolve().parents[2]
 
 
-async def run_cli(*argv: str, timeout_s: float = 30.0) -> tuple[int, str, str]:
+async def run_cli(*argv: str, timeout_s: float = 30.0,
+                  env: dict[str, str] | None = None) -> tuple[int, str, str]:
     proc = await asyncio.create_subprocess_exec(
         sys.executable, "-m", "quadinv_mav.cli.main", *argv,
-        stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.PIPE, cwd=REPO)
+        stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.PIPE, cwd=REPO, env=env)
     async with asyncio.timeout(timeout_s):
         out, err = await proc.communicate()
     assert proc.returncode is not None
@@ -88,6 +91,84 @@ async def test_one_url_with_a_prefix_serves_the_vehicle_and_the_monitor(broker: 
         [("sys7", "HOLD", "online")]
     assert rc_d == 0 and json.loads(out_d)["vehicles"] == []  # nothing under quadinv/
     assert not any(t.startswith("quadinv/") for t, _, _ in obs.messages)
+
+
+async def test_the_live_monitor_redraws_its_table_as_vehicles_change_until_ctrl_c(
+        broker: Broker) -> None:
+    leader, follower = pty.openpty()  # a terminal: the monitor redraws in place
+    proc = await asyncio.create_subprocess_exec(
+        sys.executable, "-m", "quadinv_mav.cli.main", "mqtt-monitor", "--mqtt", broker.url,
+        "--wait", "0.1", "--interval", "0.1", cwd=REPO, stdout=follower,
+        stderr=asyncio.subprocess.PIPE)
+    os.close(follower)
+    screen = bytearray()
+    loop = asyncio.get_running_loop()
+
+    async def until_seen(text: bytes, times: int = 1) -> None:
+        async with asyncio.timeout(20):
+            while screen.count(text) < times:
+                screen.extend(await loop.run_in_executor(None, os.read, leader, 65536))
+
+    try:
+        async with MqttAdapter(broker.url, "sys1", FencedCommander()) as v:
+            v.publish("state", {"mode": "POSCTL", "armed": False,
+                                "position_ned_m": [0.0, 0.0, 0.0]})
+            await until_seen(b"POSCTL")
+            v.publish("state", {"mode": "OFFBOARD", "armed": True,
+                                "position_ned_m": [1.5, 0.0, -2.0]})
+            await until_seen(b"(1.5, 0.0, -2.0)")
+        await until_seen(b"offline")
+        await until_seen(b"\x1b[H\x1b[2J", screen.count(b"\x1b[H\x1b[2J") + 1)  # frame done
+        proc.send_signal(signal.SIGINT)
+        async with asyncio.timeout(20):
+            _, err = await proc.communicate()
+    finally:
+        if proc.returncode is None:
+            proc.kill()
+            await proc.wait()
+        os.close(leader)
+    text = screen.decode(errors="replace")
+    assert text.count("\x1b[H\x1b[2J") >= 3  # redrawn in place, several times
+    frames = text.split("\x1b[H\x1b[2J")
+    first_seen = [next(i for i, f in enumerate(frames) if word in f)
+                  for word in ("POSCTL", "OFFBOARD", "offline")]
+    assert first_seen == sorted(first_seen)  # the same table, redrawn as the vehicle changed
+    done = frames[-2]  # the last frame is the one being drawn when Ctrl-C came
+    assert "OFFBOARD" in done and "offline" in done and "POSCTL" not in done
+    assert proc.returncode == 130 and b"Traceback" not in err
+    assert err.decode().strip() == "quadinv-mav mqtt-monitor: interrupted"
+
+
+async def test_the_monitor_works_over_tls_with_a_password(tmp_path: Path) -> None:
+    secure = Broker(tmp_path, users={"ops": "pa ss"}, tls=True)
+    secure.start()
+    try:
+        async with MqttAdapter(secure.url, "sys4", FencedCommander(),
+                               tls=TlsOptions(str(secure.ca_file)), username="ops",
+                               password="pa ss") as v:
+            v.publish("state", {"mode": "HOLD", "armed": False, "position_ned_m": [0, 0, 0]})
+            async with observer(secure, "quadinv/sys4/state") as (_, obs):
+                await obs.wait_for(lambda m: m[0] == "quadinv/sys4/state")
+            env = {**os.environ, "OPS_PW": "pa ss"}
+            by_options = await run_cli(
+                "mqtt-monitor", "--mqtt", secure.url, "--username", "ops", "--password-env",
+                "OPS_PW", "--tls-ca", str(secure.ca_file), "--once", "--json", "--wait", "0.3",
+                env=env)
+            by_url = await run_cli(  # everything in the URL but the password
+                "mqtt-monitor", "--mqtt",
+                f"mqtts://ops@127.0.0.1:{secure.port}?ca_file={secure.ca_file}", "--once",
+                "--json", "--wait", "0.3", env={**os.environ, "QUADINV_MQTT_PASSWORD": "pa ss"})
+            wrong = await run_cli(
+                "mqtt-monitor", "--mqtt", secure.url, "--username", "ops", "--tls-ca",
+                str(secure.ca_file), "--once", "--connect-timeout", "1", env=os.environ.copy())
+    finally:
+        secure.stop()
+    for rc, out, err in (by_options, by_url):
+        assert rc == 0, err
+        assert [(r["vehicle_id"], r["mode"], r["status"])
+                for r in json.loads(out)["vehicles"]] == [("sys4", "HOLD", "online")]
+    rc, out, err = wrong  # no password at all
+    assert rc == 2 and "Not authorized" in err and "Traceback" not in err
 
 
 async def test_monitor_reports_an_unreachable_broker_as_one_line() -> None:
