@@ -66,8 +66,11 @@ def run(args: argparse.Namespace) -> int:
     from quadinv_mav.logs.progress import Progress
 
     path: Path = args.log
-    if not path.is_file():
+    if not path.exists():
         raise QuadinvError(f"log {path} does not exist (give a .tlog or .ulg file)")
+    if not path.is_file():
+        kind = "a directory" if path.is_dir() else "not a regular file"
+        raise QuadinvError(f"log {path} is {kind} (give a .tlog or .ulg file)")
     progress = Progress(f"reading {path.name}", enabled=args.progress)
     if args.speed <= 0:
         raise QuadinvError(f"--speed must be > 0, got {args.speed}")
@@ -213,7 +216,8 @@ def _emit_summary(args: argparse.Namespace, s: dict[str, Any]) -> None:
         else:
             print(text)
         return
-    print(f"{s.get('file')}: {s['messages']} messages, {s['duration_s']:.1f} s")
+    empty = " (the file is empty)" if s.get("bytes") == 0 else ""
+    print(f"{s.get('file')}: {s['messages']} messages, {s['duration_s']:.1f} s{empty}")
     for v in s["vehicles"]:
         if "sysid" in v:
             clock = (f", vehicle clock {v['vehicle_clock_s']:.1f} s"
@@ -238,6 +242,9 @@ def _emit_summary(args: argparse.Namespace, s: dict[str, Any]) -> None:
         print(f"  gap at {g['t_s']:.1f} s: {g['length_s']:.1f} s without messages")
     for j in s.get("time_jumps_back", []):
         print(f"  time jumps back {j['back_s']:.1f} s at byte {j['offset']}")
+    if s.get("time_outliers"):
+        print(f"  {s['time_outliers']} records with a damaged timestamp (given the previous "
+              f"record's time), first at byte {s['time_outlier_offsets'][0]}")
     print("  messages per type (rate Hz):")
     rates = s.get("rates_hz", {})
     for name, n in s["by_type"].items():

@@ -2,8 +2,9 @@
 
 JSON: one object per line, ``{"meta": {"type", "timestamp", "srcSystem", "srcComponent"},
 "data": {field: value}}`` (mavlogdump's ``--format json``). CSV: a header row
-``timestamp,type,sysid,compid,<fields>`` where the fields are those of the selected types
-(``TYPE.field`` when more than one type is selected); arrays are written ``a;b;c``.
+``timestamp,type,sysid,compid,<fields>`` where the fields are those of the selected types that
+the log holds (a first, undecoded pass finds them; ``TYPE.field`` when there are several);
+arrays are written ``a;b;c``.
 """
 
 from __future__ import annotations
@@ -61,7 +62,10 @@ def export(reader: TlogReader, wanted: set[int], fmt: str, out: TextIO) -> int:
         return count
     if fmt != "csv":
         raise QuadinvError(f"unknown export format {fmt!r}: use csv or json")
-    ids = sorted(wanted)
+    reader.decode = None
+    present = {msgid for _t, msgid, *_rest in reader.records()}
+    reader.decode = wanted
+    ids = sorted(wanted & present)
     multi = len(ids) > 1
     columns: list[str] = []
     slots: dict[int, list[int]] = {}

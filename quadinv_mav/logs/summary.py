@@ -173,5 +173,7 @@ def summarize_tlog(reader: TlogReader, *, text_limit: int = 20) -> dict[str, Any
         "time_jumps_back": [{"offset": off, "back_s": round((a - b) / 1e6, 3)}
                             for off, a, b in st.time_jumps],
         "time_backwards": st.time_backwards,
+        "time_outliers": len(st.time_outliers),
+        "time_outlier_offsets": [off for off, _ in st.time_outliers[:20]],
         "statustext": texts,
     }

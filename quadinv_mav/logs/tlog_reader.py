@@ -18,8 +18,12 @@ CRC is checked, and anything that is not a good record is skipped and accounted 
 Signed frames are read (CRC checked; the signature cannot be verified without the key) and
 counted in ``stats.signed``. Timestamps going backwards are reported (``stats.time_backwards``
 counts all of them, ``stats.time_jumps`` lists those over 1 s), as are forward gaps over
-``gap_s``; messages keep their recorded times. Bad input never raises: only an unreadable file
-is a :class:`LogFormatError`.
+``gap_s``; messages keep their recorded times, except **isolated outliers**: good frames
+(the CRC does not cover the timestamp) stamped more than 1 s away from the previous record
+while one of the next four records is back within 1 s of it. They keep their link id, take
+the previous record's time and are listed in ``stats.time_outliers``, so that one flipped bit
+cannot stretch a log to 290 000 years or cut false gaps into it. Bad input never
+raises: only an unreadable file is a :class:`LogFormatError`.
 """
 
 from __future__ import annotations
@@ -41,6 +45,8 @@ T_MAX_US = 4_102_444_800_000_000
 JUMP_REPORT_US = 1_000_000
 NEAR_US = 3 * 86_400_000_000
 ZERO_RUN_MIN = 64
+OUTLIER_RUN = 4
+"""At most this many records in a row with damaged timestamps are recognised as outliers."""
 
 _TS = struct.Struct(">Q")
 _HEAD_V2 = struct.Struct(">QBBBBBBBBBB")
@@ -90,6 +96,8 @@ class ReadStats:
     """(offset, from_us, to_us) for backwards jumps over 1 s."""
     gaps: list[tuple[int, int]] = field(default_factory=list)
     """(from_us, to_us) of forward gaps over ``gap_s``."""
+    time_outliers: list[tuple[int, int]] = field(default_factory=list)
+    """(offset, recorded_us) of records whose isolated, damaged timestamp was replaced."""
 
     def skipped_bytes(self) -> int:
         return sum(self.skipped.values())
@@ -180,6 +188,26 @@ class TlogReader:
             reason = "truncated" if n - p <= 8 + 280 else reason
         self.stats.skipped[reason] += q - p
         return q
+
+    def _time_comes_back(self, q: int, last_t: int) -> bool:
+        """Whether one of the next ``OUTLIER_RUN`` records, back to back from ``q``, is stamped
+        within 1 s of ``last_t`` (then the ones before it are isolated outliers)."""
+        data = self.data
+        n = len(data)
+        for _ in range(OUTLIER_RUN):
+            if n - q < 11:
+                return False
+            m = data[q + 8]
+            if m == 0xFD:
+                rec = 8 + 12 + data[q + 9] + (13 if data[q + 10] & 1 else 0)
+            elif m == 0xFE:
+                rec = 8 + 8 + data[q + 9]
+            else:
+                return False
+            if abs(_TS.unpack_from(data, q)[0] - last_t) <= JUMP_REPORT_US:
+                return True
+            q += rec
+        return False
 
     def _table(self) -> dict[int, tuple[bytes, int, Any, Any]]:
         """msgid -> (crc_extra byte, payload size, unpack_from, unpack); size -1 = no decode."""
@@ -272,6 +300,13 @@ class TlogReader:
                 st.bad_crc_by_msgid[msgid] += 1
                 p = self._resync(p, "bad_crc", last_t)
                 continue
+            if not -JUMP_REPORT_US <= t - last_t <= JUMP_REPORT_US and last_t >= 0 and (
+                    self._time_comes_back(end, last_t)):
+                # an isolated outlier (a record soon after is back near the last): damaged time
+                st.time_outliers.append((p, t))
+                t = (last_t & ~3) | (t & 3)
+                if t < last_t:
+                    t += 4
             if t < last_t:
                 st.time_backwards += 1
                 if last_t > t_max:  # the end of a rising run: the only place a maximum is

@@ -1,8 +1,10 @@
 """PX4 ULog (.ulg) summary through pyulog, with the same keys as the tlog summary.
 
 ``messages`` counts logged samples over all topics; ``by_type`` is per topic (``name`` or
-``name.N`` for multi-instance N > 0). pyulog does not report skipped bytes: ``skipped`` is empty
-unless pyulog flags file corruption (``{"corrupt": 1}``); logger dropouts are in ``gaps``.
+``name.N`` for multi-instance N > 0). pyulog does not report skipped bytes: ``skipped`` has
+``truncated`` (the bytes of an incomplete last message: a file cut short, which pyulog reads
+silently up to there; found by walking the message framing) and ``corrupt: 1`` when pyulog
+flags file corruption; logger dropouts are in ``gaps``.
 """
 
 from __future__ import annotations
@@ -49,8 +51,30 @@ def open_ulog(path: str | Path) -> Any:
     return ulog
 
 
+def truncated_tail(data: bytes, appended_offsets: list[int]) -> int:
+    """Bytes of an incomplete last ULog message: walk the ``[u16 size][u8 type][payload]``
+    framing from the 16-byte file header, up to each appended-data offset in turn as pyulog
+    does (it reads each section up to the next offset, then seeks there)."""
+    n = len(data)
+    p = 16
+    for seg_end in [*sorted(o for o in appended_offsets if 16 < o < n), n]:
+        while n - p >= 3 and p + 3 + (data[p] | data[p + 1] << 8) <= seg_end:
+            p += 3 + (data[p] | data[p + 1] << 8)
+        if seg_end < n:
+            p = seg_end
+    return max(n - p, 0)
+
+
 def summarize_ulog(path: str | Path) -> dict[str, Any]:
     ulog = open_ulog(path)
+    appended = [int(o) for o in getattr(ulog, "_appended_offsets", None) or []]
+    try:
+        truncated = truncated_tail(Path(path).read_bytes(), appended)
+    except OSError as exc:
+        raise LogFormatError(f"cannot read ULog {path}: {exc}") from None
+    skipped: dict[str, int] = {"truncated": truncated} if truncated else {}
+    if ulog.file_corruption:
+        skipped["corrupt"] = 1
     t0 = ulog.start_timestamp
     by_type: dict[str, int] = {}
     rates: dict[str, float | None] = {}
@@ -81,7 +105,7 @@ def summarize_ulog(path: str | Path) -> dict[str, Any]:
         "messages": sum(by_type.values()),
         "by_type": dict(sorted(by_type.items(), key=lambda kv: -kv[1])),
         "rates_hz": rates,
-        "skipped": {"corrupt": 1} if ulog.file_corruption else {},
+        "skipped": skipped,
         "duration_s": round((ulog.last_timestamp - t0) / 1e6, 3),
         "vehicles": [{"sys_name": info.get("sys_name"), "hardware": info.get("ver_hw"),
                       "firmware": _release(int(release)) if release is not None else None,
@@ -90,5 +114,5 @@ def summarize_ulog(path: str | Path) -> dict[str, Any]:
         "timeline": timeline,
         "gaps": [{"t_s": round((int(t) - t0) / 1e6, 3), "length_s": round(int(ms) / 1e3, 3)}
                  for t, ms in ((x.timestamp, x.duration) for x in ulog.dropouts)],
-        "appended_offsets": list(getattr(ulog, "appended_offsets", []) or []),
+        "appended_offsets": appended,
     }

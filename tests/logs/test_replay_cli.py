@@ -6,6 +6,8 @@ import csv
 import io
 import json
 
+import pytest
+
 from quadinv_mav.cli.main import main
 
 
@@ -47,6 +49,22 @@ def test_csv_export_of_one_type_has_its_fields_as_columns(capsys, shared_log):
     assert "exported 2743 messages" in err
 
 
+def test_csv_export_without_types_has_the_columns_of_the_types_in_the_log(capsys, shared_log):
+    from quadinv_mav.logs.tlog_reader import TlogReader
+
+    path = shared_log("px4_quad_bench_2019-11-20_mavometer.tlog")
+    rc, out, _ = _run(capsys, path, "--format", "csv")
+    rows = list(csv.reader(io.StringIO(out)))
+    reader = TlogReader(path, decode=None)
+    list(reader.records())
+    codec = reader.codec
+    present = sorted(reader.stats.by_msgid)
+    assert rc == 0 and len(rows) - 1 == 2115 and len(present) == 12  # not the 300+ of "all"
+    assert {r[1] for r in rows[1:]} == {codec.name(i) for i in present}
+    assert rows[0] == ["timestamp", "type", "sysid", "compid"] + [
+        f"{codec.name(i)}.{f}" for i in present for f in codec.fieldnames(i)]
+
+
 def test_json_export_with_wildcards_and_exclusions(capsys, shared_log):
     rc, out, _ = _run(capsys, shared_log("px4_quad_bench_2019-11-20_mavometer.tlog"),
                       "--format", "json", "--types", "SYS*", "--nottypes", "SYSTEM_TIME")
@@ -86,3 +104,90 @@ def test_summary_type_filters_restrict_the_per_type_tables(capsys, shared_log):
     s = json.loads(out)
     assert rc == 0 and s["by_type"] == {"HEARTBEAT": 172, "SYS_STATUS": 77}
     assert s["messages"] == 2115
+
+
+def _damaged(kind: str, tmp_path, shared_log):
+    """A damaged copy of a real log (or a non-log path) of the given kind."""
+    import random
+
+    rng = random.Random(7)
+    src = shared_log("ac_quad_2013-10-13_165851_mavlink-log.tlog").read_bytes()
+    ulg = shared_log("px4_sitl_quad_events_pyulog.ulg").read_bytes()
+    path = tmp_path / f"{kind}.{'ulg' if 'ulg' in kind else 'tlog'}"
+    data = bytearray(src)
+    if kind == "truncated":
+        data = data[:len(src) // 2 + 5]
+    elif kind == "zero_filled":
+        data[100_000:140_000] = bytes(40_000)
+    elif kind == "random":
+        data = bytearray(rng.randbytes(200_000))
+    elif kind == "flipped_bits":
+        for _ in range(300):
+            data[rng.randrange(len(data))] ^= 1 << rng.randrange(8)
+    elif kind == "half_ulg":
+        data = bytearray(ulg[:len(ulg) // 2])
+    elif kind == "empty_tlog" or kind == "empty_ulg":
+        data = bytearray()
+    elif kind == "directory":
+        path.mkdir()
+        return path
+    elif kind == "missing":
+        return path
+    path.write_bytes(bytes(data))
+    return path
+
+
+@pytest.mark.parametrize("kind", ["truncated", "zero_filled", "random", "flipped_bits",
+                                  "half_ulg", "empty_tlog", "empty_ulg", "directory", "missing"])
+def test_a_corrupt_input_gives_a_clear_report_never_a_traceback(kind, capsys, tmp_path,
+                                                                shared_log):
+    path = _damaged(kind, tmp_path, shared_log)
+    rc, out, err = _run(capsys, path, "--json")
+    assert "Traceback" not in out + err
+    if kind in ("directory", "missing", "empty_ulg"):
+        assert rc == 2 and out == "" and len(err.strip().splitlines()) == 1
+        assert {"directory": "is a directory", "missing": "does not exist",
+                "empty_ulg": "cannot read ULog"}[kind] in err
+        return
+    s = json.loads(out)
+    assert rc == 0
+    size = path.stat().st_size
+    if kind == "half_ulg":
+        # pyulog reads a cut ULog silently; the summary says it is cut and the flight shorter
+        assert 0 < s["skipped"]["truncated"] < 1 << 16 and 5 < s["duration_s"] < 31.1
+        return
+    skipped = sum(s["skipped"].values())
+    good = {"truncated": 0.49, "zero_filled": 0.9, "random": 0.0, "flipped_bits": 0.9,
+            "empty_tlog": 0.0}[kind]
+    assert s["messages"] >= good * 16187 and skipped <= size
+    if kind == "truncated":
+        assert 0 < s["skipped"]["truncated"] <= 5 + 280
+    elif kind == "zero_filled":
+        assert s["skipped"]["zero_fill"] >= 39_000
+    elif kind == "random":
+        assert s["messages"] == 0 and s["skipped"] == {"garbage": size}
+    elif kind == "flipped_bits":
+        # the CRC does not cover timestamps: flipped time bits are outliers, not 1e5 years
+        assert s["time_outliers"] > 0 and s["duration_s"] == pytest.approx(570.8, abs=0.1)
+        assert s["skipped"]["bad_crc"] > 0 and not s["gaps"]
+    else:
+        assert s["messages"] == 0 and s["skipped"] == {} and s["bytes"] == 0
+    if kind != "random":  # the text report says the same in words
+        rc, out, err = _run(capsys, path)
+        assert rc == 0 and "skipped:" in out and "Traceback" not in out + err
+    rc, out, err = _run(capsys, path, "--format", "csv")
+    assert rc == 0 and len(out.splitlines()) == s["messages"] + 1  # the header row too
+
+
+@pytest.mark.parametrize("kind", ["truncated", "zero_filled", "flipped_bits", "half_ulg",
+                                  "random"])
+def test_controller_replay_of_a_corrupt_log_is_finite_or_one_line(kind, capsys, tmp_path,
+                                                                  shared_log):
+    path = _damaged(kind, tmp_path, shared_log)
+    rc, out, err = _run(capsys, path, "--controller", "--json", "--rate", "20")
+    assert "Traceback" not in out + err
+    if kind == "random":
+        assert rc == 2 and "no MAVLink message could be read" in err
+        return
+    res = json.loads(out)
+    assert rc == 0 and res["finite_fraction"] == 1.0 and res["samples"] > 100

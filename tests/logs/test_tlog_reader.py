@@ -77,6 +77,7 @@ def test_every_byte_is_a_good_record_or_skipped_with_a_reason(tlog):
     good = _record_bytes(reader.data, reader)
     assert good + reader.stats.skipped_bytes() == len(reader.data)
     assert reader.stats.messages > 1000
+    assert not reader.stats.time_outliers  # real jumps and gaps are not damaged timestamps
 
 
 def test_decoded_values_are_identical_to_pymavlink_for_every_message(tlog):
@@ -164,9 +165,55 @@ def test_mixed_v1_v2_with_every_kind_of_damage_is_read_and_accounted(tmp_path):
                          "zero_fill": 500 + 8, "truncated": 5}
     assert s.unknown == {300: 1} and s.signed == 1
     assert len(msgs) == 50 - 1 + 1 and s.v1 == 10
-    assert s.time_backwards == 1 and len(s.time_jumps) == 1 and len(s.gaps) == 1
-    assert s.t_min_us == T0 - 5_000_000 and s.t_max_us == T0 + 49 * 10_000
+    # the one record stamped 5 s back, between records at their own times, is a damaged
+    # timestamp: it takes its predecessor's time (a real jump back that lasts: next test)
+    assert s.time_outliers == [(out.index(backwards), T0 - 5_000_000)]
+    assert s.time_backwards == 0 and not s.time_jumps and not s.gaps
+    assert s.t_min_us == T0 and s.t_max_us == T0 + 49 * 10_000
     assert _record_bytes(out, reader) + s.skipped_bytes() == len(out)
+
+
+def test_damaged_timestamps_are_replaced_and_listed_not_stretching_the_log(tmp_path):
+    path, frames = _clean_log(tmp_path)
+    clean = TlogReader(path, dialect="common")
+    times = [m.t_us for m in clean]
+    data = bytearray(path.read_bytes())
+    offs = [sum(8 + len(f) for f in frames[:i]) for i in range(len(frames))]
+    data[offs[10]] ^= 0x40  # bit 62 of record 10's time: 146 000 years later
+    data[offs[20] + 4] ^= 0x08  # bit 27 of record 20 (+134 s) ...
+    data[offs[21] + 3] ^= 0x01  # ... and bit 32 of record 21 (+72 min): a run of two
+    data[offs[30] + 7] ^= 0x08  # bit 3 (8 us): not an outlier, a recorded time
+    reader = TlogReader(bytes(data), dialect="common")
+    msgs = list(reader)
+    s = reader.stats
+    assert len(msgs) == 50 and not s.skipped
+    assert s.time_outliers == [(offs[i], int.from_bytes(data[offs[i]:offs[i] + 8], "big"))
+                               for i in (10, 20, 21)]
+    # an outlier takes the previous record's time (link id kept); nothing else moves
+    expected = list(times)
+    expected[10], expected[20], expected[21] = times[9], times[19], times[19]
+    expected[30] ^= 8
+    assert [m.t_us for m in msgs] == expected
+    assert (s.t_min_us, s.t_max_us) == (times[0], times[-1])
+    assert not s.gaps and not s.time_jumps and s.time_backwards == 0
+
+
+def test_a_real_jump_back_or_gap_is_not_taken_for_a_damaged_timestamp(tmp_path):
+    codec = Codec("common")
+    path = tmp_path / "jumps.tlog"
+    stamps = [T0 + 10_000 * i for i in range(10)] + [T0 - 500_000_000 + 10_000 * i
+                                                      for i in range(10)]
+    stamps += [stamps[-1] + 600_000_000 + 10_000 * i for i in range(10)]
+    with TlogWriter(path) as log:
+        for i, t in enumerate(stamps):
+            log.write(codec.encode(30, (i, 0.1, 0.2, 0.3, 0.0, 0.0, 0.0), seq=i), t)
+    reader = TlogReader(path, dialect="common")
+    assert [m.t_us for m in reader] == stamps
+    s = reader.stats
+    assert not s.time_outliers and s.time_backwards == 1
+    rec = path.stat().st_size // 30  # records of equal length
+    assert s.time_jumps == [(10 * rec, stamps[9], stamps[10])]
+    assert s.gaps == [(stamps[19], stamps[20])]
 
 
 def test_an_unreadable_file_is_one_clear_error(tmp_path):

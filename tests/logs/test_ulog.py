@@ -73,3 +73,27 @@ def test_a_damaged_ulog_is_summarised_or_refused_in_one_line(tmp_path, shared_lo
         assert "cannot read ULog" in str(exc)
     else:
         assert s["messages"] >= 0
+
+
+def test_a_ulog_cut_short_reports_its_incomplete_last_message(tmp_path, shared_log):
+    from quadinv_mav.logs.ulog import truncated_tail
+
+    data = shared_log("px4_sitl_quad_events_pyulog.ulg").read_bytes()
+    assert summarize_ulog(shared_log("px4_sitl_quad_events_pyulog.ulg"))["skipped"] == {}
+    for cut in (len(data) // 2, len(data) // 3 + 7, len(data) - 1):
+        bad = tmp_path / f"cut{cut}.ulg"
+        bad.write_bytes(data[:cut])
+        s = summarize_ulog(bad)
+        k = s["skipped"].get("truncated", 0)
+        assert 0 < k < 1 << 16
+        # cut again where the incomplete message starts: the same messages, nothing skipped
+        whole = tmp_path / f"whole{cut}.ulg"
+        whole.write_bytes(data[:cut - k])
+        again = summarize_ulog(whole)
+        assert again["skipped"] == {} and again["by_type"] == s["by_type"]
+        assert truncated_tail(data[:cut - k], []) == 0
+
+
+def test_the_appended_data_offsets_are_reported_and_not_taken_for_truncation(shared_log):
+    s = summarize_ulog(shared_log("px4_fmuv4pro_quad_appended_multiple_pyulog.ulg"))
+    assert s["appended_offsets"] == [434369, 451825, 469281] and s["skipped"] == {}
