@@ -161,8 +161,10 @@ def assert_payloads_have_real_values(st: dict[str, Any], ctl: dict[str, Any],
     assert math.dist(ctl["ref_position_ned_m"], target) < 0.01
     assert 0.0 <= ctl["position_error_m"] < 0.3
     assert 5.0 < ctl["thrust_n"] < 20.0  # about m g while hovering
-    for key, n in (("tau_paper_nm", 3), ("r1_z_phi_theta_psi", 4), ("r2_x_y", 2),
-                   ("v_r_phi_theta", 2), ("eta_d_paper_rad", 3), ("ref_velocity_ned_m_s", 3)):
+    assert abs(ctl["r1_z_nwu_m_s"]) < 0.3  # hovering on target: small filtered errors
+    assert max(map(abs, ctl["r1_eta_paper_rad_s"] + ctl["r2_xy_nwu_m_s"])) < 0.3
+    for key, n in (("tau_paper_nm", 3), ("r1_eta_paper_rad_s", 3), ("r2_xy_nwu_m_s", 2),
+                   ("v_r_paper_rad_s2", 2), ("eta_d_paper_rad", 3), ("ref_velocity_ned_m_s", 3)):
         assert len(ctl[key]) == n and all(math.isfinite(v) for v in ctl[key]), key
     assert ctl["thrust_saturated"] is False and ctl["tilt_saturated"] is False
     assert isinstance(ctl["integrator_frozen"], bool)

@@ -183,13 +183,18 @@ def test_state_and_control_payloads_carry_units_and_frames_in_their_names() -> N
     assert s["euler_deg"] == [0.0, 0.0, 90.0] and s["battery_v"] == 15.2
     out = ControlOutput(thrust_n=9.81, tau_nm=(0.0, 0.1, 0.0), eta_d_rad=(0.0, 0.0, 0.0),
                         eta_d_dot_rad_s=(0.0, 0.0, 0.0), eta_d_ddot_rad_s2=(0.0, 0.0, 0.0),
-                        eta_ddot_cmd_rad_s2=(0.0, 0.0, 0.0), r1=(0.1, 0.0, 0.0, 0.0),
-                        r2=(0.0, 0.0), v_r=(0.0, 0.0), rotor_speed_sum_rad_s=0.0,
+                        eta_ddot_cmd_rad_s2=(0.0, 0.0, 0.0), r1=(0.1, 0.2, 0.3, 0.4),
+                        r2=(0.5, 0.6), v_r=(0.7, 0.8), rotor_speed_sum_rad_s=0.0,
                         thrust_saturated=True)
     c = control_payload(t_s=1.0, output=out, reference=Reference(pos_nwu_m=(1.0, 2.0, 3.0)),
                         position_ned_m=(1.0, -2.0, -2.0))
     assert c["ref_position_ned_m"] == [1.0, -2.0, -3.0]  # NWU (1, 2, 3) is NED (1, -2, -3)
     assert c["position_error_m"] == 1.0 and c["thrust_saturated"] is True
+    assert (c["r1_z_nwu_m_s"], c["r1_eta_paper_rad_s"]) == (0.1, [0.2, 0.3, 0.4])
+    assert (c["r2_xy_nwu_m_s"], c["v_r_paper_rad_s2"]) == ([0.5, 0.6], [0.7, 0.8])
+    unitless = {"thrust_saturated", "tilt_saturated", "integrator_frozen"}
+    units = ("_m", "_m_s", "_s", "_n", "_nm", "_rad", "_rad_s", "_rad_s2")
+    assert all(k.endswith(units) for k in set(c) - unitless), sorted(c)
     json.dumps(c, allow_nan=False)
 
 
