@@ -247,7 +247,15 @@ async def _fly_mavsdk(spec: ConnectionSpec, cfg: FlightConfig, progress: Progres
         ctl = DynamicInversionController(cfg.vehicle, cfg.gains, cfg.limits)
         idle = mapper.hold(0.0)
         hover = mapper.hold(mapper.thrust.hover_norm)
-        ctx: dict[str, Any] = {"traj": None, "t0": 0.0, "safety": None, "mission": True}
+        ctx: dict[str, Any] = {"traj": None, "t0": 0.0, "safety": None, "mission": True,
+                               "holding": False}
+        side_tasks: list[asyncio.Task[None]] = []
+
+        async def hold() -> None:
+            try:
+                await act.hold()
+            except Exception as exc:  # MAVSDK's ActionError: we keep sending hover setpoints
+                log.warning("MAVSDK hold: %s", exc)
 
         async def send(sp: Setpoint, pace: bool) -> None:
             w = sp.omega_cmd_frd_rad_s
@@ -261,9 +269,19 @@ async def _fly_mavsdk(spec: ConnectionSpec, cfg: FlightConfig, progress: Progres
             if state["phase"] != "mission" or ctx["traj"] is None:
                 return hover if state["phase"] == "landing" and not tr.on_ground else idle
             v = ctx["safety"].check(t, tr.age_s(t), tr.pos_ned_m, tr.tilt_rad())
-            if v.action != "ok":
+            if v.action == "hold":  # stale telemetry: PX4 Hold on its own estimate, then land
+                if not ctx["holding"]:
+                    ctx["holding"] = True
+                    events.append((clock.now(), f"hold: {v.reason}"))
+                    state["failsafe"] = state["failsafe"] or v.reason
+                    log.warning("hold: %s", v.reason)
+                    side_tasks.append(asyncio.get_running_loop().create_task(
+                        hold(), name="mavsdk hold"))
+                return hover
+            if v.action == "land":
                 request_land(v.reason)
                 return hover
+            ctx["holding"] = False  # telemetry is back; PX4 holds until we land
             s = tr.state()
             tt = t - ctx["t0"]
             ref = ctx["traj"].reference_at(tt)
@@ -369,7 +387,7 @@ async def _fly_mavsdk(spec: ConnectionSpec, cfg: FlightConfig, progress: Progres
                 finally:
                     stop.set()
                     await loop_task
-                    for s in subs:
+                    for s in subs + side_tasks:
                         s.cancel()
         except* FlightError as eg:
             raise eg.exceptions[0] from None

@@ -3,6 +3,9 @@ against sim_bridge in real time (MAVSDK has no lockstep)."""
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+from typing import Any
+
 import pytest
 from offboard_sim import free_udp_port, mission
 
@@ -56,3 +59,28 @@ async def test_mavsdk_backend_flies_hover_and_lands() -> None:
 async def test_mavsdk_backend_refuses_the_actuator_output() -> None:
     with pytest.raises(FlightError, match="flies --output rates"):
         await fly_mavsdk(parse_connection("udpin://127.0.0.1:1"), _config("actuators"))
+
+
+async def test_mavsdk_backend_holds_then_lands_on_telemetry_loss() -> None:
+    port = free_udp_port()
+    cfg = SimConfig.from_vehicle_file("sih_quadx", api_port=0, api_target=("127.0.0.1", port),
+                                      gcs_link=False, lockstep=False,
+                                      px4_params=emulator_params("sih_quadx"))
+    cut: list[float] = []
+    async with SimBridge(cfg) as sim:
+        def progress(d: Mapping[str, Any]) -> None:  # every 0.5 s of the mission
+            if not cut and d.get("phase") == "mission" and d["pos_ned_m"][2] < -1.0:
+                cut.append(d["t_s"])
+                sim.params.set("SIM_FI_TLM_OFF", 3.0)
+
+        res, _record = await fly_mavsdk(parse_connection(f"udpin://127.0.0.1:{port}"),
+                                        _config(), progress=progress)
+        assert sim.truth.position_ned_m[2] == pytest.approx(0.0, abs=0.05)
+        assert sim.armed is False
+    ev = {what.split(":")[0]: t for t, what in res.events}
+    assert cut and "hold" in ev and "land" in ev, res.events
+    # 0.2 s timeout to the hold, 1 s on hold to the landing (wall clock, 100 Hz, thread hops)
+    assert 0.18 <= ev["hold"] - cut[0] <= 0.35  # last sample was just before the cut
+    assert ev["land"] - ev["hold"] == pytest.approx(1.0, abs=0.15)
+    assert res.failsafe.startswith("telemetry stale") and not res.mission_completed
+    assert res.landed and res.disarmed  # PX4 Hold and Land on its own estimate
