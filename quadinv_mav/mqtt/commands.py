@@ -28,6 +28,8 @@ CommandId = str | int
 COMMAND_NAMES = ("goto", "mission", "hold", "land", "abort")
 MAX_ID_LENGTH = 128
 _POS_LIMIT_M = 1e5
+MIN_GOTO_SPEED_M_S = 0.1
+MAX_GOTO_DURATION_S = 3600.0
 
 
 class CommandRejected(Exception):
@@ -53,10 +55,15 @@ class GotoSpec:
         "Target position, PX4 local NED", unit="m", min=-_POS_LIMIT_M, max=_POS_LIMIT_M)
     yaw_deg: float | None = param("Target yaw, clockwise from north", unit="deg", default=None,
                                   min=-360.0, max=360.0)
+    # Tighter than a mission segment's (0, 100] m/s and (0, 86400] s: the flight checks a
+    # trajectory against its fence sample by sample (10 per second of it) before accepting it,
+    # in the event loop, so a 1e-10 m/s goto (a 1e10 s segment) would stall the flight for good
+    # and a day-long one for seconds. A goto of at least 0.1 m/s, at most an hour, keeps that
+    # check under ~0.3 s with the default 200 m fence (docs/MQTT.md).
     speed_m_s: float | None = param("Mean speed of the move", unit="m/s", default=None,
-                                    min=0.0, min_exclusive=True, max=100.0)
+                                    min=MIN_GOTO_SPEED_M_S, max=100.0)
     duration_s: float | None = param("Duration of the move", unit="s", default=None,
-                                     min=0.0, min_exclusive=True, max=86400.0)
+                                     min=0.0, min_exclusive=True, max=MAX_GOTO_DURATION_S)
 
     def __post_init__(self) -> None:
         if self.speed_m_s is not None and self.duration_s is not None:

@@ -55,7 +55,12 @@ def test_mission_as_json_of_the_toml_schema_is_accepted_unchanged() -> None:
     ({"id": "x", "command": "goto", "position_ned_m": [0, 0, -1], "speed_m_s": 1,
       "duration_s": 2}, "goto: give speed_m_s or duration_s, not both"),
     ({"id": "x", "command": "goto", "position_ned_m": [0, 0, -1], "speed_m_s": 0},
-     "goto: speed_m_s: 0 m/s must be > 0.0 m/s"),
+     "goto: speed_m_s: 0 m/s must be >= 0.1 m/s"),
+    # a near-zero speed would make a near-endless segment the flight cannot even check
+    ({"id": "x", "command": "goto", "position_ned_m": [0, 0, -1], "speed_m_s": 1e-10},
+     "goto: speed_m_s: 1e-10 m/s must be >= 0.1 m/s"),
+    ({"id": "x", "command": "goto", "position_ned_m": [0, 0, -1], "duration_s": 86400},
+     "goto: duration_s: 86400 s must be <= 3600.0 s"),
     ({"id": "x", "command": "goto", "position_ned_m": [0, 0, 2e5]},
      "goto: position_ned_m[2]: 200000.0 m must be <= 100000.0 m"),
     ({"id": "x", "command": "goto", "position_ned_m": [0, "1", 0]},
