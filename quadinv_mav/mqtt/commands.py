@@ -58,8 +58,9 @@ class GotoSpec:
     # Tighter than a mission segment's (0, 100] m/s and (0, 86400] s: the flight checks a
     # trajectory against its fence sample by sample (10 per second of it) before accepting it,
     # in the event loop, so a 1e-10 m/s goto (a 1e10 s segment) would stall the flight for good
-    # and a day-long one for seconds. A goto of at least 0.1 m/s, at most an hour, keeps that
-    # check under ~0.3 s with the default 200 m fence (docs/MQTT.md).
+    # and a day-long one for seconds. These bounds make the stall finite, not small: a slow goto
+    # far outside the fence still costs seconds until that check stops sampling by time
+    # (docs/MQTT.md).
     speed_m_s: float | None = param("Mean speed of the move", unit="m/s", default=None,
                                     min=MIN_GOTO_SPEED_M_S, max=100.0)
     duration_s: float | None = param("Duration of the move", unit="s", default=None,
