@@ -19,3 +19,20 @@ def test_an_absent_shared_log_skips_with_a_reason_or_fails_when_required(
     monkeypatch.setenv("QUADINV_REQUIRE_SHARED_DATA", "1")
     with pytest.raises(pytest.fail.Exception, match="QUADINV_REQUIRE_SHARED_DATA=1"):
         shared_log("px4_hexa_2022-06-02_drone_scripts.tlog")
+
+
+def test_every_copied_log_has_its_licence_text_beside_it():
+    from pathlib import Path
+
+    local_data = Path(__file__).resolve().parents[1] / "data"
+    attribution = (local_data / "ATTRIBUTION.md").read_text()
+    logs = sorted(p.name for p in local_data.iterdir() if p.suffix in (".tlog", ".ulg"))
+    assert len(logs) == 4
+    for name in logs:
+        row = next(line for line in attribution.splitlines() if line.startswith(f"| `{name}`"))
+        licence = row.split("`LICENSES/")[1].split("`")[0] if "LICENSES/" in row else None
+        if licence is None:  # "as above": the row before names it
+            assert "as above" in row
+            continue
+        text = (local_data / "LICENSES" / licence).read_text()
+        assert "Copyright (c)" in text and ("MIT License" in text or "Redistribution" in text)
