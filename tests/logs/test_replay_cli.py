@@ -191,3 +191,25 @@ def test_controller_replay_of_a_corrupt_log_is_finite_or_one_line(kind, capsys, 
         return
     res = json.loads(out)
     assert rc == 0 and res["finite_fraction"] == 1.0 and res["samples"] > 100
+
+
+@pytest.mark.shared_data
+def test_px4_summary_has_vehicles_modes_rates_and_the_logging_gap(capsys, shared_log):
+    from quadinv_mav.logs.tlog_reader import TlogReader
+
+    path = shared_log("px4_hexa_2022-06-02_drone_scripts.tlog")
+    rc, out, _ = _run(capsys, path, "--json")
+    s = json.loads(out)
+    assert rc == 0 and s["duration_s"] == pytest.approx(2460.8, abs=0.1)  # shared README
+    assert [(v["sysid"], v["compid"], v["autopilot"], v["type"]) for v in s["vehicles"]] == [
+        (1, 1, "PX4", "HEXAROTOR"), (255, 190, "INVALID", "GCS")]
+    assert s["vehicles"][0]["firmware"] == "1.11.3 official"
+    assert {e["mode"] for e in s["timeline"]} == {"POSCTL", "MANUAL", "LOITER", "ALTCTL"}
+    assert any(e["armed"] for e in s["timeline"]) and not s["timeline"][-1]["armed"]
+    assert [round(g["length_s"]) for g in s["gaps"]] == [672]
+    # rate per type: (count - 1) over the span between its first and last record
+    reader = TlogReader(path, decode=None)
+    att = [m.t_us for m in reader if m.msgid == 30]
+    assert s["by_type"]["ATTITUDE"] == len(att) == 11813
+    assert s["rates_hz"]["ATTITUDE"] == pytest.approx((len(att) - 1) / ((att[-1] - att[0]) / 1e6),
+                                                      abs=0.01)
