@@ -14,6 +14,7 @@ from typing import Any
 
 from quadinv_mav.config.spec import ConfigError, load_dataclass, param
 from quadinv_mav.mqtt.jsonio import PayloadError, decode_json, encode_json
+from quadinv_mav.mqtt.limits import MAX_COMMAND_DURATION_S, MIN_MOVE_SPEED_M_S
 from quadinv_mav.mqtt.mission_schema import validate_mission
 from quadinv_mav.offboard.interfaces import (
     AbortCommand,
@@ -28,8 +29,6 @@ CommandId = str | int
 COMMAND_NAMES = ("goto", "mission", "hold", "land", "abort")
 MAX_ID_LENGTH = 128
 _POS_LIMIT_M = 1e5
-MIN_GOTO_SPEED_M_S = 0.1
-MAX_GOTO_DURATION_S = 3600.0
 
 
 class CommandRejected(Exception):
@@ -55,16 +54,11 @@ class GotoSpec:
         "Target position, PX4 local NED", unit="m", min=-_POS_LIMIT_M, max=_POS_LIMIT_M)
     yaw_deg: float | None = param("Target yaw, clockwise from north", unit="deg", default=None,
                                   min=-360.0, max=360.0)
-    # Tighter than a mission segment's (0, 100] m/s and (0, 86400] s: the flight checks a
-    # trajectory against its fence sample by sample (10 per second of it) before accepting it,
-    # in the event loop, so a 1e-10 m/s goto (a 1e10 s segment) would stall the flight for good
-    # and a day-long one for seconds. These bounds make the stall finite, not small: a slow goto
-    # far outside the fence still costs seconds until that check stops sampling by time
-    # (docs/MQTT.md).
+    # Tighter than a mission segment's (0, 100] m/s and (0, 86400] s: see limits.py.
     speed_m_s: float | None = param("Mean speed of the move", unit="m/s", default=None,
-                                    min=MIN_GOTO_SPEED_M_S, max=100.0)
+                                    min=MIN_MOVE_SPEED_M_S, max=100.0)
     duration_s: float | None = param("Duration of the move", unit="s", default=None,
-                                     min=0.0, min_exclusive=True, max=MAX_GOTO_DURATION_S)
+                                     min=0.0, min_exclusive=True, max=MAX_COMMAND_DURATION_S)
 
     def __post_init__(self) -> None:
         if self.speed_m_s is not None and self.duration_s is not None:
