@@ -72,7 +72,7 @@ def run(args: argparse.Namespace) -> int:
         kind = "a directory" if path.is_dir() else "not a regular file"
         raise QuadinvError(f"log {path} is {kind} (give a .tlog or .ulg file)")
     progress = Progress(f"reading {path.name}", enabled=args.progress)
-    if args.speed <= 0:
+    if not args.speed > 0:  # NaN too
         raise QuadinvError(f"--speed must be > 0, got {args.speed}")
     if not 1.0 <= args.rate <= 1000.0:
         raise QuadinvError(f"--rate must be in 1..1000 Hz, got {args.rate}")
@@ -189,6 +189,9 @@ def _run_reflight(args: argparse.Namespace, path: Path) -> int:
         raise QuadinvError(f"--reflight needs --mission (no summary.json beside {path})")
     vehicle = str(args.vehicle) if args.vehicle else "sih_quadx"
     recorded = command_stream(path)
+    if not recorded.setpoints:
+        raise QuadinvError(f"--reflight: {path} holds no setpoints sent by a client (link 3); "
+                           "it needs a tlog written by `fly`, `demo` or `sim --log`")
     with tempfile.TemporaryDirectory(prefix="reflight") as tmp:
         again = Path(tmp) / "flight.tlog"
         ns = build_parser().parse_args([

@@ -13,7 +13,7 @@ from __future__ import annotations
 import asyncio
 import logging
 import time
-from collections.abc import Iterable
+from collections.abc import Awaitable, Callable, Iterable
 
 from quadinv_mav.logs.export import select_msgids
 from quadinv_mav.logs.tlog import LINK_OUTGOING
@@ -50,8 +50,12 @@ def non_vehicle_sources(reader: TlogReader) -> set[tuple[int, int]]:
 async def restream_async(reader: TlogReader, url: str, *, speed: float = 1.0,
                          types: Iterable[str] | None = None,
                          nottypes: Iterable[str] | None = None,
-                         max_pause_s: float = 5.0) -> int:
-    """Send the log's vehicle frames to ``url``; return how many were sent."""
+                         max_pause_s: float = 5.0,
+                         clock: Callable[[], float] = time.monotonic,
+                         sleep: Callable[[float], Awaitable[None]] = asyncio.sleep) -> int:
+    """Send the log's vehicle frames to ``url``; return how many were sent.
+
+    ``clock`` (s) and ``sleep`` pace the frames (tests pass a simulated pair)."""
     from quadinv_mav.mavlink.connection import parse_connection
     from quadinv_mav.mavlink.transport import make_transport
 
@@ -64,7 +68,7 @@ async def restream_async(reader: TlogReader, url: str, *, speed: float = 1.0,
     reader.decode = None
     sent = 0
     try:
-        wall0 = time.monotonic()
+        wall0 = clock()
         log_t0: int | None = None
         last_t = 0
         for t, msgid, sysid, compid, _s, _values, _v, off in reader.records():
@@ -73,11 +77,11 @@ async def restream_async(reader: TlogReader, url: str, *, speed: float = 1.0,
             if log_t0 is None or t < last_t or (t - last_t) / 1e6 > max_pause_s:
                 # start, a jump back in time, or a long pause: re-anchor the pace here
                 gap = 0.0 if log_t0 is None or t < last_t else max_pause_s
-                log_t0, wall0 = t, time.monotonic() + gap / speed
+                log_t0, wall0 = t, clock() + gap / speed
             last_t = t
-            delay = wall0 + (t - log_t0) / 1e6 / speed - time.monotonic()
+            delay = wall0 + (t - log_t0) / 1e6 / speed - clock()
             if delay > 0.0005:
-                await asyncio.sleep(delay)
+                await sleep(delay)
             n = frame_length(data, off + 8) or 0
             transport.write(data[off + 8:off + 8 + n])
             sent += 1

@@ -123,3 +123,9 @@ def test_two_lockstep_actuator_flights_send_identical_mission_setpoints(tmp_path
     capsys.readouterr()
     r = compare_streams(command_stream(logs[0]), command_stream(logs[1]))
     assert r["identical"] and r["mission_setpoints"] == [6251, 6251], r
+
+
+def test_reflight_of_a_log_without_our_setpoints_is_refused_before_flying(capsys, shared_log):
+    rc = main(["replay", str(shared_log("ac_quad_2013-10-13_165851_mavlink-log.tlog")),
+               "--reflight", "--mission", "hover"])
+    assert rc == 2 and "holds no setpoints sent by a client" in capsys.readouterr().err

@@ -88,6 +88,10 @@ def test_missing_log_and_unknown_type_are_one_line_errors(capsys, tmp_path, shar
     rc, _, err = _run(capsys, shared_log("px4_quad_bench_2019-11-20_mavometer.tlog"),
                       "--format", "csv", "--types", "NO_SUCH_MSG")
     assert rc == 2 and "matches no message" in err
+    for speed in ("0", "-2", "nan"):
+        rc, _, err = _run(capsys, shared_log("px4_quad_bench_2019-11-20_mavometer.tlog"),
+                          "--stream", "udpout:127.0.0.1:9", "--speed", speed)
+        assert rc == 2 and "--speed must be > 0" in err
 
 
 def test_overview_figure_of_a_tlog_and_a_ulog(capsys, tmp_path, shared_log):

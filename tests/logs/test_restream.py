@@ -69,3 +69,34 @@ def test_cli_stream_sends_the_vehicle_frames(shared_log, capsys):
                 break
     assert rc == 0 and "sent 154 messages" in capsys.readouterr().err
     assert Counter(f.msgid for f in frames) == {0: 77, 1: 77}  # the vehicle's, not the GCS's
+
+
+@pytest.mark.io
+async def test_restream_keeps_the_recorded_pace_scaled_and_cuts_pauses(tmp_path):
+    from quadinv_mav.logs.tlog import TlogWriter
+
+    codec = Codec("common")
+    t0 = 1_765_000_000_000_000
+    stamps = [t0 + 100_000 * k for k in range(11)]  # 10 Hz for 1 s
+    stamps += [t0 + 61_000_000 + 100_000 * k for k in range(3)]  # after a 60 s logging pause
+    stamps += [t0 - 10_000_000 + 100_000 * k for k in range(2)]  # the clock jumps back 71 s
+    path = tmp_path / "paced.tlog"
+    with TlogWriter(path) as log:
+        for i, t in enumerate(stamps):
+            log.write(codec.encode(0, (2, 12, 129, 6 << 16, 4, 3), seq=i), t)
+    now = [100.0]
+    woke: list[float] = []
+
+    async def sleep(s: float) -> None:  # simulated time: no wall-clock dependence
+        now[0] += s
+        woke.append(now[0])
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sink:
+        sink.bind(("127.0.0.1", 0))
+        sent = await restream_async(TlogReader(path), f"udpout:127.0.0.1:{sink.getsockname()[1]}",
+                                    speed=4.0, clock=lambda: now[0], sleep=sleep)
+    assert sent == 16
+    # 4x faster: 25 ms apart; the 60 s pause is cut to max_pause_s (5 s) / 4; after the jump
+    # back the pace re-anchors at once
+    expected = [100.0 + 0.025 * k for k in range(1, 11)] + [101.5, 101.525, 101.55, 101.575]
+    assert woke == pytest.approx(expected, abs=1e-9)
