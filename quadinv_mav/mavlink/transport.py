@@ -9,6 +9,7 @@ jittered exponential backoff; a TCP server accepts the next client.
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import errno
 import logging
 import os
@@ -90,6 +91,11 @@ class Transport:
 class _UdpProtocol(asyncio.DatagramProtocol):
     def __init__(self, owner: UdpTransport) -> None:
         self.owner = owner
+        self.closed: asyncio.Future[None] = asyncio.get_running_loop().create_future()
+
+    def connection_lost(self, exc: Exception | None) -> None:
+        if not self.closed.done():
+            self.closed.set_result(None)
 
     def datagram_received(self, data: bytes, addr: tuple[str | Any, int]) -> None:
         self.owner._on_datagram(data, addr)
@@ -105,6 +111,7 @@ class UdpTransport(Transport):
     def __init__(self, spec: ConnectionSpec, on_bytes: OnBytes) -> None:
         super().__init__(spec, on_bytes)
         self._tr: asyncio.DatagramTransport | None = None
+        self._proto: _UdpProtocol | None = None
         self.peer: tuple[str, int] | None = None
         if spec.kind == "udpout":
             self.peer = (spec.host, spec.port)
@@ -117,15 +124,15 @@ class UdpTransport(Transport):
         loop = asyncio.get_running_loop()
         try:
             if self.spec.kind == "udpin":
-                tr, _ = await loop.create_datagram_endpoint(
+                tr, proto = await loop.create_datagram_endpoint(
                     lambda: _UdpProtocol(self), local_addr=(self.spec.bind_host(), self.spec.port))
             else:
-                tr, _ = await loop.create_datagram_endpoint(
+                tr, proto = await loop.create_datagram_endpoint(
                     lambda: _UdpProtocol(self), remote_addr=None,
                     local_addr=("0.0.0.0", 0))
         except OSError as exc:
             raise explain_bind_error(self.spec, exc) from None
-        self._tr = tr
+        self._tr, self._proto = tr, proto
 
     def _on_datagram(self, data: bytes, addr: tuple[Any, int]) -> None:
         if self.spec.kind == "udpin":
@@ -140,9 +147,16 @@ class UdpTransport(Transport):
         self.bytes_out += len(data)
 
     async def close(self) -> None:
+        """Close and wait until the socket is released (asyncio closes it a loop iteration
+        later), so the same port can be bound again right after ``async with`` ends."""
         if self._tr is not None:
             self._tr.close()
             self._tr = None
+            if self._proto is not None:
+                with contextlib.suppress(TimeoutError):
+                    async with asyncio.timeout(1.0):
+                        await asyncio.shield(self._proto.closed)
+                self._proto = None
 
 
 class _StreamProtocol(asyncio.Protocol):

@@ -393,6 +393,13 @@ class Flight:
     async def _sequence(self) -> None:
         assert self.target is not None
         link, target, p = self.link, self.target, self.p
+        if isinstance(self.clock, LockstepClock) and self.clock.acks == 0:
+            # Lockstep time is known from the first tick acknowledgement of our stream (the
+            # emulator's idle grants before it send none): until then now() is 0, not the
+            # emulator's time, and the flight's times (events, record, duration) and the
+            # pre-stream would count from 0 instead of the stream's start.
+            await self.clock.sleep(1e-6, wall_timeout_s=2.0)
+            self._t_start = self.clock.now()
         self._set_phase("prestream")
         t0 = self.clock.now()
         self.rates = await set_message_intervals(
@@ -403,8 +410,9 @@ class Flight:
                      r.requested_hz, r.result, r.achieved_hz)
         await self._wait_state(5.0)
         wall0, boot0 = time.monotonic(), self.tracker.time_boot_s
+        ticks0 = (self.clock.now(), self.clock.acks) if isinstance(self.clock, LockstepClock) \
+            else None
         await self._clock_sleep_until(t0 + p.prestream_s)
-        self._check_clock_kind(time.monotonic() - wall0, self.tracker.time_boot_s - boot0)
         # PX4 counts the stream in its own time (SITL runs at 0.98-0.99x): wait for that too
         try:
             async with asyncio.timeout(5.0):
@@ -412,6 +420,11 @@ class Flight:
                     await self.tracker.wait_update()
         except TimeoutError:
             pass
+        # judged over the whole window (at least prestream_s of the autopilot's time): the
+        # flight-clock sleep alone can be empty when interval measuring took that long
+        self._check_clock_kind(time.monotonic() - wall0, self.tracker.time_boot_s - boot0)
+        if ticks0 is not None:
+            self._check_lockstep_rate(*ticks0)
         if self._land_event.is_set():
             raise FlightError(f"flight aborted before takeoff: {self.failsafe}")
         self._set_phase("arming")
@@ -455,6 +468,21 @@ class Flight:
                 f"only {self.clock.acks} lockstep tick acknowledgements in "
                 f"{self.p.prestream_s:g} s: the autopilot is not sim_bridge --lockstep; "
                 "fly without --lockstep")
+
+    def _check_lockstep_rate(self, t0: float, acks0: int) -> None:
+        """Lockstep: one setpoint grants one quantum, so the loop cannot run faster than the
+        emulator's quantum rate (measured from the ticks of the pre-stream); a faster --rate
+        would fly at the quantum rate with every period counted as a missed deadline."""
+        assert isinstance(self.clock, LockstepClock)
+        n, dt = self.clock.acks - acks0, self.clock.now() - t0
+        if n < 2 or dt <= 0.0:
+            return
+        quantum_hz = n / dt
+        if self.p.rate_hz > quantum_hz * 1.01:
+            raise FlightError(
+                f"--rate {self.p.rate_hz:g} Hz is faster than the emulator's lockstep rate "
+                f"({quantum_hz:.0f} Hz, one quantum per setpoint): fly at <= {quantum_hz:.0f} "
+                f"Hz, or start the emulator with --lockstep-rate {self.p.rate_hz:g}")
 
     async def _wait_state(self, timeout_s: float) -> None:
         try:

@@ -173,6 +173,12 @@ async def test_second_bind_on_the_same_port_explains_eaddrinuse(udp_port: int) -
                 pass
 
 
+async def test_the_port_is_free_again_as_soon_as_the_link_is_closed(udp_port: int) -> None:
+    for _ in range(3):  # a second flight in the same process binds the same port at once
+        async with MavLink(f"udpin:127.0.0.1:{udp_port}", heartbeat_hz=0):
+            pass
+
+
 async def test_parser_resynchronises_after_garbage(udp_port: int) -> None:
     async with MavLink(f"udpin:127.0.0.1:{udp_port}", heartbeat_hz=0) as client:
         raw = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)

@@ -158,3 +158,49 @@ async def test_arming_without_any_ack_disarms_the_vehicle_and_fails_clearly() ->
         await fly_lockstep("sih_quadx", mission("hover"), during=lose_arm_acks)
     assert any(armed_seen)  # it did arm
     assert armed_seen[-1] is False  # and was disarmed before the flight gave up
+
+
+async def test_a_rate_above_the_lockstep_quantum_rate_is_refused_before_arming() -> None:
+    with pytest.raises(FlightError, match=r"--rate 500 Hz is faster than the emulator's "
+                                          r"lockstep rate \(250 Hz"):
+        await fly_lockstep("sih_quadx", mission("hover"), params=OffboardParams(rate_hz=500.0))
+
+
+async def test_a_second_flight_on_a_running_emulator_times_itself_from_its_own_stream() -> None:
+    # lockstep time is unknown until the first tick of our stream: the flight's times (events,
+    # record, duration) count from there, not from the emulator's boot
+    from offboard_sim import free_udp_port
+
+    from quadinv_mav.cli.demo import emulator_params
+    from quadinv_mav.config.vehicle import load_vehicle, vehicle_path
+    from quadinv_mav.control.gains import gains_path, load_gains
+    from quadinv_mav.control.limits import load_limits
+    from quadinv_mav.mavlink.link import MavLink
+    from quadinv_mav.offboard.clock import LockstepClock
+    from quadinv_mav.offboard.flight import FlightConfig
+    from sim_bridge.bridge import SimConfig
+
+    short = mission({"mission": {"name": "short", "segment": [
+        {"to_position_ned_m": [0.0, 0.0, -1.0], "duration_s": 2.0}, {"hover_s": 1.0},
+        {"land": True, "speed_m_s": 1.0}]}})
+    port = free_udp_port()
+    cfg = SimConfig.from_vehicle_file("sih_quadx", api_port=0, api_target=("127.0.0.1", port),
+                                      gcs_link=False, lockstep=True,
+                                      px4_params=emulator_params("sih_quadx"))
+    gp = gains_path("sih_quadx")
+    fc = FlightConfig(vehicle=load_vehicle(vehicle_path("sih_quadx")), gains=load_gains(gp),
+                      limits=load_limits(gp), mission=short)
+    results = []
+    async with SimBridge(cfg) as sim:
+        for _ in range(2):
+            clock = LockstepClock()
+            async with MavLink(f"udpin://127.0.0.1:{port}", clock=clock) as link:
+                results.append(await Flight(link, fc, clock).run())
+        assert sim.time_s > results[0].duration_s + results[1].duration_s - 1.0
+    for r in results:
+        assert r.mission_completed and r.landed and r.disarmed
+        # every simulated second of the flight carries our 250 Hz stream
+        assert r.duration_s == pytest.approx(r.setpoints_sent / 250.0, rel=0.05)
+        lift = [t for t, what in r.events if what.startswith("lift-off")]
+        assert lift and 1.2 <= lift[0] <= 4.0  # after the 1.2 s pre-stream
+    assert results[1].duration_s == pytest.approx(results[0].duration_s, abs=0.5)
