@@ -21,8 +21,12 @@ PARAMS = ("COM_RCL_EXCEPT", "NAV_RCL_ACT", "NAV_DLL_ACT", "COM_OF_LOSS_T", "COM_
 
 _OBL_ACTIONS = {0: "Position", 1: "Altitude", 2: "Stabilized/Manual", 3: "Return", 4: "Land",
                 5: "Hold", 6: "Terminate", 7: "Disarm"}
-_RCL_ACTIONS = {0: "disabled", 1: "Hold", 2: "Return", 3: "Land", 4: "Disarm",
-                5: "Terminate", 6: "Lockdown"}
+# NAV_RCL_ACT / NAV_DLL_ACT (PX4 commander_params.c): 0 "Disabled" is gone from NAV_RCL_ACT
+# since 1.14 (min 1); 4 was CASA Outback Challenge auto recovery; 6 was "Lockdown" before it
+# became "Disarm".
+_RCL_ACTIONS = {0: "disabled", 1: "Hold", 2: "Return", 3: "Land",
+                4: "auto recovery (old PX4 only)", 5: "Terminate",
+                6: "Disarm (Lockdown in old PX4)"}
 
 
 @dataclass(frozen=True)
@@ -64,7 +68,8 @@ def check_params(values: Mapping[str, float | int | None]) -> list[Finding]:
         out.append(Finding("NAV_RCL_ACT", rcl_act, verdict,
                            f"RC-loss action {act}" + ("" if verdict == "ok" else
                            "; with no radio it triggers as soon as the vehicle arms: set "
-                           "COM_RCL_EXCEPT 6, or NAV_RCL_ACT 0 on a bench only")))
+                           "COM_RCL_EXCEPT 6 (NAV_RCL_ACT 0, disabled, exists only before "
+                           "PX4 1.14)")))
     dll = values.get("NAV_DLL_ACT")
     if dll is None:
         out.append(Finding("NAV_DLL_ACT", None, "unknown", "not reported by the autopilot"))

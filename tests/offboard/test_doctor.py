@@ -40,6 +40,14 @@ def test_risky_loss_settings_warn(name: str, value: float) -> None:
     assert _verdicts({name: value})[name] == "warn"
 
 
+def test_loss_actions_are_named_as_px4_names_them() -> None:
+    by = {f.name: f for f in check_params({"COM_RCL_EXCEPT": 0, "NAV_RCL_ACT": 6,
+                                           "NAV_DLL_ACT": 3})}
+    assert "RC-loss action Disarm" in by["NAV_RCL_ACT"].explanation  # 6 = Disarm since 1.13
+    assert by["NAV_RCL_ACT"].verdict == "fail"
+    assert "data-link-loss action Land" in by["NAV_DLL_ACT"].explanation
+
+
 def test_missing_parameters_are_unknown_not_ok() -> None:
     assert set(_verdicts({}).values()) == {"unknown"}
 
