@@ -46,6 +46,24 @@ class MqttConnectError(QuadinvError):
     """The broker cannot be reached (or refuses us) when a link is first opened."""
 
 
+class _PahoErrors(logging.Filter):
+    """Keeps paho's last error log line: some failures (a TLS alert such as "certificate
+    required") are only logged by paho, and the connect then just times out."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.last = ""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        if record.levelno >= logging.ERROR:
+            self.last = record.getMessage()
+        return True
+
+    def take(self) -> str:
+        last, self.last = self.last, ""
+        return last
+
+
 @dataclass(frozen=True)
 class Retained:
     """A retained QoS 1 message: the online status, and the will (offline status)."""
@@ -121,6 +139,9 @@ class MqttLink:
         self._client: aiomqtt.Client | None = None
         self._connected_at_s = -math.inf
         self._short_lived = 0
+        self._paho_log = logging.getLogger(f"{__name__}.paho.{client_id}")
+        self._paho_errors = _PahoErrors()
+        self._paho_log.addFilter(self._paho_errors)
 
     # --- the owner's side: never blocks ---------------------------------------------------
 
@@ -154,7 +175,7 @@ class MqttLink:
             clean_start=clean_start, properties=props, will=will,
             tls_context=self._tls_context,
             keepalive=self._keepalive_s, timeout=PUBLISH_TIMEOUT_S,
-            logger=logging.getLogger(f"{__name__}.paho"),
+            logger=self._paho_log,
             # Small QoS 1 packets back to back (PUBACK, then the ack) otherwise wait for the
             # broker's delayed TCP ACK (Nagle): 40-90 ms per command instead of ~1 ms.
             socket_options=((socket.IPPROTO_TCP, socket.TCP_NODELAY, 1),),
@@ -179,7 +200,9 @@ class MqttLink:
             except* (aiomqtt.MqttError, OSError) as group:
                 first = group.exceptions[0]
                 cause = f" ({first.__cause__})" if first.__cause__ is not None else ""
-                self.stats.last_error = (str(first) or type(first).__name__) + cause
+                paho = self._paho_errors.take()
+                self.stats.last_error = (str(first) or type(first).__name__) + cause \
+                    + (f"; {paho}" if paho else "")
             except* Exception as group:  # a bug here must not take the flight down
                 self.stats.last_error = f"internal error: {group.exceptions[0]!r}"
                 log.error("mqtt: link failed, restarting it", exc_info=group.exceptions[0])
@@ -218,6 +241,7 @@ class MqttLink:
             await client.publish(self._online.topic, self._online.payload, qos=1, retain=True)
         self._connected_at_s = time.monotonic()
         self.stats.connects += 1
+        self._paho_errors.take()  # from before this connection
         self.connected.set()
         log.info("mqtt %s: connected as %s", self.broker.describe(), self.client_id)
         try:
@@ -295,7 +319,7 @@ class MqttLink:
         except TimeoutError:
             raise MqttConnectError(
                 f"cannot connect to MQTT broker {self.broker.describe()} within {timeout_s:g} s"
-                f" ({self.stats.last_error or 'no answer'})"
+                f" ({self.stats.last_error or self._paho_errors.last or 'no answer'})"
             ) from None
 
     async def say_goodbye(self, retained: Retained | None, timeout_s: float = 2.0) -> None:

@@ -57,6 +57,17 @@ def make_test_certificates(workdir: Path) -> Path:
     return workdir / "ca.crt"
 
 
+def make_client_certificate(workdir: Path) -> tuple[Path, Path]:
+    """A client certificate signed by the throwaway CA of ``make_test_certificates``."""
+    ec = ["-newkey", "ec", "-pkeyopt", "ec_paramgen_curve:prime256v1", "-nodes"]
+    for args in (["req", *ec, "-keyout", "client.key", "-out", "client.csr",
+                  "-subj", "/CN=quadinv test vehicle"],
+                 ["x509", "-req", "-in", "client.csr", "-CA", "ca.crt", "-CAkey", "ca.key",
+                  "-CAcreateserial", "-out", "client.crt", "-days", "2"]):
+        subprocess.run(["openssl", *args], check=True, capture_output=True, cwd=workdir)
+    return workdir / "client.crt", workdir / "client.key"
+
+
 class GatedBackoff(Backoff):
     """Retries only once the test opens the gate, so events happen in a known order."""
 
@@ -76,7 +87,7 @@ class Broker:
     """A mosquitto process we start, stop and restart on the same port and data directory."""
 
     def __init__(self, workdir: Path, *, users: dict[str, str] | None = None,
-                 tls: bool = False) -> None:
+                 tls: bool = False, require_certificate: bool = False) -> None:
         self.workdir = workdir
         self.port = free_port()
         self.proc: subprocess.Popen[bytes] | None = None
@@ -108,6 +119,9 @@ class Broker:
             self.ca_file = make_test_certificates(workdir)
             lines += [f"cafile {self.ca_file}", f"certfile {workdir / 'server.crt'}",
                       f"keyfile {workdir / 'server.key'}"]
+            if require_certificate:  # mutual TLS: clients must show a certificate of our CA
+                self.client_cert, self.client_key = make_client_certificate(workdir)
+                lines.append("require_certificate true")
         self.conf.write_text("\n".join(lines) + "\n")
 
     def client(self, **kw: Any) -> aiomqtt.Client:
@@ -206,6 +220,8 @@ class AckWaiter:
     def __init__(self, client: aiomqtt.Client) -> None:
         self.client = client
         self.messages: list[tuple[str, Any, bool]] = []
+        self.qos: list[int] = []
+        """The QoS each of ``messages`` was delivered with (the lower of publish and subscribe)."""
         self._new = asyncio.Event()
 
     async def pump(self) -> None:
@@ -214,6 +230,7 @@ class AckWaiter:
                 body = json.loads(m.payload) if isinstance(m.payload, bytes | str) else None
             except ValueError:
                 body = m.payload
+            self.qos.append(int(m.qos))
             self.messages.append((str(m.topic), body, bool(m.retain)))
             self._new.set()
 
@@ -237,8 +254,9 @@ class AckWaiter:
 
 
 @contextlib.asynccontextmanager
-async def observer(broker: Broker, *topics: str) -> AsyncIterator[tuple[aiomqtt.Client, AckWaiter]]:
-    async with broker.client() as client:
+async def observer(broker: Broker, *topics: str,
+                   **client_kw: Any) -> AsyncIterator[tuple[aiomqtt.Client, AckWaiter]]:
+    async with broker.client(**client_kw) as client:
         for t in topics:
             await client.subscribe(t, qos=1)
         waiter = AckWaiter(client)

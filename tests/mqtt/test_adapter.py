@@ -68,6 +68,9 @@ async def test_telemetry_arrives_at_the_configured_rates_and_state_is_retained(
     last = [b for t, b, _ in obs.messages if t == "quadinv/sys1/state"][-1]
     assert last["vehicle_id"] == "sys1" and last["mode"] == "OFFBOARD"
     assert abs(last["sent_unix_s"] - time.time()) < 5.0
+    # telemetry is QoS 0 on purpose (docs/MQTT.md), even to a QoS 1 subscriber
+    assert {q for (t, _, _), q in zip(obs.messages, obs.qos, strict=True)
+            if t.rsplit("/", 1)[1] in ("state", "control", "stats")} == {0}
 
     # A late subscriber gets the retained last state, stats, and the offline status.
     async with observer(broker, "quadinv/sys1/+") as (_, late):
@@ -126,6 +129,9 @@ async def test_goto_is_validated_applied_once_and_acknowledged(
     assert g3["status"] == "rejected" and "speed_m_s" in g3["reason"]
     assert commander.applied == [GotoCommand((5.0, -3.0, -10.0), 90.0, 2.0, None), HoldCommand()]
     assert [a for a in obs.acks(ACK) if a["id"] == "g1"] == [ack, ack]
+    # acks and the status go out with QoS 1 (the observer subscribed with QoS 1)
+    assert {(t, q) for (t, _, _), q in zip(obs.messages, obs.qos, strict=True)} == \
+        {(ACK, 1), ("quadinv/sys1/status", 1)}
 
 
 @pytest.mark.parametrize(("payload", "reason_part", "cid"), [

@@ -69,3 +69,29 @@ async def test_an_untrusted_certificate_is_refused_unless_insecure(
             pass
     async with MqttAdapter(url, "sys1", commander, tls=TlsOptions(insecure=True)) as adapter:
         assert adapter.link.connected.is_set()
+
+
+async def test_mutual_tls_with_a_client_certificate_given_in_the_url(
+        tmp_path: Path, commander: FencedCommander) -> None:
+    for tool in ("openssl", "mosquitto_passwd"):
+        if shutil.which(tool) is None:
+            pytest.fail(f"{tool} is not installed (apt-get install -y openssl mosquitto)")
+    broker = Broker(tmp_path, tls=True, require_certificate=True)
+    broker.start()
+    try:
+        base = f"mqtts://127.0.0.1:{broker.port}?ca_file={broker.ca_file}"
+        # paho only logs the broker's TLS alert; the error still says what went wrong
+        with pytest.raises(MqttConnectError, match=r"within 1 s \(.*CERTIFICATE_REQUIRED"):
+            async with MqttAdapter(base, "sys1", commander, connect_timeout_s=1.0):
+                pass
+        url = f"{base}&cert_file={broker.client_cert}&key_file={broker.client_key}"
+        async with observer(broker, "quadinv/sys1/ack",
+                            tls_context=TlsOptions(str(broker.ca_file), str(broker.client_cert),
+                                                   str(broker.client_key)).context()) \
+                as (client, obs), MqttAdapter(url, "sys1", commander):
+            await client.publish("quadinv/sys1/cmd", json.dumps({"id": 1, "command": "hold"}),
+                                 qos=1)
+            ack = await obs.ack_for("quadinv/sys1/ack", 1)
+    finally:
+        broker.stop()
+    assert ack["status"] == "accepted" and commander.applied == [HoldCommand()]
