@@ -5,8 +5,9 @@ sample against a reference: the recorded trajectory smoothed and differentiated 
 mission started at the first recorded position and yaw. Its output goes through the same
 ``rates`` mapping as ``fly`` (offboard/output.py) to body-rate commands (FRD) and normalized
 thrust. The result compares, on the same grid, what the controller would have commanded, what
-the autopilot commanded (ATTITUDE_TARGET / vehicle_attitude_setpoint, SERVO_OUTPUT_RAW /
-actuator_outputs) and what the vehicle did, and can draw a PNG figure.
+the autopilot commanded (ATTITUDE_TARGET / vehicle_attitude_setpoint, POSITION_TARGET_LOCAL_NED
+/ vehicle_local_position_setpoint, SERVO_OUTPUT_RAW / actuator_outputs) and what the vehicle
+did, and can draw a PNG figure.
 
 The controller is open-loop here: the vehicle did not fly its commands, so differences measure
 how its demands compare with the autopilot's on the same states, not how it would have flown.
@@ -141,6 +142,15 @@ def compare(tel: Telemetry, tl: StateTimeline, out: dict[str, np.ndarray]) -> di
             for i in range(3)]
         res["controller_vs_sent_thrust_rms"] = _r(
             _rms(out["thrust_norm"][flying, 0] - sent_t[flying]), 5)
+    ptg = _position_target_nwu(tel, t)
+    if ptg is not None:
+        ok = np.all(np.isfinite(ptg), axis=1)
+        res["position_target_fraction"] = _r(float(ok.mean()))
+        if ok.any():
+            res["autopilot_position_target_vs_vehicle_rms_m"] = _r(_rms(np.linalg.norm(
+                ptg[ok] - tl.pos_nwu_m[ok], axis=1)))
+            res["reference_vs_autopilot_position_target_rms_m"] = _r(_rms(np.linalg.norm(
+                out["ref_pos_nwu_m"][ok] - ptg[ok], axis=1)))
     if tel.servo is not None:
         sv = interp(tel.servo, t)
         active = [i for i in range(sv.shape[1]) if np.nanmax(sv[:, i]) > 0]
@@ -149,19 +159,38 @@ def compare(tel: Telemetry, tl: StateTimeline, out: dict[str, np.ndarray]) -> di
     return res
 
 
+def _position_target_nwu(tel: Telemetry, t: np.ndarray) -> np.ndarray | None:
+    """The autopilot's position target (POSITION_TARGET_LOCAL_NED / ULog
+    vehicle_local_position_setpoint) on the grid, NWU m, (n, 3); NaN where it set none."""
+    if tel.pos_target_ned_m is None:
+        return None
+    ts, v = tel.pos_target_ned_m
+    grid = interp((ts, v), t)
+    # a sample between a target and "no target" (NaN) is NaN: np.interp already gives that,
+    # and beyond the ends it holds the first/last sample, NaN or not
+    return np.array([frames.ned_to_nwu((float(a), float(b), float(c))) for a, b, c in grid])
+
+
 def figure(path: Path, tel: Telemetry, tl: StateTimeline, out: dict[str, np.ndarray]) -> None:
-    """Four panels: position vs reference, roll/pitch (vehicle, controller, autopilot),
-    normalized thrust (controller, autopilot), body-rate commands."""
+    """Panels: position (vehicle, reference, autopilot target), roll/pitch (vehicle,
+    controller, autopilot), normalized thrust (controller, autopilot), body-rate commands, and
+    the servo / actuator outputs the autopilot commanded when the log has them."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     t = tl.t_s
-    fig, ax = plt.subplots(4, 1, figsize=(10, 11), sharex=True)
+    sv = interp(tel.servo, t) if tel.servo is not None else None
+    active = [] if sv is None else [i for i in range(sv.shape[1]) if np.nanmax(sv[:, i]) > 0]
+    fig, ax = plt.subplots(5 if active else 4, 1, figsize=(10, 13 if active else 11),
+                           sharex=True)
+    ptg = _position_target_nwu(tel, t)
     for i, c in enumerate("xyz"):
         ax[0].plot(t, tl.pos_nwu_m[:, i], label=f"{c} recorded", color=f"C{i}")
         ax[0].plot(t, out["ref_pos_nwu_m"][:, i], "--", color=f"C{i}", label=f"{c} reference")
+        if ptg is not None:
+            ax[0].plot(t, ptg[:, i], ":", color=f"C{i}", label=f"{c} autopilot target")
     ax[0].set_ylabel("position NWU (m)")
     deg = 180.0 / math.pi
     tgt = interp(tel.att_target_euler_rad, t) if tel.att_target_euler_rad is not None else None
@@ -185,7 +214,11 @@ def figure(path: Path, tel: Telemetry, tl: StateTimeline, out: dict[str, np.ndar
         if rates is not None:
             ax[3].plot(t, rates[:, i], ":", color=f"C{i}", label=f"{c} autopilot")
     ax[3].set_ylabel("body rate cmd FRD (rad/s)")
-    ax[3].set_xlabel("time from log start (s)")
+    if sv is not None and active:
+        for i in active:
+            ax[4].plot(t, sv[:, i], lw=0.8, label=f"output {i + 1}")
+        ax[4].set_ylabel("autopilot outputs (as logged)")
+    ax[-1].set_xlabel("time from log start (s)")
     for a in ax:
         a.grid(True, alpha=0.3)
         a.legend(fontsize=7, ncol=3, loc="upper right")

@@ -118,3 +118,27 @@ def test_controller_replay_against_a_mission_reference(shared_log):
     # the flight (climb to ~2.2 m, RTL) is not the mission (2.5 m, 10 s hover, land): the
     # reference differs from the recorded path by metres, the smoothed recording by millimetres
     assert recorded["ref_tracking_rms_m"] < 0.01 < 0.5 < res["ref_tracking_rms_m"] < 3.0
+
+
+@pytest.mark.parametrize("name", ["px4_sitl_quad_events_pyulog.ulg",
+                                  "px4_hexa_2022-06-02_drone_scripts.tlog"])
+def test_controller_replay_sets_the_autopilots_position_target_and_outputs_beside_it(
+        name, shared_log, tmp_path):
+    fig = tmp_path / "replay.png"
+    res = replay_controller(shared_log(name), rate_hz=20.0, plot=fig)
+    # POSITION_TARGET_LOCAL_NED / vehicle_local_position_setpoint: the vehicle follows its
+    # autopilot's target within a metre (the SITL flight within 0.2 m)
+    assert res["position_target_fraction"] > 0.7
+    assert 0.0 < res["autopilot_position_target_vs_vehicle_rms_m"] < (
+        0.2 if name.endswith(".ulg") else 1.0)
+    assert len(res["servo_outputs_mean"]) in (6, 8)  # the hexa's 6, the SITL's 8 outputs
+    png = fig.read_bytes()
+    assert png[:8] == PNG
+    # five panels (the outputs too): 13 in at 90 dpi
+    assert int.from_bytes(png[20:24], "big") == 13 * 90
+
+
+def test_a_log_without_a_position_target_has_no_such_statistic(shared_log):
+    res = replay_controller(shared_log("ac_quad_2013-10-13_165851_mavlink-log.tlog"),
+                            rate_hz=20.0)
+    assert "position_target_fraction" not in res and res["finite_fraction"] == 1.0
