@@ -217,3 +217,15 @@ def test_px4_summary_has_vehicles_modes_rates_and_the_logging_gap(capsys, shared
     assert s["by_type"]["ATTITUDE"] == len(att) == 11813
     assert s["rates_hz"]["ATTITUDE"] == pytest.approx((len(att) - 1) / ((att[-1] - att[0]) / 1e6),
                                                       abs=0.01)
+
+
+def test_progress_bar_on_stderr_when_asked_and_none_by_default_off_a_terminal(capsys,
+                                                                             shared_log):
+    path = shared_log("ac_quad_2013-10-13_165851_mavlink-log.tlog")
+    rc, out, err = _run(capsys, path, "--json", "--progress")
+    assert rc == 0 and json.loads(out)["messages"] == 16187
+    frames = err.split("\r")
+    assert len(frames) >= 2 and frames[-1].rstrip().endswith("100.0%")
+    assert f"reading {path.name} [" in err and err.endswith("\n")
+    rc, out, err = _run(capsys, path, "--json")  # stderr is not a terminal under pytest
+    assert rc == 0 and err == ""
