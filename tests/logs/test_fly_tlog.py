@@ -1,6 +1,7 @@
 """The tlog of a real `quadinv-mav fly` (against `quadinv-mav sim --lockstep`): at the default
-path, read by pymavlink's mavlogdump.py and by MAVExplorer's loader, and readable up to its last
-record when the flight is killed with SIGKILL."""
+path, read by pymavlink's mavlogdump.py and by MAVExplorer's loader, re-flown identically
+(`replay --reflight`), and readable up to its last record when the flight is killed with
+SIGKILL."""
 
 from __future__ import annotations
 
@@ -103,7 +104,8 @@ def _mavlogdump_types(path: Path) -> Counter[str]:
                    if line.startswith("{"))
 
 
-def test_a_fly_tlog_at_the_default_path_is_read_by_mavlogdump_and_mavexplorer(tmp_path):
+def test_a_fly_tlog_at_the_default_path_is_read_by_pymavlink_tools_and_reflies_identically(
+        tmp_path):
     mission = tmp_path / "short_hop.toml"
     mission.write_text(SHORT)
     day = dt.datetime.now().strftime("%Y-%m-%d")
@@ -129,6 +131,14 @@ def test_a_fly_tlog_at_the_default_path_is_read_by_mavlogdump_and_mavexplorer(tm
     assert {"HEARTBEAT", "SET_ATTITUDE_TARGET", "ATTITUDE_QUATERNION"} <= set(mlog.messages)
     modes = [m[0] for m in mlog.flightmode_list()]
     assert "OFFBOARD" in modes and modes.index("OFFBOARD") < len(modes) - 1  # then land
+    # re-flight: the same mission flown again (demo's emulator, lockstep) sends the same
+    # mission setpoints as this `fly` did against `sim`
+    again = subprocess.run([sys.executable, "-m", "quadinv_mav.cli.main", "replay", str(path),
+                            "--reflight", "--mission", str(mission), "--json"], cwd=tmp_path,
+                           capture_output=True, text=True, env=_env(), timeout=180)
+    r = json.loads(again.stdout)
+    assert again.returncode == 0 and r["identical"], (r, again.stderr[-2000:])
+    assert r["mission_setpoints"][0] == r["mission_setpoints"][1] > 1000
 
 
 def test_a_killed_fly_leaves_a_log_readable_up_to_its_last_record(tmp_path):
