@@ -38,6 +38,7 @@ HOT_MODULES: tuple[str, ...] = (
     "sim_bridge.streams",  # due-stream scheduling and MAVLink 2 framing
     "sim_bridge.inbound",  # the lockstep client's setpoint datagram
     "sim_bridge.commander",  # modes, arming, failsafes per quantum
+    "sim_bridge.lockstep",  # the quanta a lockstep client grants, its datagram fast path
 )
 """The modules setup.py compiles (each ends with ``NATIVE = native.bind_twin(...)``)."""
 TWIN_SUFFIX = "_native"

@@ -9,7 +9,9 @@ Inbound frames are split with the project codec (quadinv_mav/mavlink/codec.py); 
 setpoint messages are decoded with its precompiled structs (a datagram holding just one
 SET_ATTITUDE_TARGET, the lockstep client's, by sim_bridge/inbound.py), everything else goes
 through pymavlink's generated ``MAVLink.parse_buffer``. Outbound frames are encoded by the codec
-(telemetry streams: sim_bridge/streams.py).
+(telemetry streams: sim_bridge/streams.py). The quanta themselves (physics steps, due telemetry,
+the tick acknowledgement, pipelining) and the lockstep client's usual datagram are
+sim_bridge/lockstep.py, compiled; this module is the asyncio side and the general path.
 """
 
 from __future__ import annotations
@@ -38,6 +40,7 @@ from sim_bridge.autopilot import Autopilot, Setpoint, sih_params
 from sim_bridge.commander import SEV_CRITICAL, SEV_INFO, Event
 from sim_bridge.faults import FaultInjector
 from sim_bridge.inbound import attitude_target, single_frame_payload
+from sim_bridge.lockstep import Lockstep, flush_link
 from sim_bridge.modes import Mode
 from sim_bridge.params import ParamStore, decode_value
 from sim_bridge.physics import TruthState
@@ -55,7 +58,6 @@ log = logging.getLogger(__name__)
 ACCEPTED, TEMP_REJECTED, DENIED, UNSUPPORTED, FAILED = 0, 1, 2, 3, 4
 FORCE_MAGIC = 21196
 SETPOINT_IDS = frozenset((82, 84, 86, 139))
-_MAX_DATAGRAM = 1400  # MAVSDK reads datagrams into a 2 kB buffer; stay below a UDP MTU
 _CAPABILITIES = 1 | 4 | 8 | 16 | 64 | 128 | 256 | 1024 | 8192  # no FTP: clients use PARAM_*
 
 
@@ -143,11 +145,15 @@ class _Link(asyncio.DatagramProtocol):
         self.transport = transport  # type: ignore[assignment]
 
     def datagram_received(self, data: bytes, addr: Any) -> None:
+        b = self.bridge
         try:
-            self.bridge._on_datagram(self, data, addr)
+            # the lockstep client's datagram: one SET_ATTITUDE_TARGET (compiled fast path)
+            if b.fast_path is not None and b.fast_path.datagram(b, self, data, addr):
+                return
+            b._on_datagram(self, data, addr)
         except Exception:  # a bad packet must never kill the emulator
             log.exception("%s link: error handling a datagram from %s", self.name, addr)
-        self.bridge.flush()
+        b.flush()
 
     def error_received(self, exc: Exception) -> None:
         log.debug("%s link: %s", self.name, exc)
@@ -180,27 +186,8 @@ class _Link(asyncio.DatagramProtocol):
             q.append(data)
 
     def flush(self) -> None:
-        """Send queued frames, several per datagram (as PX4 does), each <= _MAX_DATAGRAM."""
-        if not self.out:
-            return
-        t = self.transport
-        out = self.out
-        self.out = {}
-        if t is None or t.is_closing():
-            return
-        for addr, frames in out.items():
-            buf = b""
-            try:
-                for f in frames:
-                    if buf and len(buf) + len(f) > _MAX_DATAGRAM:
-                        t.sendto(buf, addr)
-                        buf = b""
-                    buf += f
-                if buf:
-                    t.sendto(buf, addr)
-            except OSError as exc:
-                log.debug("%s link: sendto %s failed: %s", self.name, addr, exc)
-
+        """Send queued frames, several per datagram (as PX4 does): lockstep.flush_link."""
+        flush_link(self)
 
 
 class RealtimeSchedule:
@@ -283,7 +270,6 @@ class SimBridge:
         self.links: list[_Link] = []
         self.api: _Link | None = None
         self.gcs: _Link | None = None
-        self._next_due_us = 0
         self._last_setpoint_wall = -math.inf
         self._tasks: list[asyncio.Task[None]] = []
         self._closed = asyncio.Event()
@@ -296,9 +282,13 @@ class SimBridge:
         self._sysid_idx = {82: 1, 84: 1, 86: 1, 139: 2}
         self._att_crc_extra = bytes((self.codec.spec(82).crc_extra,))
         self._rejected: dict[str, float] = {}
-        self._held: list[tuple[_Link, dict[Any, list[bytes]]]] | None = None
-        """Pipelined lockstep: the output of the quantum computed ahead, per link."""
-        self._held_tick_us = 0
+        self.lockstep = Lockstep(self.autopilot, self.links, self.telemetry.builders,
+                                 self._framer, self.steps_per_quantum, self.sysid,
+                                 self._att_crc_extra, self.boot_unix_us,
+                                 config.lockstep_pipeline)
+        """The quanta (sim_bridge/lockstep.py): run_quantum, the tick, pipelining."""
+        self.fast_path: Lockstep | None = self.lockstep if config.lockstep else None
+        """Lockstep: the compiled path of the client's setpoint datagram."""
 
     # --- lifecycle -------------------------------------------------------------------------
 
@@ -353,7 +343,7 @@ class SimBridge:
             with contextlib.suppress(asyncio.CancelledError):
                 await t
         self._tasks.clear()
-        self._release_held()
+        self.lockstep.release()
         self._close_links()
         self._closed.set()
 
@@ -412,24 +402,12 @@ class SimBridge:
     # --- clocks ----------------------------------------------------------------------------
 
     def run_quantum(self) -> None:
-        """Advance simulated time by one quantum (1 / lockstep_rate_hz), sending telemetry."""
-        ap = self.autopilot
-        faults = self.faults
-        for _ in range(self.steps_per_quantum):
-            ap.step()
-            if ap.time_us >= self._next_due_us:
-                self._send_due()
-            if faults.pending:
-                faults.flush()
-        ap.commander.update(ap.time_s, ap.body.on_ground, True)
-        if ap.commander.events:
-            self._drain_events()
-        self.quanta += 1
+        """Advance simulated time by one quantum (1 / lockstep_rate_hz), queueing telemetry."""
+        self.lockstep.run_quantum(self)
 
     def flush(self) -> None:
-        for link in self.links:
-            if link.out:
-                link.flush()
+        """Send every link's queued frames."""
+        self.lockstep.flush()
 
     async def _lockstep_idle(self) -> None:
         """Lockstep: grant quanta ourselves at wall-clock pace while disarmed and idle."""
@@ -445,7 +423,7 @@ class SimBridge:
             if self.armed:
                 continue
             if time.monotonic() - self._last_setpoint_wall > self.config.idle_grant_s:
-                self._release_held()
+                self.lockstep.release()
                 self.run_quantum()
                 self.flush()
 
@@ -502,9 +480,9 @@ class SimBridge:
         sim_bridge/streams.py: without active link faults, frames go straight to the link's
         queue)."""
         ap = self.autopilot
-        self._next_due_us = send_due(self.links, ap.time_us, ap.dt_us, self.telemetry.builders,
-                                     self._framer,
-                                     self._send_faulty if self.faults.active else None)
+        self.lockstep.next_due_us = send_due(
+            self.links, ap.time_us, ap.dt_us, self.telemetry.builders, self._framer,
+            self._send_faulty if self.faults.active else None)
 
     def _send_faulty(self, link: _Link, msgid: int, values: list[Any]) -> None:
         self.send(link, msgid, values, telemetry=True)
@@ -607,61 +585,7 @@ class SimBridge:
         self.setpoints_received += 1
         if self.config.lockstep:
             self._last_setpoint_wall = time.monotonic()
-            if self.config.lockstep_pipeline:
-                self._pipelined_quantum(link, addr)
-                return
-            self.run_quantum()
-            self._send_tick(link, addr, ap.time_us)
-            self.flush()
-
-    def _send_tick(self, link: _Link, addr: Any, t_us: int) -> None:
-        """Queue the tick acknowledgement (SYSTEM_TIME at simulated ``t_us``), last in the
-        datagram: never subject to fault injection."""
-        link.raw_send(self._framer.frame_on(link, 2, [self.boot_unix_us + t_us, t_us // 1000]),
-                      addr)
-
-    def _pipelined_quantum(self, link: _Link, addr: Any) -> None:
-        """Pipelined lockstep, for the setpoint just applied: send the output of the quantum
-        computed ahead and its tick, then compute the next quantum with this setpoint and hold
-        its output until the next setpoint. With nothing held (the first setpoint, or after an
-        idle grant) the quantum is run first, as in strict lockstep."""
-        held = self._held
-        if held is None:
-            self.run_quantum()
-            tick_us = self.autopilot.time_us
-        else:
-            self._held = None
-            self._restore(held)
-            tick_us = self._held_tick_us
-        self._send_tick(link, addr, tick_us)
-        self.flush()  # the client computes its next setpoint from here on ...
-        self.run_quantum()  # ... while this runs
-        links = self.links
-        self._held = [(lk, lk.out) for lk in links]
-        for lk in links:
-            lk.out = {}
-        self._held_tick_us = self.autopilot.time_us
-
-    @staticmethod
-    def _restore(held: list[tuple[_Link, dict[Any, list[bytes]]]]) -> None:
-        """Put held frames back in front of whatever the links queued since."""
-        for lk, out in held:
-            for a, frames in lk.out.items():
-                q = out.get(a)
-                if q is None:
-                    out[a] = frames
-                else:
-                    q.extend(frames)
-            lk.out = out
-
-    def _release_held(self) -> None:
-        """Pipelined lockstep: send what the quantum computed ahead produced, without a tick
-        (before the emulator grants itself time, and at close)."""
-        held = self._held
-        if held is not None:
-            self._held = None
-            self._restore(held)
-            self.flush()
+            self.lockstep.grant(self, link, addr)
 
     def _apply_setpoint(self, mid: int, v: tuple[Any, ...], payload: bytes) -> None:
         ap = self.autopilot
@@ -813,7 +737,7 @@ class SimBridge:
         else:
             iv = max(int(interval_us), self.autopilot.dt_us)  # at most the physics rate
         link.set_interval(msgid, iv, self.autopilot.time_us)
-        self._next_due_us = self.autopilot.time_us
+        self.lockstep.next_due_us = self.autopilot.time_us
         return ACCEPTED
 
     def _request_message(self, link: _Link, msgid: int, addr: Any) -> int:

@@ -1,8 +1,9 @@
-"""Pipelined lockstep (`--pipeline`): the next quantum is computed while the client computes.
+"""Lockstep time (sim_bridge/lockstep.py): datagrams out, and pipelined lockstep (`--pipeline`).
 
-The contract: every setpoint (and command) takes effect exactly one quantum later than in
-strict lockstep, and nothing else changes. So a pipelined flight equals, bit for bit, a strict
-flight whose client sent one more setpoint before its first command.
+Pipelined, the next quantum is computed while the client computes. The contract: every
+setpoint (and command) takes effect exactly one quantum later than in strict lockstep, and
+nothing else changes. So a pipelined flight equals, bit for bit, a strict flight whose client
+sent one more setpoint before its first command.
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ from simclient import LockstepClient, start
 
 from quadinv_mav.config.spec import ConfigError
 from sim_bridge import SimConfig
+from sim_bridge.lockstep import MAX_DATAGRAM, flush_link
 from sim_bridge.physics import TruthState
 
 pytestmark = pytest.mark.io
@@ -100,3 +102,44 @@ def test_sim_cli_refuses_pipeline_in_real_time() -> None:
     assert r.returncode == 2
     assert "lockstep_pipeline: needs lockstep" in r.stderr
     assert "Traceback" not in r.stderr
+
+
+class _Transport:
+    def __init__(self) -> None:
+        self.sent: list[tuple[bytes, object]] = []
+
+    def is_closing(self) -> bool:
+        return False
+
+    def sendto(self, data: bytes, addr: object) -> None:
+        self.sent.append((data, addr))
+
+
+class _FakeLink:
+    name = "api"
+
+    def __init__(self, out: dict[object, list[bytes]]) -> None:
+        self.out = out
+        self.transport = _Transport()
+
+
+def test_queued_frames_leave_in_order_in_datagrams_of_at_most_1400_bytes() -> None:
+    a, b = ("127.0.0.1", 1), ("127.0.0.1", 2)
+    frames = [bytes([i]) * (40 + 37 * i) for i in range(20)]  # 40..743 bytes
+    link = _FakeLink({a: list(frames), b: [b"x" * 2000, b"y"]})
+    flush_link(link)
+    assert link.out == {}
+    to_a = [d for d, addr in link.transport.sent if addr == a]
+    assert b"".join(to_a) == b"".join(frames)  # nothing lost, nothing reordered
+    assert all(len(d) <= MAX_DATAGRAM for d in to_a) and len(to_a) > 1
+    # every datagram but the last was full: the next frame would not have fitted
+    sizes = [len(f) for f in frames]
+    k = 0
+    for d in to_a[:-1]:
+        n = 0
+        while n < len(d):
+            n += sizes[k]
+            k += 1
+        assert n == len(d) and len(d) + sizes[k] > MAX_DATAGRAM
+    # a frame longer than a datagram still goes out, alone
+    assert [d for d, addr in link.transport.sent if addr == b] == [b"x" * 2000, b"y"]
