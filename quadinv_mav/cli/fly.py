@@ -141,6 +141,10 @@ async def fly(args: argparse.Namespace, cfg: FlightConfig, connect: str, *, lock
     if args.backend == "mavsdk" and args.mqtt:
         raise QuadinvError("--mqtt needs --backend pymavlink (the MQTT commands drive "
                            "offboard.Flight; the MAVSDK backend has no remote commands)")
+    if args.mqtt:
+        from quadinv_mav.mqtt.settings import parse_broker_url
+
+        parse_broker_url(args.mqtt)  # a bad URL now, not after discovery
     if not args.quiet and not args.json:
         print(f"connecting {spec} (pymavlink: {spec.pymavlink()}), backend {args.backend}",
               file=sys.stderr)

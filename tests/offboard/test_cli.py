@@ -132,8 +132,10 @@ def test_ctrl_c_lands_and_disarms_with_the_mavsdk_backend(tmp_path: Path) -> Non
     (["fly", "--mission", "hover", "--target-sysid", "999"], "--target-sysid: 999 must be"),
     (["fly", "--mission", "hover", "--connect", "/dev/ttyUSB0", "--baud", "-3"],
      "baud -3 out of range"),
+    (["fly", "--mission", "hover", "--mqtt", "notaurl", "--connect", "udpin://127.0.0.1:1"],
+     "mqtt url: 'notaurl' is not mqtt://"),
 ])
-def test_bad_numbers_on_the_command_line_are_one_line_errors(
+def test_bad_values_on_the_command_line_are_one_line_errors_at_once(
         argv: list[str], fragment: str, capsys: pytest.CaptureFixture[str]) -> None:
     rc = main(argv)
     err = capsys.readouterr().err
