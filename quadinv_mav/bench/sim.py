@@ -7,6 +7,10 @@ altitude/attitude hold law computed from the ODOMETRY it receives at 250 Hz, swi
 offboard and climbs to 5 m; each setpoint waits for the tick acknowledgement (SYSTEM_TIME).
 RTF = simulated seconds / wall seconds of the 20 s offboard flight.
 
+Strict lockstep (each setpoint applies to the quantum it grants) and pipelined lockstep
+(``sim --pipeline``: the emulator computes the next quantum while the client computes, so each
+setpoint applies one quantum later; ``sim_lockstep_rtf_pipelined``, flown twice).
+
 Two figures: both processes free to move between the cores (``sim_lockstep_rtf``), and both
 pinned to one core (``sim_lockstep_rtf_pinned``: PERFORMANCE_FACTS measures the cross-core
 wake-up at ~83 us per round trip against ~10 us on one core). The client is lean (it walks
@@ -302,12 +306,14 @@ def run(quick: bool) -> dict[str, object]:
     if ref_tree:  # the previous version, interleaved with this one in the same run
         ref.append(fly(pinned=False, flight_s=flight, emulator_tree=ref_tree)["rtf"])
     free = fly(pinned=False, flight_s=flight)
+    piped = fly(pinned=False, flight_s=flight, pipeline=True)
     ref_free = floor_rtf(pinned=False)
     pinned = fly(pinned=True, flight_s=flight)
     ref_pinned = floor_rtf(pinned=True)
     lean = fly(pinned=False, flight_s=flight, lean=True)
     core = core_rtf(flight)
     extra: dict[str, object] = {}
+    piped_again = fly(pinned=False, flight_s=flight, pipeline=True)
     if ref_tree:
         again = fly(pinned=False, flight_s=flight)
         ref.append(fly(pinned=False, flight_s=flight, emulator_tree=ref_tree)["rtf"])
@@ -317,6 +323,12 @@ def run(quick: bool) -> dict[str, object]:
                  "sim_lockstep_rtf_vs_reference_tree": round(sum(ours) / sum(ref), 2)}
     return {**extra,
         "sim_lockstep_rtf": round(free["rtf"], 1),
+        # pipelined lockstep (sim --pipeline): each setpoint one quantum later, see SIM_BRIDGE.md
+        "sim_lockstep_rtf_pipelined": round(piped["rtf"], 1),
+        "sim_lockstep_rtf_pipelined_repeat": round(piped_again["rtf"], 1),
+        "sim_lockstep_pipelined_emulator_cpu_us": round(piped["emulator_cpu_us"], 1),
+        "sim_lockstep_pipelined_client_cpu_us": round(piped["client_cpu_us"], 1),
+        "sim_lockstep_pipelined_wall_us": round(piped["wall_us"], 1),
         "sim_lockstep_rtf_pinned": round(pinned["rtf"], 1),
         "sim_lockstep_floor_rtf": round(ref_free, 1),
         "sim_lockstep_floor_rtf_pinned": round(ref_pinned, 1),
