@@ -45,6 +45,8 @@ T_MAX_US = 4_102_444_800_000_000
 JUMP_REPORT_US = 1_000_000
 NEAR_US = 3 * 86_400_000_000
 ZERO_RUN_MIN = 64
+NO_TIME = -(1 << 62)
+"""``last_t`` before the first good record (any record time minus it is > every threshold)."""
 OUTLIER_RUN = 4
 """At most this many records in a row with damaged timestamps are recognised as outliers."""
 
@@ -248,7 +250,8 @@ class TlogReader:
         gap_us = self.gap_us
         progress = self.progress
         next_progress = 1 << 18 if progress is not None else n + 1
-        last_t = -1
+        last_t = NO_TIME
+        fast_us = min(JUMP_REPORT_US, gap_us)
         t_min = T_MAX_US
         t_max = 0
         v1 = signed = 0
@@ -300,26 +303,30 @@ class TlogReader:
                 st.bad_crc_by_msgid[msgid] += 1
                 p = self._resync(p, "bad_crc", last_t)
                 continue
-            if not -JUMP_REPORT_US <= t - last_t <= JUMP_REPORT_US and last_t >= 0 and (
-                    self._time_comes_back(end, last_t)):
-                # an isolated outlier (a record soon after is back near the last): damaged time
-                st.time_outliers.append((p, t))
-                t = (last_t & ~3) | (t & 3)
-                if t < last_t:
-                    t += 4
-            if t < last_t:
-                st.time_backwards += 1
-                if last_t > t_max:  # the end of a rising run: the only place a maximum is
-                    t_max = last_t
-                if last_t - t > JUMP_REPORT_US:
-                    st.time_jumps.append((p, last_t, t))
-                if t < t_min:
-                    t_min = t
-            elif t - last_t > gap_us:
+            dt = t - last_t
+            if dt > fast_us or dt < 0:  # the common case costs these two comparisons
                 if last_t < 0:
                     st.t_first_us = t_min = t
                 else:
-                    st.gaps.append((last_t, t))
+                    if not -JUMP_REPORT_US <= dt <= JUMP_REPORT_US and self._time_comes_back(
+                            end, last_t):
+                        # an isolated outlier (a record soon after is back near the last):
+                        # a damaged time
+                        st.time_outliers.append((p, t))
+                        t = (last_t & ~3) | (t & 3)
+                        if t < last_t:
+                            t += 4
+                        dt = t - last_t
+                    if dt < 0:
+                        st.time_backwards += 1
+                        if last_t > t_max:  # the end of a rising run: the only place a max is
+                            t_max = last_t
+                        if -dt > JUMP_REPORT_US:
+                            st.time_jumps.append((p, last_t, t))
+                        if t < t_min:
+                            t_min = t
+                    elif dt > gap_us:
+                        st.gaps.append((last_t, t))
             last_t = t
             if version == 1:
                 v1 += 1

@@ -265,6 +265,8 @@ def test_resync_works_on_a_log_with_boot_relative_timestamps(tmp_path):
     damaged = data[:5 * rec] + b"\x01\xfd\x07" * 30 + data[5 * rec:]
     reader = TlogReader(damaged, dialect="common")
     assert len(list(reader)) == 20 and reader.stats.skipped == {"garbage": 90}
+    st = reader.stats  # a first record stamped 0 starts the time span like any other
+    assert (st.t_first_us, st.t_min_us, st.t_max_us, st.t_last_us) == (0, 0, 76_000, 76_000)
 
 
 def test_progress_is_reported_up_to_the_whole_file(shared_log):
