@@ -134,10 +134,10 @@ def _filter_types(summary: dict[str, Any], types: list[str] | None,
 
     inc = [t.upper() for t in types] if types else ["*"]
     exc = [t.upper() for t in nottypes] if nottypes else []
-    for key in ("by_type", "rates_hz"):
+    for key in ("by_type", "rates_hz"):  # case-insensitive: MAVLink types and ULog topics
         summary[key] = {k: v for k, v in summary[key].items()
-                        if any(fnmatch.fnmatchcase(k, p) for p in inc)
-                        and not any(fnmatch.fnmatchcase(k, p) for p in exc)}
+                        if any(fnmatch.fnmatchcase(k.upper(), p) for p in inc)
+                        and not any(fnmatch.fnmatchcase(k.upper(), p) for p in exc)}
 
 
 def _run_ulog(args: argparse.Namespace, path: Path, progress: Any) -> int:
@@ -148,6 +148,8 @@ def _run_ulog(args: argparse.Namespace, path: Path, progress: Any) -> int:
     if args.controller:
         return _run_controller(args, path, progress)
     summary = summarize_ulog(path)
+    if args.types or args.nottypes:
+        _filter_types(summary, _split(args.types), _split(args.nottypes))
     if args.plot:
         _summary_plot(args, path, summary)
     _emit_summary(args, summary)

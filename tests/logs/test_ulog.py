@@ -97,3 +97,11 @@ def test_a_ulog_cut_short_reports_its_incomplete_last_message(tmp_path, shared_l
 def test_the_appended_data_offsets_are_reported_and_not_taken_for_truncation(shared_log):
     s = summarize_ulog(shared_log("px4_fmuv4pro_quad_appended_multiple_pyulog.ulg"))
     assert s["appended_offsets"] == [434369, 451825, 469281] and s["skipped"] == {}
+
+
+def test_ulog_summary_type_filters_select_topics(capsys, shared_log):
+    rc = main(["replay", str(shared_log("px4_sitl_quad_events_pyulog.ulg")), "--json",
+               "--types", "vehicle_att*", "--nottypes", "*setpoint"])
+    s = json.loads(capsys.readouterr().out)
+    assert rc == 0 and list(s["by_type"]) == ["vehicle_attitude"]
+    assert s["messages"] > s["by_type"]["vehicle_attitude"]  # the total stays the total
