@@ -141,6 +141,9 @@ async def fly(args: argparse.Namespace, cfg: FlightConfig, connect: str, *, lock
     if args.backend == "mavsdk" and args.mqtt:
         raise QuadinvError("--mqtt needs --backend pymavlink (the MQTT commands drive "
                            "offboard.Flight; the MAVSDK backend has no remote commands)")
+    if args.backend == "mavsdk" and lockstep:
+        raise QuadinvError("--lockstep needs --backend pymavlink (MAVSDK runs on the wall "
+                           "clock: run the emulator in real time, --speed 1)")
     if args.mqtt:
         from quadinv_mav.mqtt.settings import parse_broker_url
 

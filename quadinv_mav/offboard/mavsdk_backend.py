@@ -68,6 +68,8 @@ class _Telemetry(TelemetryTracker):
 
     def quaternion(self, q: Any) -> None:
         if math.isfinite(q.w):
+            if q.timestamp_us:  # ATTITUDE_QUATERNION.time_boot_ms: the autopilot's own time
+                self.time_boot_s = q.timestamp_us * 1e-6
             self._set_attitude((q.w, q.x, q.y, q.z), self.omega_frd_rad_s)
             self.t_pacing_mono = time.monotonic()
             self._arrived("ATTITUDE_QUATERNION")
@@ -80,6 +82,19 @@ class _Telemetry(TelemetryTracker):
     def _ready(self) -> None:
         if self.has_state and not self.state_ready.is_set():
             self.state_ready.set()
+
+
+def _check_realtime(wall_s: float, autopilot_s: float) -> None:
+    """MAVSDK flies on the wall clock: an autopilot whose own clock does not keep wall time
+    over the pre-stream (sim_bridge in --lockstep, advanced by our setpoints) is refused."""
+    if wall_s <= 0.2 or autopilot_s <= 0.0:
+        return  # too short to judge, or MAVSDK gave no timestamps
+    ratio = autopilot_s / wall_s
+    if not 0.85 <= ratio <= 1.15:
+        raise FlightError(
+            f"the autopilot's clock ran {ratio:.2f}x wall time while we streamed: it is "
+            "sim_bridge in --lockstep; MAVSDK has no lockstep: run the emulator in real time "
+            "(--speed 1), or fly with --backend pymavlink --lockstep")
 
 
 async def _version(info: Any) -> str:
@@ -321,7 +336,9 @@ async def _fly_mavsdk(spec: ConnectionSpec, cfg: FlightConfig, progress: Progres
             except TimeoutError:
                 raise FlightError("no position/attitude telemetry through MAVSDK in 5 s") from None
             state["phase"] = "prestream"
+            wall0, boot0 = time.monotonic(), tr.time_boot_s
             await asyncio.sleep(p.prestream_s)
+            _check_realtime(time.monotonic() - wall0, tr.time_boot_s - boot0)
             if land.is_set():  # a land request before takeoff: do not arm
                 raise FlightError(f"flight aborted before takeoff: {state['failsafe']}")
             state["phase"] = "arming"

@@ -84,3 +84,15 @@ async def test_mavsdk_backend_holds_then_lands_on_telemetry_loss() -> None:
     assert ev["land"] - ev["hold"] == pytest.approx(1.0, abs=0.15)
     assert res.failsafe.startswith("telemetry stale") and not res.mission_completed
     assert res.landed and res.disarmed  # PX4 Hold and Land on its own estimate
+
+
+async def test_mavsdk_backend_refuses_a_lockstep_emulator_before_arming() -> None:
+    # MAVSDK has no lockstep: its setpoints would advance the emulator's time at their rate
+    port = free_udp_port()
+    cfg = SimConfig.from_vehicle_file("sih_quadx", api_port=0, api_target=("127.0.0.1", port),
+                                      gcs_link=False, lockstep=True,
+                                      px4_params=emulator_params("sih_quadx"))
+    async with SimBridge(cfg) as sim:
+        with pytest.raises(FlightError, match=r"clock ran 0\.\d\dx wall time.*no lockstep"):
+            await fly_mavsdk(parse_connection(f"udpin://127.0.0.1:{port}"), _config())
+        assert sim.armed is False
