@@ -204,3 +204,23 @@ async def test_a_second_flight_on_a_running_emulator_times_itself_from_its_own_s
         lift = [t for t, what in r.events if what.startswith("lift-off")]
         assert lift and 1.2 <= lift[0] <= 4.0  # after the 1.2 s pre-stream
     assert results[1].duration_s == pytest.approx(results[0].duration_s, abs=0.5)
+
+
+async def test_the_autopilot_leaving_offboard_mid_mission_ends_it_with_a_landing() -> None:
+    # a GCS (or a PX4 failsafe) switches to Hold: seen at the next heartbeat, we land
+    from sim_bridge.modes import Mode
+
+    switched: list[float] = []
+
+    def switch(flight: Flight, sim: SimBridge) -> None:
+        if not switched and flight.phase == "mission" and flight.clock.now() \
+                - flight._t_start > 6.0:
+            switched.append(flight.clock.now() - flight._t_start)
+            sim.autopilot.commander.set_mode(sim.time_s, Mode.HOLD)
+
+    f = await fly_lockstep("sih_quadx", mission("hover"), during=switch)
+    r = f.result
+    assert switched and r.failsafe.startswith("the autopilot left OFFBOARD (mode HOLD)")
+    land = [t for t, what in r.events if what.startswith("land:")]
+    assert land and 0.0 < land[0] - switched[0] <= 1.0 + 2 / 250  # the 1 Hz heartbeat
+    assert not r.mission_completed and r.landed and r.disarmed
