@@ -62,9 +62,11 @@ def export(reader: TlogReader, wanted: set[int], fmt: str, out: TextIO) -> int:
         return count
     if fmt != "csv":
         raise QuadinvError(f"unknown export format {fmt!r}: use csv or json")
-    reader.decode = None
-    present = {msgid for _t, msgid, *_rest in reader.records()}
-    reader.decode = wanted
+    reader.decode, progress, reader.progress = None, reader.progress, None
+    try:  # the types present (a quick pass; the progress bar is for the export)
+        present = {msgid for _t, msgid, *_rest in reader.records()}
+    finally:
+        reader.decode, reader.progress = wanted, progress
     ids = sorted(wanted & present)
     multi = len(ids) > 1
     columns: list[str] = []
