@@ -208,7 +208,8 @@ async def _fly_mavsdk(spec: ConnectionSpec, cfg: FlightConfig, progress: Progres
     record = FlightRecord()
     mapper = RatesMapper(cfg.vehicle, p)
     events: list[tuple[float, str]] = []
-    state: dict[str, Any] = {"phase": "connect", "failsafe": "", "completed": False}
+    state: dict[str, Any] = {"phase": "connect", "failsafe": "", "completed": False,
+                             "mode": "UNKNOWN"}
     land = asyncio.Event()
     stop = asyncio.Event()
     was_armed = asyncio.Event()
@@ -259,11 +260,16 @@ async def _fly_mavsdk(spec: ConnectionSpec, cfg: FlightConfig, progress: Progres
             async for ls in tel.subscribe_landed_state():
                 tr.landed_state = 1 if ls.name == "ON_GROUND" else 2
 
+        async def follow_mode() -> None:
+            async for fm in tel.subscribe_flight_mode():
+                state["mode"] = fm.name  # OFFBOARD, HOLD, POSCTL, RETURN_TO_LAUNCH, ...
+
         ctl = DynamicInversionController(cfg.vehicle, cfg.gains, cfg.limits)
         idle = mapper.hold(0.0)
         hover = mapper.hold(mapper.thrust.hover_norm)
         ctx: dict[str, Any] = {"traj": None, "t0": 0.0, "safety": None, "mission": True,
-                               "holding": False}
+                               "holding": False, "expected_mode": "OFFBOARD",
+                               "expected_since": 0.0}
         side_tasks: list[asyncio.Task[None]] = []
 
         async def hold() -> None:
@@ -287,6 +293,7 @@ async def _fly_mavsdk(spec: ConnectionSpec, cfg: FlightConfig, progress: Progres
             if v.action == "hold":  # stale telemetry: PX4 Hold on its own estimate, then land
                 if not ctx["holding"]:
                     ctx["holding"] = True
+                    ctx["expected_mode"], ctx["expected_since"] = "HOLD", clock.now()
                     events.append((clock.now(), f"hold: {v.reason}"))
                     state["failsafe"] = state["failsafe"] or v.reason
                     log.warning("hold: %s", v.reason)
@@ -297,6 +304,11 @@ async def _fly_mavsdk(spec: ConnectionSpec, cfg: FlightConfig, progress: Progres
                 request_land(v.reason)
                 return hover
             ctx["holding"] = False  # telemetry is back; PX4 holds until we land
+            mode = state["mode"]
+            if (mode not in (ctx["expected_mode"], "UNKNOWN") and tr.armed
+                    and t - ctx["expected_since"] > 1.5):  # a GCS switch or a PX4 failsafe
+                request_land(f"the autopilot left {ctx['expected_mode']} (mode {mode})")
+                return hover
             s = tr.state()
             tt = t - ctx["t0"]
             ref = ctx["traj"].reference_at(tt)
@@ -354,7 +366,7 @@ async def _fly_mavsdk(spec: ConnectionSpec, cfg: FlightConfig, progress: Progres
             here = tr.pos_ned_m
             ctx["safety"] = SafetySupervisor(p, here)
             ctx["traj"] = cfg.mission.trajectory(here, tr.state().eta_rad[2])
-            ctx["t0"] = clock.now()
+            ctx["t0"] = ctx["expected_since"] = clock.now()
             state["phase"] = "mission"
             try:
                 while not land.is_set():
@@ -397,6 +409,7 @@ async def _fly_mavsdk(spec: ConnectionSpec, cfg: FlightConfig, progress: Progres
                                           tr.angular_velocity), name="mavsdk rates"),
                     tg.create_task(follow_armed(), name="mavsdk armed"),
                     tg.create_task(follow_landed(), name="mavsdk landed"),
+                    tg.create_task(follow_mode(), name="mavsdk flight mode"),
                 ]
                 loop_task = tg.create_task(control_loop(), name="control loop")
                 try:

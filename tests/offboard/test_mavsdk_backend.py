@@ -96,3 +96,26 @@ async def test_mavsdk_backend_refuses_a_lockstep_emulator_before_arming() -> Non
         with pytest.raises(FlightError, match=r"clock ran 0\.\d\dx wall time.*no lockstep"):
             await fly_mavsdk(parse_connection(f"udpin://127.0.0.1:{port}"), _config())
         assert sim.armed is False
+
+
+async def test_mavsdk_backend_lands_when_the_autopilot_leaves_offboard() -> None:
+    from sim_bridge.modes import Mode
+
+    port = free_udp_port()
+    cfg = SimConfig.from_vehicle_file("sih_quadx", api_port=0, api_target=("127.0.0.1", port),
+                                      gcs_link=False, lockstep=False,
+                                      px4_params=emulator_params("sih_quadx"))
+    switched: list[float] = []
+    async with SimBridge(cfg) as sim:
+        def progress(d: Mapping[str, Any]) -> None:  # every 0.5 s of the mission
+            if not switched and d.get("phase") == "mission" and d["pos_ned_m"][2] < -1.0:
+                switched.append(d["t_s"])
+                sim.autopilot.commander.set_mode(sim.time_s, Mode.HOLD)  # a GCS's switch
+
+        res, _record = await fly_mavsdk(parse_connection(f"udpin://127.0.0.1:{port}"),
+                                        _config(), progress=progress)
+        assert sim.armed is False
+    assert switched and res.failsafe == "the autopilot left OFFBOARD (mode HOLD)"
+    land = [t for t, what in res.events if what.startswith("land:")]
+    assert land and 0.0 < land[0] - switched[0] <= 1.2  # the next 1 Hz heartbeat
+    assert not res.mission_completed and res.landed and res.disarmed
