@@ -22,7 +22,9 @@ counts all of them, ``stats.time_jumps`` lists those over 1 s), as are forward g
 (the CRC does not cover the timestamp) stamped more than 1 s away from the previous record
 while one of the next four records is back within 1 s of it. They keep their link id, take
 the previous record's time and are listed in ``stats.time_outliers``, so that one flipped bit
-cannot stretch a log to 290 000 years or cut false gaps into it. Bad input never
+cannot stretch a log to 290 000 years or cut false gaps into it. The first record has no
+predecessor: it is an outlier when it is more than 3 days away from the next two records,
+which agree within 1 s (it takes the next one's time). Bad input never
 raises: only an unreadable file is a :class:`LogFormatError`.
 """
 
@@ -211,6 +213,22 @@ class TlogReader:
             q += rec
         return False
 
+    def _first_time_damaged(self, q: int, t: int) -> int | None:
+        """For the first good record (stamped ``t``): the next record's time when the next two
+        records, back to back from ``q``, agree within 1 s and are more than 3 days away from
+        ``t`` (a damaged first timestamp has no predecessor to compare with); else None."""
+        data = self.data
+        n = len(data)
+        times = []
+        for _ in range(2):
+            if n - q < 11 or data[q + 8] not in (0xFD, 0xFE):
+                return None
+            times.append(_TS.unpack_from(data, q)[0])
+            q += (8 + 12 + data[q + 9] + (13 if data[q + 10] & 1 else 0) if data[q + 8] == 0xFD
+                  else 8 + 8 + data[q + 9])
+        a, b = times
+        return a if abs(a - t) > NEAR_US and abs(b - a) <= JUMP_REPORT_US else None
+
     def _table(self) -> dict[int, tuple[bytes, int, Any, Any]]:
         """msgid -> (crc_extra byte, payload size, unpack_from, unpack); size -1 = no decode."""
         codec = self.codec
@@ -306,6 +324,10 @@ class TlogReader:
             dt = t - last_t
             if dt > fast_us or dt < 0:  # the common case costs these two comparisons
                 if last_t < 0:
+                    tn = self._first_time_damaged(end, t)
+                    if tn is not None:
+                        st.time_outliers.append((p, t))
+                        t = (tn & ~3) | (t & 3)
                     st.t_first_us = t_min = t
                 else:
                     if not -JUMP_REPORT_US <= dt <= JUMP_REPORT_US and self._time_comes_back(

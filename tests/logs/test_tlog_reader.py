@@ -198,6 +198,25 @@ def test_damaged_timestamps_are_replaced_and_listed_not_stretching_the_log(tmp_p
     assert not s.gaps and not s.time_jumps and s.time_backwards == 0
 
 
+def test_a_damaged_first_timestamp_takes_the_next_records_time(tmp_path):
+    path, _frames = _clean_log(tmp_path)
+    times = [m.t_us for m in TlogReader(path, dialect="common")]
+    data = bytearray(path.read_bytes())
+    data[1] ^= 0x04  # bit 50 of the first record's time: 36 years later
+    reader = TlogReader(bytes(data), dialect="common")
+    got = [m.t_us for m in reader]
+    s = reader.stats
+    assert s.time_outliers == [(0, times[0] ^ (1 << 50))]
+    assert got == [times[1], *times[1:]] and (s.t_min_us, s.t_max_us) == (times[1], times[-1])
+    assert not s.gaps and not s.time_jumps and s.time_backwards == 0
+    # a first record a few seconds before the rest is a real gap, not damage
+    late = bytearray(path.read_bytes())
+    late[0:8] = (times[0] - 5_000_000).to_bytes(8, "big")
+    reader = TlogReader(bytes(late), dialect="common")
+    first, *_ = (m.t_us for m in reader)  # the whole log is read: stats are complete
+    assert first == times[0] - 5_000_000 and not reader.stats.time_outliers
+
+
 def test_a_real_jump_back_or_gap_is_not_taken_for_a_damaged_timestamp(tmp_path):
     codec = Codec("common")
     path = tmp_path / "jumps.tlog"
