@@ -193,14 +193,16 @@ class TlogReader:
         self.stats.skipped[reason] += q - p
         return q
 
-    def _time_comes_back(self, q: int, last_t: int) -> bool:
+    def _time_comes_back(self, q: int, last_t: int, t: int) -> bool:
         """Whether one of the next ``OUTLIER_RUN`` records, back to back from ``q``, is stamped
-        within 1 s of ``last_t`` (then the ones before it are isolated outliers)."""
+        within 1 s of ``last_t`` (then the ones before it are isolated outliers). At the end of
+        the file nothing can come back: a record stamped ``t`` more than 3 days away from
+        ``last_t`` is then an outlier too."""
         data = self.data
         n = len(data)
         for _ in range(OUTLIER_RUN):
             if n - q < 11:
-                return False
+                return q >= n and abs(t - last_t) > NEAR_US
             m = data[q + 8]
             if m == 0xFD:
                 rec = 8 + 12 + data[q + 9] + (13 if data[q + 10] & 1 else 0)
@@ -331,7 +333,7 @@ class TlogReader:
                     st.t_first_us = t_min = t
                 else:
                     if not -JUMP_REPORT_US <= dt <= JUMP_REPORT_US and self._time_comes_back(
-                            end, last_t):
+                            end, last_t, t):
                         # an isolated outlier (a record soon after is back near the last):
                         # a damaged time
                         st.time_outliers.append((p, t))

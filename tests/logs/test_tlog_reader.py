@@ -217,6 +217,26 @@ def test_a_damaged_first_timestamp_takes_the_next_records_time(tmp_path):
     assert first == times[0] - 5_000_000 and not reader.stats.time_outliers
 
 
+@settings(max_examples=80, deadline=None)
+@given(st.integers(0, 49), st.integers(20, 63))
+def test_one_flipped_timestamp_bit_never_moves_the_time_span(record, bit):
+    codec = Codec("common")
+    stamps = [T0 + 10_000 * i for i in range(50)]
+    frames = [codec.encode(30, (i, 0.1, 0.2, 0.3, 0.0, 0.0, 0.0), seq=i) for i in range(50)]
+    edge = record in (0, 49)  # no neighbour on one side: only > 3 days is damage there
+    if edge and bit < 38:
+        bit += 18
+    data = b"".join((t ^ (1 << bit) if i == record else t).to_bytes(8, "big") + f
+                    for i, (t, f) in enumerate(zip(stamps, frames, strict=True)))
+    reader = TlogReader(data, dialect="common")
+    assert len(list(reader.records())) == 50
+    s = reader.stats
+    assert [off for off, _ in s.time_outliers] == [record * (8 + len(frames[0]))]
+    assert (s.t_min_us, s.t_max_us) == (stamps[0] if record else stamps[1],
+                                        stamps[-1] if record < 49 else stamps[-2])
+    assert not s.gaps and not s.time_jumps
+
+
 def test_a_real_jump_back_or_gap_is_not_taken_for_a_damaged_timestamp(tmp_path):
     codec = Codec("common")
     path = tmp_path / "jumps.tlog"
