@@ -224,7 +224,7 @@ def _emit_summary(args: argparse.Namespace, s: dict[str, Any]) -> None:
     empty = " (the file is empty)" if s.get("bytes") == 0 else ""
     print(f"{s.get('file')}: {s['messages']} messages, {s['duration_s']:.1f} s{empty}")
     for v in s["vehicles"]:
-        if "sysid" in v:
+        if "sysid" in v and s.get("format") != "ulog":
             clock = (f", vehicle clock {v['vehicle_clock_s']:.1f} s"
                      if v.get("vehicle_clock_s") is not None else "")
             print(f"  vehicle {v['sysid']}/{v['compid']}: {v.get('autopilot')} "

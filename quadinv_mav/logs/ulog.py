@@ -51,6 +51,22 @@ def open_ulog(path: str | Path) -> Any:
     return ulog
 
 
+def _identity(params: dict[str, Any]) -> dict[str, Any]:
+    """sysid / compid / autopilot / type as the tlog summary has them, from the PX4 parameters
+    MAV_SYS_ID, MAV_COMP_ID and MAV_TYPE (names of pymavlink's MAV_TYPE enum)."""
+    from pymavlink.dialects.v20 import common
+
+    out: dict[str, Any] = {"autopilot": "PX4"}
+    for key, name in (("sysid", "MAV_SYS_ID"), ("compid", "MAV_COMP_ID")):
+        if name in params:
+            out[key] = int(params[name])
+    if "MAV_TYPE" in params:
+        entry = common.enums["MAV_TYPE"].get(int(params["MAV_TYPE"]))
+        out["type"] = (entry.name.removeprefix("MAV_TYPE_") if entry is not None
+                       else str(int(params["MAV_TYPE"])))
+    return out
+
+
 def truncated_tail(data: bytes, appended_offsets: list[int]) -> int:
     """Bytes of an incomplete last ULog message: walk the ``[u16 size][u8 type][payload]``
     framing from the 16-byte file header, up to each appended-data offset in turn as pyulog
@@ -107,7 +123,8 @@ def summarize_ulog(path: str | Path) -> dict[str, Any]:
         "rates_hz": rates,
         "skipped": skipped,
         "duration_s": round((ulog.last_timestamp - t0) / 1e6, 3),
-        "vehicles": [{"sys_name": info.get("sys_name"), "hardware": info.get("ver_hw"),
+        "vehicles": [{**_identity(ulog.initial_parameters),
+                      "sys_name": info.get("sys_name"), "hardware": info.get("ver_hw"),
                       "firmware": _release(int(release)) if release is not None else None,
                       "git": info.get("ver_sw"), "autostart": ulog.initial_parameters.get(
                           "SYS_AUTOSTART")}],

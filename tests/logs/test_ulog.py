@@ -35,6 +35,8 @@ def test_ulog_summary_matches_the_documented_topic_counts(ulog):
         assert s["by_type"][topic] == n, topic
     assert s["messages"] == sum(s["by_type"].values())
     assert s["duration_s"] == pytest.approx(DURATIONS[ulog.name], abs=0.1)
+    v = s["vehicles"][0]  # the tlog summary's identity keys, from MAV_SYS_ID/COMP_ID/TYPE
+    assert (v["sysid"], v["compid"], v["autopilot"], v["type"]) == (1, 1, "PX4", "QUADROTOR")
     assert s["vehicles"][0]["firmware"].startswith(
         {"px4_fmuv5_quad_test_robologs.ulg": "1.12.3",
          "px4_fmuv4pro_quad_appended_multiple_pyulog.ulg": "1.6.0",
