@@ -316,3 +316,29 @@ def test_progress_is_reported_up_to_the_whole_file(shared_log):
     size = path.stat().st_size
     assert len(calls) >= 2 and calls[-1] == (size, size)
     assert all(a < b for (a, _), (b, _) in itertools.pairwise(calls))
+
+
+def test_pymavlinks_v1_dialect_trap_is_documented_and_avoided_here(shared_log):
+    """Without MAVLINK20, pymavlink keeps the v1 dialect when the first frame is v1 and turns
+    the later v2-only UTM_GLOBAL_POSITION (340) into UNKNOWN_340 (docs/LOGS.md); we do not."""
+    import json
+    import subprocess
+    import sys
+
+    path = shared_log("px4_quad_bench_2019-11-20_mavometer.tlog")
+    script = (
+        "import collections, json, sys\n"
+        "from pymavlink import mavutil\n"
+        "m = mavutil.mavlink_connection(sys.argv[1], robust_parsing=True)\n"
+        "c = collections.Counter()\n"
+        "while (x := m.recv_match(blocking=False)) is not None:\n"
+        "    c[x.get_type()] += 1\n"
+        "print(json.dumps(c))\n")
+    env = {k: v for k, v in os.environ.items() if k != "MAVLINK20"}
+    out = subprocess.run([sys.executable, "-c", script, str(path)], capture_output=True,
+                         text=True, env=env, timeout=60, check=True).stdout
+    theirs = json.loads(out)
+    assert theirs.get("UNKNOWN_340") == 74 and "UTM_GLOBAL_POSITION" not in theirs
+    reader = TlogReader(path, decode=None)
+    list(reader.records())
+    assert reader.stats.by_msgid[340] == 74 and 340 not in reader.stats.unknown
