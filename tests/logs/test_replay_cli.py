@@ -176,9 +176,9 @@ def test_a_corrupt_input_gives_a_clear_report_never_a_traceback(kind, capsys, tm
         assert s["skipped"]["bad_crc"] > 0 and not s["gaps"]
     else:
         assert s["messages"] == 0 and s["skipped"] == {} and s["bytes"] == 0
-    if kind != "random":  # the text report says the same in words
-        rc, out, err = _run(capsys, path)
-        assert rc == 0 and "skipped:" in out and "Traceback" not in out + err
+    rc, text, err = _run(capsys, path)  # the text report says the same in words
+    assert rc == 0 and "skipped:" in text and "Traceback" not in text + err
+    assert ("no tlog record found" in text) == (kind == "random")
     rc, out, err = _run(capsys, path, "--format", "csv")
     assert rc == 0 and len(out.splitlines()) == s["messages"] + 1  # the header row too
 
