@@ -224,8 +224,8 @@ def _emit_summary(args: argparse.Namespace, s: dict[str, Any]) -> None:
     empty = " (the file is empty)" if s.get("bytes") == 0 else ""
     print(f"{s.get('file')}: {s['messages']} messages, {s['duration_s']:.1f} s{empty}")
     if s["messages"] == 0 and s.get("bytes") and s.get("format") != "ulog":
-        print("  no tlog record found: is it a tlog? (not a raw MAVLink stream without "
-              "timestamps, nor a DataFlash .bin)")
+        print("  no tlog record found: this is not a tlog (a raw MAVLink stream without "
+              "timestamps or a DataFlash .bin looks like this)")
     for v in s["vehicles"]:
         if "sysid" in v and s.get("format") != "ulog":
             clock = (f", vehicle clock {v['vehicle_clock_s']:.1f} s"
