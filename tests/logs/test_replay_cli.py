@@ -229,3 +229,52 @@ def test_progress_bar_on_stderr_when_asked_and_none_by_default_off_a_terminal(ca
     assert f"reading {path.name} [" in err and err.endswith("\n")
     rc, out, err = _run(capsys, path, "--json")  # stderr is not a terminal under pytest
     assert rc == 0 and err == ""
+
+
+@pytest.mark.io
+@pytest.mark.parametrize("name, extra", [
+    ("ac_quad_2013-10-13_165851_mavlink-log.tlog", {}),
+    # pymavlink loses one AUTOPILOT_VERSION after a v2 frame (docs/LOGS.md)
+    ("px4_quad_bench_2019-11-20_mavometer.tlog", {"AUTOPILOT_VERSION": 1})])
+def test_json_export_equals_mavlogdumps_json_message_for_message(name, extra, capsys,
+                                                                 shared_log):
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    path = shared_log(name)
+    dump = Path(sys.executable).parent / "mavlogdump.py"
+    out = subprocess.run([sys.executable, str(dump), "--format", "json", str(path)],
+                         capture_output=True, text=True, timeout=120, check=True,
+                         env={**os.environ, "MAVLINK20": "1"}).stdout
+    theirs = [x for x in map(json.loads, (ln for ln in out.splitlines() if ln.startswith("{")))
+              if x["meta"]["type"] != "BAD_DATA" and not x["meta"]["type"].startswith("UNKNOWN")]
+    rc, out, _ = _run(capsys, path, "--format", "json")
+    ours = [json.loads(ln) for ln in out.splitlines()]
+    assert rc == 0 and len(ours) == len(theirs) + sum(extra.values())
+    left = dict(extra)
+    it = iter(theirs)
+    for mine in ours:
+        if left.get(mine["meta"]["type"]):
+            left[mine["meta"]["type"]] -= 1  # the documented extra: not in pymavlink's
+            continue
+        other = next(it)
+        assert mine["meta"]["type"] == other["meta"]["type"]
+        # pymavlink computes tusec * 1e-6, we tusec / 1e6: the same microsecond
+        assert mine["meta"]["timestamp"] == pytest.approx(other["meta"]["timestamp"], abs=1e-6)
+        # mavlogdump prints NaN (not JSON); we write null, so that the lines are valid JSON
+        assert _nan_as_null(other["data"]) == mine["data"], mine["meta"]
+    assert not any(left.values())
+
+
+def _nan_as_null(v):
+    import math
+
+    if isinstance(v, float) and math.isnan(v):
+        return None
+    if isinstance(v, dict):
+        return {k: _nan_as_null(x) for k, x in v.items()}
+    if isinstance(v, list):
+        return [_nan_as_null(x) for x in v]
+    return v
