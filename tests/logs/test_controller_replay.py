@@ -120,8 +120,9 @@ def test_controller_replay_against_a_mission_reference(shared_log):
     assert recorded["ref_tracking_rms_m"] < 0.01 < 0.5 < res["ref_tracking_rms_m"] < 3.0
 
 
-@pytest.mark.parametrize("name", ["px4_sitl_quad_events_pyulog.ulg",
-                                  "px4_hexa_2022-06-02_drone_scripts.tlog"])
+@pytest.mark.parametrize("name", [
+    "px4_sitl_quad_events_pyulog.ulg",
+    pytest.param("px4_hexa_2022-06-02_drone_scripts.tlog", marks=pytest.mark.shared_data)])
 def test_controller_replay_sets_the_autopilots_position_target_and_outputs_beside_it(
         name, shared_log, tmp_path):
     fig = tmp_path / "replay.png"
