@@ -25,7 +25,7 @@ from quadinv_mav.errors import LinkError
 from quadinv_mav.mavlink.codec import Codec
 from quadinv_mav.mavlink.connection import ConnectionSpec, parse_connection
 from quadinv_mav.mavlink.dialect import DEFAULT_COMPID, DEFAULT_SYSID, MAVLink, mavlink2
-from quadinv_mav.mavlink.transport import Transport, make_transport
+from quadinv_mav.mavlink.transport import Transport, UdpTransport, make_transport
 
 log = logging.getLogger(__name__)
 
@@ -174,6 +174,19 @@ class MavLink:
         frame = _CODEC.encode(msgid, values, seq=mav.seq, sysid=self.sysid, compid=self.compid)
         mav.seq = (mav.seq + 1) % 256
         self.send_bytes(frame)
+
+    def encode_values(self, msgid: int, values: Sequence[Any]) -> bytes:
+        """A frame with our identity and the current sequence number, not sent and the
+        number not advanced (safe from another thread: the setpoint watchdog's keep-alive)."""
+        return _CODEC.encode(msgid, values, seq=self.mav.seq, sysid=self.sysid,
+                             compid=self.compid)
+
+    def udp_socket(self) -> tuple[Any, Callable[[], tuple[str, int] | None]] | None:
+        """(the socket, a function giving the current peer) of a UDP link, else None."""
+        tr = self.transport
+        if not isinstance(tr, UdpTransport) or tr._tr is None:
+            return None
+        return tr._tr.get_extra_info("socket"), lambda: tr.peer
 
     def send_bytes(self, frame: bytes) -> None:
         self.transport.write(frame)

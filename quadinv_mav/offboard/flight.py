@@ -67,6 +67,7 @@ from quadinv_mav.offboard.rate_loop import read_rate_loop_bandwidth
 from quadinv_mav.offboard.record import FlightRecord
 from quadinv_mav.offboard.safety import SafetySupervisor
 from quadinv_mav.offboard.telemetry import TelemetryTracker
+from quadinv_mav.offboard.watchdog import StallWatchdog
 
 log = logging.getLogger(__name__)
 
@@ -344,6 +345,7 @@ class Flight:
             await self._configure_rate_mapping(self.mapper)
         await self._preflight()
         self._t_start = self.clock.now()
+        stall_watchdog = self._start_stall_watchdog()
         try:
             async with asyncio.TaskGroup() as tg:
                 self._tasks = [
@@ -359,6 +361,9 @@ class Flight:
             raise eg.exceptions[0] from None
         except* QuadinvError as eg:
             raise eg.exceptions[0] from None
+        finally:
+            if stall_watchdog is not None:
+                stall_watchdog.stop()
         return self._result()
 
     async def _preflight(self) -> None:
@@ -725,19 +730,8 @@ class Flight:
 
     def _send(self, sp: Setpoint, t: float, *, pace: bool, fresh: bool = False) -> None:
         """Encode and send; ``fresh``: right after the pacing message (latency sample)."""
-        tgt = self.target
-        assert tgt is not None
         link = self.link
-        if self.mapper.mode == "rates":
-            w = sp.omega_cmd_frd_rad_s
-            link.send_values(MSG_SET_ATTITUDE_TARGET, (
-                int(t * 1000) & 0xFFFFFFFF, tgt.sysid, tgt.compid, 0x80,
-                (1.0, 0.0, 0.0, 0.0), w[0], w[1], w[2], sp.thrust_norm))
-        else:
-            c = sp.controls
-            link.send_values(MSG_SET_ACTUATOR_CONTROL_TARGET, (
-                int(t * 1e6), 0, tgt.sysid, tgt.compid,
-                (c[0], c[1], c[2], c[3], 0.0, 0.0, 0.0, 0.0)))
+        link.send_values(*self._wire(sp, t))
         # the setpoint left when the transport took it (the tlog tap runs after that)
         now_wall = link.last_tx_mono
         latency = now_wall - self.tracker.t_pacing_mono if fresh else None
@@ -750,6 +744,44 @@ class Flight:
             self._missed_log_wall = now_wall
         self._last_sp = sp
         self._last_send_wall = now_wall
+
+    def _wire(self, sp: Setpoint, t: float) -> tuple[int, tuple[Any, ...]]:
+        """(message id, field values) of a setpoint in the output mode, at flight time t."""
+        tgt = self.target
+        assert tgt is not None
+        if self.mapper.mode == "rates":
+            w = sp.omega_cmd_frd_rad_s
+            return MSG_SET_ATTITUDE_TARGET, (
+                int(t * 1000) & 0xFFFFFFFF, tgt.sysid, tgt.compid, 0x80,
+                (1.0, 0.0, 0.0, 0.0), w[0], w[1], w[2], sp.thrust_norm)
+        c = sp.controls
+        return MSG_SET_ACTUATOR_CONTROL_TARGET, (
+            int(t * 1e6), 0, tgt.sysid, tgt.compid, (c[0], c[1], c[2], c[3], 0.0, 0.0, 0.0, 0.0))
+
+    def _keepalive_frame(self) -> bytes:
+        """The stall watchdog thread's frame: a hold setpoint (hover while flying, idle on
+        the ground before and after), encoded with our identity."""
+        sp = self._hover if self.phase in ("mission", "hold", "landing") else self._idle
+        return self.link.encode_values(*self._wire(sp, self.clock.now()))
+
+    def _start_stall_watchdog(self) -> StallWatchdog | None:
+        """Wall clock over UDP: the thread that keeps the stream alive while the event loop
+        is blocked (offboard/watchdog.py); None otherwise."""
+        udp = None if self.clock.lockstep else self.link.udp_socket()
+        if udp is None:
+            return None
+        sock, peer = udp
+        mon = self.monitor
+
+        def counted() -> None:
+            mon.watchdog_sends += 1
+
+        wd = StallWatchdog(sock, peer, lambda: self._last_send_wall, self._keepalive_frame,
+                           period_s=self.period_s,
+                           late_s=2 * max(self.p.deadline_factor * self.period_s, 0.005),
+                           on_send=counted)
+        wd.start()
+        return wd
 
     def _step(self, t: float) -> Setpoint:
         """One control period: the setpoint for the phase (never raises), then the reports."""

@@ -1,4 +1,5 @@
-"""A stalled control step on the wall clock: the stream goes on, the gap is counted and logged."""
+"""A stalled control step on the wall clock: the watchdog thread keeps the stream going, the gap
+is counted and logged."""
 
 from __future__ import annotations
 
@@ -56,10 +57,15 @@ async def test_a_stalled_controller_step_is_counted_and_the_flight_still_lands(
     fc = FlightConfig(vehicle=veh, gains=load_gains(gp), limits=load_limits(gp),
                       mission=mission(SHORT), params=OffboardParams())
     clock = WallClock()
-    caplog.set_level(logging.WARNING, logger="quadinv_mav.offboard.flight")
+    caplog.set_level(logging.WARNING, logger="quadinv_mav.offboard")
     async with SimBridge(cfg), MavLink(f"udpin://127.0.0.1:{port}", clock=clock) as link:
         res = await Flight(link, fc, clock).run()
     assert calls[0] > 300
     assert res.missed_deadlines >= 10  # the 60 ms gap alone is 14 periods
     assert any("missed deadlines" in r.message for r in caplog.records)
+    # the watchdog thread sent hold setpoints through the stall, once per period after 12 ms
+    # (12 at best; thread wake-ups are late on a loaded host), and not all flight long
+    assert 5 <= res.watchdog_sends <= 200, res.watchdog_sends
+    assert any("watchdog thread keeps the setpoint stream alive" in r.message
+               for r in caplog.records)
     assert res.mission_completed and res.landed and res.disarmed
