@@ -21,6 +21,7 @@ from typing import Any
 
 from quadinv_mav import native
 from quadinv_mav.frames import q_ned_frd_to_euler_zyx
+from sim_bridge.autopilot import Autopilot
 
 Vec3 = tuple[float, float, float]
 Quat = tuple[float, float, float, float]
@@ -92,6 +93,14 @@ class TelemetryBuilder:
     def __init__(self, bridge: Any) -> None:
         self.b: Any = bridge
         """The SimBridge (autopilot, faults, config, battery(), prearm_failure())."""
+        self.ap: Autopilot = bridge.autopilot
+        """Typed, so that the compiled builders read its state as C fields."""
+        self.faults: Any = bridge.faults
+        home = bridge.config.home
+        self.home: tuple[float, float, float] = (float(home[0]), float(home[1]),
+                                                 float(home[2]))
+        self._ned_velocity: bool = bridge.config.px4_version >= (1, 14, 0)
+        """ODOMETRY: PX4 >= 1.14 reports velocity in NED (EKF2), older ones in body FRD."""
         self.builders: dict[int, Callable[[], list[Any]]] = {
             0: self.heartbeat, 1: self.sys_status, 2: self.system_time, 30: self.attitude,
             31: self.attitude_quaternion, 32: self.local_position_ned,
@@ -111,11 +120,11 @@ class TelemetryBuilder:
 
     def estimate(self) -> Estimate:
         """(pos NED, vel NED, q, omega FRD) as the vehicle reports them now."""
-        ap = self.b.autopilot
+        ap = self.ap
         if self._est_t_us == ap.time_us:
             return self._est
         bd = ap.body
-        f = self.b.faults
+        f = self.faults
         pos: Vec3 = (bd.px, bd.py, bd.pz)
         vel: Vec3 = (bd.vx, bd.vy, bd.vz)
         q: Quat = (bd.qw, bd.qx, bd.qy, bd.qz)
@@ -155,7 +164,7 @@ class TelemetryBuilder:
     # --- messages (pymavlink field order) ----------------------------------------------------
 
     def heartbeat(self) -> list[Any]:
-        cmd = self.b.autopilot.commander
+        cmd = self.ap.commander
         base = 1 | 4 | 16 | 8  # custom mode, auto, stabilize, guided enabled (PX4's flags)
         if cmd.armed:
             base |= 128
@@ -178,22 +187,22 @@ class TelemetryBuilder:
     def attitude(self) -> list[Any]:
         om = self.estimate()[3]
         r, p, y = self.euler()
-        return [self.b.autopilot.time_us // 1000, r, p, y, om[0], om[1], om[2]]
+        return [self.ap.time_us // 1000, r, p, y, om[0], om[1], om[2]]
 
     def attitude_quaternion(self) -> list[Any]:
         _, _, q, om = self.estimate()
-        return [self.b.autopilot.time_us // 1000, q[0], q[1], q[2], q[3], om[0], om[1], om[2],
+        return [self.ap.time_us // 1000, q[0], q[1], q[2], q[3], om[0], om[1], om[2],
                 [0.0, 0.0, 0.0, 0.0]]
 
     def local_position_ned(self) -> list[Any]:
         pos, vel, _, _ = self.estimate()
-        return [self.b.autopilot.time_us // 1000, pos[0], pos[1], pos[2], vel[0], vel[1], vel[2]]
+        return [self.ap.time_us // 1000, pos[0], pos[1], pos[2], vel[0], vel[1], vel[2]]
 
     def odometry(self) -> list[Any]:
         pos, vel, q, om = self.estimate()
         cov = _COV_UNKNOWN
-        t = self.b.autopilot.time_us
-        if self.b.config.px4_version >= (1, 14, 0):
+        t = self.ap.time_us
+        if self._ned_velocity:
             # PX4 >= 1.14 forwards EKF2's odometry: velocity in NED, child frame LOCAL_NED
             return [t, 1, 1, pos[0], pos[1], pos[2], list(q), vel[0], vel[1], vel[2],
                     om[0], om[1], om[2], cov, cov, 0, 8, 100]
@@ -209,7 +218,7 @@ class TelemetryBuilder:
                 vb[0], vb[1], vb[2], om[0], om[1], om[2], cov, cov, 0, 8, 100]
 
     def _latlon(self, north: float, east: float) -> tuple[int, int]:
-        lat0, lon0, _ = self.b.config.home
+        lat0, lon0, _ = self.home
         lat = lat0 + math.degrees(north / _EARTH_R_M)
         lon = lon0 + math.degrees(east / (_EARTH_R_M * math.cos(math.radians(lat0))))
         return round(lat * 1e7), round(lon * 1e7)
@@ -217,29 +226,29 @@ class TelemetryBuilder:
     def global_position_int(self) -> list[Any]:
         pos, vel, _, _ = self.estimate()
         lat, lon = self._latlon(pos[0], pos[1])
-        alt0 = self.b.config.home[2]
+        alt0 = self.home[2]
         yaw = math.degrees(self.euler()[2]) % 360.0
-        return [self.b.autopilot.time_us // 1000, lat, lon, round((alt0 - pos[2]) * 1000),
+        return [self.ap.time_us // 1000, lat, lon, round((alt0 - pos[2]) * 1000),
                 round(-pos[2] * 1000), _i16(vel[0] * 100), _i16(vel[1] * 100),
                 _i16(vel[2] * 100), int(yaw * 100) % 36000]
 
     def highres_imu(self) -> list[Any]:
-        bd = self.b.autopilot.body
+        bd = self.ap.body
         _, _, _, om = self.estimate()
-        alt = self.b.config.home[2] - bd.pz
+        alt = self.home[2] - bd.pz
         pres = 1013.25 * (1 - 2.25577e-5 * alt) ** 5.25588
         sf = bd.specific_force_frd()
-        return [self.b.autopilot.time_us, sf[0], sf[1], sf[2], om[0], om[1], om[2],
+        return [self.ap.time_us, sf[0], sf[1], sf[2], om[0], om[1], om[2],
                 0.21, 0.0, 0.42, pres, 0.0, alt, 25.0, 0x1FFF, 0]
 
     def attitude_target(self) -> list[Any]:
-        ap = self.b.autopilot
+        ap = self.ap
         q = ap.q_sp
         r = ap.rate_sp
         return [ap.time_us // 1000, 0, list(q), r[0], r[1], r[2], ap.thrust_sp]
 
     def position_target_local_ned(self) -> list[Any]:
-        ap = self.b.autopilot
+        ap = self.ap
         hp = ap._hold_pos
         return [ap.time_us // 1000, 1, 0xDF8, hp[0], hp[1], hp[2], 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
                 ap._hold_yaw, 0.0]
@@ -248,22 +257,22 @@ class TelemetryBuilder:
         pos, vel, _, _ = self.estimate()
         gs = math.hypot(vel[0], vel[1])
         yaw = int(math.degrees(self.euler()[2]) % 360)
-        return [gs, gs, yaw, round(self.b.autopilot.thrust_sp * 100),
-                self.b.config.home[2] - pos[2], -vel[2]]
+        return [gs, gs, yaw, round(self.ap.thrust_sp * 100),
+                self.home[2] - pos[2], -vel[2]]
 
     def servo_output_raw(self) -> list[Any]:
-        ap = self.b.autopilot
+        ap = self.ap
         u = ap.motor_cmd
         pw = [int(1000 + 1000 * x) if ap.commander.armed else 900 for x in u]
         return [ap.time_us & 0xFFFFFFFF, 0, *pw, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0]
 
     def timesync(self) -> list[Any]:
-        return [0, self.b.autopilot.time_us * 1000]
+        return [0, self.ap.time_us * 1000]
 
     def altitude(self) -> list[Any]:
         pos, _, _, _ = self.estimate()
-        amsl = self.b.config.home[2] - pos[2]
-        return [self.b.autopilot.time_us, amsl, amsl, -pos[2], -pos[2], _NAN, _NAN]
+        amsl = self.home[2] - pos[2]
+        return [self.ap.time_us, amsl, amsl, -pos[2], -pos[2], _NAN, _NAN]
 
     def battery_status(self) -> list[Any]:
         v_mv, cur_ca, rem = self.b.battery()
@@ -271,12 +280,12 @@ class TelemetryBuilder:
         return [0, 1, 3, 2500, cells, cur_ca, -1, -1, rem, 0, 1, [0, 0, 0, 0], 0, 0]
 
     def home_position(self) -> list[Any]:
-        lat0, lon0, alt0 = self.b.config.home
+        lat0, lon0, alt0 = self.home
         return [round(lat0 * 1e7), round(lon0 * 1e7), round(alt0 * 1000),
-                0.0, 0.0, 0.0, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, self.b.autopilot.time_us]
+                0.0, 0.0, 0.0, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, self.ap.time_us]
 
     def extended_sys_state(self) -> list[Any]:
-        ap = self.b.autopilot
+        ap = self.ap
         cmd = ap.commander
         if cmd.landed:
             state = 1
@@ -289,9 +298,9 @@ class TelemetryBuilder:
         return [0, state]
 
     def hil_state_quaternion(self) -> list[Any]:
-        bd = self.b.autopilot.body
+        bd = self.ap.body
         lat, lon = self._latlon(bd.px, bd.py)
-        alt = self.b.config.home[2] - bd.pz
+        alt = self.home[2] - bd.pz
         sf = bd.specific_force_frd()
         return [0, [bd.qw, bd.qx, bd.qy, bd.qz], bd.wx, bd.wy, bd.wz, lat, lon,
                 int(alt * 1000), _i16(bd.vx * 100), _i16(bd.vy * 100), _i16(bd.vz * 100), 0, 0,
