@@ -13,6 +13,7 @@ readable up to its last complete record (survives a crash of the process, not of
 from __future__ import annotations
 
 import datetime as _dt
+import logging
 import os
 import struct
 import time
@@ -22,6 +23,8 @@ from types import TracebackType
 
 from quadinv_mav.errors import LogFormatError, QuadinvError
 from quadinv_mav.mavlink.codec import frame_length
+
+log = logging.getLogger(__name__)
 
 LINK_VEHICLE = 0
 """Link id of frames received from the (first) vehicle link."""
@@ -67,6 +70,9 @@ class TlogWriter:
     def __init__(self, path: str | Path, *, append: bool = False) -> None:
         self.path = Path(path)
         self.records = 0
+        self.error: str | None = None
+        """Why recording stopped early (an I/O error), else None."""
+        self._stopped = False
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             self._fd: int | None = os.open(
@@ -76,16 +82,23 @@ class TlogWriter:
             raise TlogError(f"cannot open tlog {self.path} for writing: {exc}") from None
 
     def write(self, frame: bytes, t_unix_us: int | None = None, link_id: int = 0) -> None:
-        """Append one record (written whole, unbuffered)."""
-        fd = self._fd
-        if fd is None:
-            raise TlogError(f"tlog {self.path} is closed")
+        """Append one record (written whole, unbuffered).
+
+        An I/O error (disk full, device gone) does not raise: it is logged once, ``error``
+        says what happened, and the writer stops recording (later writes are ignored), so
+        that a tap in a flying link never breaks the flight. Misuse (a partial frame, a bad
+        link id, writing after ``close()``) raises."""
         if frame_length(frame) != len(frame):
             raise LogFormatError(
                 f"not one complete MAVLink frame ({len(frame)} bytes, starts "
                 f"{bytes(frame[:3]).hex()}): tlog {self.path} records whole frames only")
         if not 0 <= link_id <= 3:
             raise TlogError(f"link_id must be 0..3, got {link_id}")
+        fd = self._fd
+        if fd is None:
+            if self._stopped:
+                return
+            raise TlogError(f"tlog {self.path} is closed")
         if t_unix_us is None:
             t_unix_us = time.time_ns() // 1000
         record = _TS.pack((t_unix_us & ~3) | link_id) + frame
@@ -94,7 +107,14 @@ class TlogWriter:
             while n < len(record):  # regular files write whole; be safe on odd filesystems
                 n += os.write(fd, record[n:])
         except OSError as exc:
-            raise TlogError(f"cannot write tlog {self.path}: {exc}") from None
+            # A recorder runs inside a flight (the link's frame tap): a full disk must not
+            # take the telemetry or the setpoints with it. Stop recording, say so once.
+            self.error = f"cannot write tlog {self.path}: {exc}"
+            log.error("%s; recording stopped after %d records, the flight goes on",
+                      self.error, self.records)
+            self.close()
+            self._stopped = True
+            return
         self.records += 1
 
     def close(self) -> None:

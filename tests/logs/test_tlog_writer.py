@@ -153,3 +153,22 @@ def test_direction_tap_marks_the_recorders_own_frames_as_sent(tmp_path):
             tap("out", hb)
             tap("in", hb)
         assert [m._link for m in _read_pymavlink(path)] == links
+
+
+@pytest.mark.skipif(not Path("/dev/full").exists(), reason="needs Linux /dev/full")
+def test_a_full_disk_stops_the_recording_with_one_error_and_never_raises_into_the_flight(
+        caplog):
+    from quadinv_mav.logs.tlog import direction_tap
+
+    codec = Codec("common")
+    log = TlogWriter("/dev/full")  # every write: ENOSPC
+    tap = direction_tap(log)
+    with caplog.at_level("ERROR", logger="quadinv_mav.logs.tlog"):
+        for i in range(5):  # as a link's tap would, in and out
+            tap("out" if i % 2 else "in", _heartbeat(codec, i))
+    assert log.records == 0 and log.closed and "No space left" in (log.error or "")
+    errors = [r for r in caplog.records if r.levelname == "ERROR"]
+    assert len(errors) == 1 and "recording stopped" in errors[0].getMessage()
+    log.close()  # closing a stopped writer is fine; misuse still raises
+    with pytest.raises(QuadinvError, match="not one complete MAVLink frame"):
+        log.write(b"\xfd\x01")
