@@ -18,7 +18,11 @@ CM = 0.01
 
 @pytest.mark.parametrize("output", ["rates", "actuators"])
 async def test_paper_case1_on_the_paper_vehicle_tracks_within_1_cm(output: str) -> None:
-    f = await fly_lockstep("paper", mission("paper_case1"), output=output)
+    # tick_timeout_s 1 s: a tick acknowledgement later than the default 0.1 s of wall time (a
+    # stall of this shared test host) makes the loop re-send, the re-sent setpoint holds for
+    # one more quantum, and that is (rightly) one missed deadline; this test is not about that
+    f = await fly_lockstep("paper", mission("paper_case1"), output=output,
+                           params=OffboardParams(tick_timeout_s=1.0))
     r = f.result
     assert all(e <= 1 * CM for e in r.rms_pos_err_m), r.rms_pos_err_m
     assert r.mission_completed and r.landed and r.disarmed and not r.failsafe
