@@ -56,7 +56,7 @@ def _check(args: argparse.Namespace) -> None:
 
 
 async def _monitor(args: argparse.Namespace) -> int:
-    from quadinv_mav.mqtt.connection import MqttLink
+    from quadinv_mav.mqtt.connection import MqttLink, cancel_and_wait
     from quadinv_mav.mqtt.monitor import FleetView, render_table
     from quadinv_mav.mqtt.settings import TlsOptions, check_prefix, parse_broker_url
     from quadinv_mav.mqtt.topics import DEFAULT_PREFIX
@@ -103,8 +103,8 @@ async def _monitor(args: argparse.Namespace) -> int:
                       flush=True)
             shown += 1
     finally:
-        runner.cancel()
-        await asyncio.wait([runner])
+        await link.stop()
+        await cancel_and_wait(runner)
     return 0
 
 

@@ -21,7 +21,7 @@ import aiomqtt
 
 from quadinv_mav.mqtt.backoff import Backoff
 from quadinv_mav.mqtt.commands import CommandId, CommandRejected, parse_command
-from quadinv_mav.mqtt.connection import MqttLink, Retained
+from quadinv_mav.mqtt.connection import MqttLink, Retained, cancel_and_wait
 from quadinv_mav.mqtt.jsonio import encode_json
 from quadinv_mav.mqtt.ledger import AckLedger
 from quadinv_mav.mqtt.settings import TlsOptions, check_positive, parse_broker_url
@@ -143,8 +143,8 @@ class MqttAdapter:
     async def _stop(self) -> None:
         if self._runner is not None:
             runner, self._runner = self._runner, None
-            runner.cancel()
-            await asyncio.wait([runner])  # lets our own cancellation through
+            await self.link.stop()
+            await cancel_and_wait(runner)  # lets our own cancellation through
             if not runner.cancelled() and runner.exception() is not None:
                 log.error("mqtt %s: adapter stopped with an error", self.vehicle_id,
                           exc_info=runner.exception())

@@ -42,6 +42,22 @@ STABLE_CONNECTION_S = 5.0
 """A connection that lasted this long resets the reconnect backoff."""
 
 
+async def cancel_and_wait(*tasks: asyncio.Task[Any], retry_s: float = 0.2) -> None:
+    """Cancel ``tasks`` and wait for them to end, cancelling again those that run on.
+
+    On Python 3.11, ``asyncio.wait_for`` (which aiomqtt uses to connect, publish and
+    disconnect) can swallow a cancellation that lands as its future completes
+    (python/cpython#86296, fixed in 3.12): the task then carries on (a link reconnects instead
+    of stopping) and a single cancel-and-await hangs for good. ``asyncio.wait`` never absorbs
+    our own cancellation.
+    """
+    pending = {t for t in tasks if not t.done()}
+    while pending:
+        for t in pending:
+            t.cancel()
+        _, pending = await asyncio.wait(pending, timeout=retry_s)
+
+
 class MqttConnectError(QuadinvError):
     """The broker cannot be reached (or refuses us) when a link is first opened."""
 
@@ -139,6 +155,10 @@ class MqttLink:
         self._client: aiomqtt.Client | None = None
         self._connected_at_s = -math.inf
         self._short_lived = 0
+        self._tasks: set[asyncio.Task[Any]] = set()
+        """Every task running this link's code (run and its per-connection tasks): stop()
+        cancels each of them directly, since a parent's cancel is not repeated to children."""
+        self._closing = False
         self._paho_log = logging.getLogger(f"{__name__}.paho.{client_id}")
         self._paho_errors = _PahoErrors()
         self._paho_log.addFilter(self._paho_errors)
@@ -186,10 +206,11 @@ class MqttLink:
         # One client for the whole life of the link, always resuming its session: its
         # incoming queue (messages the broker already delivered) survives a reconnect.
         # Stale sessions of an earlier process are cleared once by a throwaway clean connect.
+        self._track(asyncio.current_task())
         client = self._make_client(clean_start=not self._persistent,
                                    session_expiry_s=self._session_expiry_s)
         session_cleared = not self._persistent
-        while True:
+        while not self._closing:
             try:
                 if not session_cleared:
                     async with self._make_client(clean_start=True, session_expiry_s=0):
@@ -223,6 +244,8 @@ class MqttLink:
                         log.error("mqtt %s: the connection keeps dropping right after it is "
                                   "made; is another process connected as %s (the same "
                                   "vehicle id)?", self.broker.describe(), self.client_id)
+            if self._closing:
+                return
             delay = self._backoff.next_delay_s()
             log.info("mqtt %s: not connected (%s); retry in %.2f s",
                      self.broker.describe(), self.stats.last_error, delay)
@@ -246,11 +269,22 @@ class MqttLink:
         log.info("mqtt %s: connected as %s", self.broker.describe(), self.client_id)
         try:
             async with asyncio.TaskGroup() as tg:
-                tg.create_task(self._receive(client), name="mqtt-receive")
-                tg.create_task(self._drain_latest(client), name="mqtt-telemetry")
-                tg.create_task(self._drain_outbox(client), name="mqtt-outbox")
+                self._track(tg.create_task(self._receive(client), name="mqtt-receive"))
+                self._track(tg.create_task(self._drain_latest(client), name="mqtt-telemetry"))
+                self._track(tg.create_task(self._drain_outbox(client), name="mqtt-outbox"))
         finally:
             self._client = None
+
+    def _track(self, task: asyncio.Task[Any] | None) -> None:
+        if task is not None:
+            self._tasks.add(task)
+            task.add_done_callback(self._tasks.discard)
+
+    async def stop(self) -> None:
+        """End :meth:`run` and its tasks, robustly (see :func:`cancel_and_wait`)."""
+        self._closing = True
+        await cancel_and_wait(*self._tasks)
+        self._paho_log.removeFilter(self._paho_errors)
 
     async def _receive(self, client: aiomqtt.Client) -> None:
         async for message in client.messages:

@@ -16,7 +16,7 @@ from typing import Any
 
 from quadinv_mav.frames import Quat, Vec3
 from quadinv_mav.mqtt.backoff import Backoff
-from quadinv_mav.mqtt.connection import MqttLink
+from quadinv_mav.mqtt.connection import MqttLink, cancel_and_wait
 from quadinv_mav.mqtt.payloads import ground_truth_payload
 from quadinv_mav.mqtt.settings import TlsOptions, check_positive, parse_broker_url
 from quadinv_mav.mqtt.topics import DEFAULT_PREFIX, VehicleTopics
@@ -83,5 +83,5 @@ class GroundTruthPublisher:
     async def _stop(self) -> None:
         if self._runner is not None:
             runner, self._runner = self._runner, None
-            runner.cancel()
-            await asyncio.wait([runner])
+            await self.link.stop()
+            await cancel_and_wait(runner)

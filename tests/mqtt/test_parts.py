@@ -249,3 +249,26 @@ def test_the_adapter_takes_prefix_and_rates_from_the_url_unless_given() -> None:
     assert c.topics.cmd == "quadinv/sys1/cmd"
     assert c.rates_hz == {"state": 10.0, "control": 10.0, "stats": 1.0}
     assert GroundTruthPublisher(url, "sys1").topic == "lab/q/sys1/ground_truth"
+
+
+async def test_cancel_and_wait_ends_a_task_that_swallowed_a_cancellation() -> None:
+    """What Python 3.11's asyncio.wait_for may do inside aiomqtt (python/cpython#86296)."""
+    import asyncio
+
+    from quadinv_mav.mqtt.connection import cancel_and_wait
+    swallowed = []
+
+    async def stubborn() -> None:
+        while True:
+            try:
+                await asyncio.sleep(10)
+            except asyncio.CancelledError:
+                if swallowed:
+                    raise
+                swallowed.append(True)  # carries on, as after a lost cancellation
+
+    task = asyncio.create_task(stubborn())
+    await asyncio.sleep(0)
+    async with asyncio.timeout(5):
+        await cancel_and_wait(task, retry_s=0.01)
+    assert task.cancelled() and swallowed == [True]
