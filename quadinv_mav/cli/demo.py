@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import json
 import socket
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -21,6 +22,7 @@ from quadinv_mav.cli.fly import (
     print_summary,
     run_flight,
 )
+from quadinv_mav.errors import QuadinvError
 from quadinv_mav.offboard.flight import FlightResult
 
 # PX4 parameters of the emulated autopilot for a demo without a radio (what `doctor` advises):
@@ -55,7 +57,22 @@ def _free_udp_port() -> int:
 async def demo(args: argparse.Namespace) -> tuple[FlightResult, Path | None, Path | None]:
     from sim_bridge.bridge import SimBridge, SimConfig
 
+    if args.backend == "mavsdk" and not args.realtime:
+        # MAVSDK has no lockstep: its setpoints would pace the emulator's time
+        print("demo --backend mavsdk: the emulator runs in real time (MAVSDK has no lockstep)",
+              file=sys.stderr)
+        args.realtime = True
     cfg = flight_config(args)
+    if args.realtime and cfg.vehicle.name == "paper":
+        # measured: on the wall clock the paper's vehicle (1 kg, I = 5/5/15 kg m^2, about
+        # 1 rad/s^2 of torque headroom) with configs/gains/paper.toml oscillates in roll and
+        # pitch after lift-off, saturates its torque and flies away; in lockstep it tracks
+        # Case 1 to 0.1 mm (docs/OFFBOARD.md)
+        why = "--backend mavsdk runs on the wall clock" if args.backend == "mavsdk" \
+            else "drop --realtime"
+        raise QuadinvError("demo: the paper's vehicle flies only in lockstep (on the wall clock "
+                           "its attitude loop diverges: about 1 rad/s^2 of torque headroom); "
+                           f"{why}, or use --vehicle sih_quadx")
     port = _free_udp_port()
     px4_version = (1, 13, 3) if args.output == "actuators" else (1, 14, 3)
     sim_cfg = SimConfig.from_vehicle_file(
