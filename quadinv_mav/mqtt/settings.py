@@ -67,12 +67,16 @@ class TlsOptions:
     insecure: bool = False
     """Skip certificate and host-name verification (test brokers with self-signed certs)."""
 
-    def context(self) -> ssl.SSLContext:
-        """The SSL context; ConfigError naming the file if a certificate cannot be loaded."""
+    def check_files(self) -> None:
+        """ConfigError naming the option if a given certificate or key file does not exist."""
         for name in ("ca_file", "cert_file", "key_file"):
             path = getattr(self, name)
             if path is not None and not os.path.isfile(path):
                 raise ConfigError(f"mqtt tls {name}: {path!r} is not a readable file")
+
+    def context(self) -> ssl.SSLContext:
+        """The SSL context; ConfigError naming the file if a certificate cannot be loaded."""
+        self.check_files()
         try:
             ctx = ssl.create_default_context(cafile=self.ca_file)
             if self.cert_file is not None:
@@ -206,4 +210,6 @@ def parse_broker_url(
         raise ConfigError("mqtt password: given without a username")
     if use_tls and tls is None:
         tls = TlsOptions(ca_file=os.environ.get(CA_FILE_ENV) or None)
+    if use_tls and tls is not None:
+        tls.check_files()  # so that a CLI can say so before it connects to anything
     return BrokerSettings(host, port, user, pw, tls if use_tls else None, options)

@@ -17,7 +17,7 @@ from quadinv_mav.mqtt.jsonio import encode_json
 from quadinv_mav.mqtt.ledger import AckLedger
 from quadinv_mav.mqtt.monitor import FleetView, render_table
 from quadinv_mav.mqtt.payloads import control_payload, state_payload
-from quadinv_mav.mqtt.settings import TlsOptions, UrlOptions, parse_broker_url
+from quadinv_mav.mqtt.settings import BrokerSettings, TlsOptions, UrlOptions, parse_broker_url
 from quadinv_mav.mqtt.slots import LatestSlots
 from quadinv_mav.mqtt.topics import VehicleTopics, split_vehicle_topic
 
@@ -34,29 +34,41 @@ def test_broker_urls_give_host_port_credentials_and_tls() -> None:
     assert (b.username, b.password, b.tls) == ("v", "q", TlsOptions(insecure=True))
 
 
+def pem_files(folder: Path, *names: str) -> list[str]:
+    """Files that exist (parsing a URL checks that; their content is checked on connect)."""
+    for name in names:
+        (folder / name).write_text("-----BEGIN CERTIFICATE-----\n")
+    return [str(folder / n) for n in names]
+
+
 def test_password_and_ca_file_can_come_from_the_environment(
-        monkeypatch: pytest.MonkeyPatch) -> None:
+        monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
+    (ca,) = pem_files(tmp_path, "ca.pem")
     monkeypatch.setenv("QUADINV_MQTT_PASSWORD", "from env")
-    monkeypatch.setenv("QUADINV_MQTT_CA_FILE", "/etc/ca.pem")
+    monkeypatch.setenv("QUADINV_MQTT_CA_FILE", ca)
     b = parse_broker_url("mqtts://pilot@h")
-    assert (b.username, b.password, b.tls) == ("pilot", "from env", TlsOptions("/etc/ca.pem"))
+    assert (b.username, b.password, b.tls) == ("pilot", "from env", TlsOptions(ca))
     assert parse_broker_url("mqtt://h").password is None  # no user: no password
     assert parse_broker_url("mqtt://pilot:url@h").password == "url"
     assert parse_broker_url("mqtts://h", tls=TlsOptions(insecure=True)).tls == \
         TlsOptions(insecure=True)
 
 
-def test_the_url_query_carries_prefix_rates_and_tls_files() -> None:
+def test_the_url_query_carries_prefix_rates_and_tls_files(tmp_path: Path) -> None:
     b = parse_broker_url("mqtt://h:1884/?prefix=lab/quadinv&state_hz=20&stats_hz=0.5")
     assert (b.host, b.port, b.tls) == ("h", 1884, None)
     assert b.options == UrlOptions("lab/quadinv", state_hz=20.0, stats_hz=0.5)
-    b = parse_broker_url("mqtt://h?ca_file=/etc/ca.pem&cert_file=c.pem&key_file=k.pem")
-    assert (b.port, b.tls) == (8883, TlsOptions("/etc/ca.pem", "c.pem", "k.pem"))
+    ca, cert, key, other = pem_files(tmp_path, "ca.pem", "c.pem", "k.pem", "b.pem")
+    b = parse_broker_url(f"mqtt://h?ca_file={ca}&cert_file={cert}&key_file={key}")
+    assert (b.port, b.tls) == (8883, TlsOptions(ca, cert, key))
     assert parse_broker_url("mqtts://h?tls_insecure=true").tls == TlsOptions(insecure=True)
     # explicit options win over the URL's
-    assert parse_broker_url("mqtts://h?ca_file=a.pem", tls=TlsOptions("b.pem")).tls == \
-        TlsOptions("b.pem")
+    assert parse_broker_url(f"mqtts://h?ca_file={ca}", tls=TlsOptions(other)).tls == \
+        TlsOptions(other)
     assert parse_broker_url("mqtt://h").options == UrlOptions()
+    # a file that is not there is an error when the URL is read, before any connection
+    with pytest.raises(ConfigError, match=re.escape("mqtt tls cert_file: '/no/c.pem' is not")):
+        parse_broker_url(f"mqtts://h?ca_file={ca}&cert_file=/no/c.pem")
 
 
 @pytest.mark.parametrize(("url", "msg"), [
@@ -89,7 +101,7 @@ def test_a_missing_or_bad_certificate_file_is_an_error_naming_it(tmp_path: Path)
     from quadinv_mav.mqtt.connection import MqttLink
     with pytest.raises(ConfigError, match=re.escape(
             "mqtt tls ca_file: '/no/such/ca.pem' is not a readable file")):
-        MqttLink(parse_broker_url("mqtts://h?ca_file=/no/such/ca.pem"), client_id="t")
+        MqttLink(BrokerSettings("h", 8883, tls=TlsOptions("/no/such/ca.pem")), client_id="t")
     not_pem = tmp_path / "ca.pem"
     not_pem.write_text("hello")
     with pytest.raises(ConfigError, match="mqtt tls: cannot load certificates"):
