@@ -63,16 +63,16 @@ async def demo(args: argparse.Namespace) -> tuple[FlightResult, Path | None, Pat
               file=sys.stderr)
         args.realtime = True
     cfg = flight_config(args)
-    if args.realtime and cfg.vehicle.name == "paper":
+    if args.realtime and cfg.vehicle.name == "paper" and cfg.output == "rates":
         # measured: on the wall clock the paper's vehicle (1 kg, I = 5/5/15 kg m^2, about
-        # 1 rad/s^2 of torque headroom) with configs/gains/paper.toml oscillates in roll and
-        # pitch after lift-off, saturates its torque and flies away; in lockstep it tracks
-        # Case 1 to 0.1 mm (docs/OFFBOARD.md)
+        # 1 rad/s^2 of torque headroom) flown through the rates mapping oscillates in roll and
+        # pitch after lift-off, saturates its torque and flies away; in lockstep, or with
+        # --output actuators on the wall clock, it tracks Case 1 to 0.1-0.2 mm (OFFBOARD.md)
         why = "--backend mavsdk runs on the wall clock" if args.backend == "mavsdk" \
-            else "drop --realtime"
-        raise QuadinvError("demo: the paper's vehicle flies only in lockstep (on the wall clock "
-                           "its attitude loop diverges: about 1 rad/s^2 of torque headroom); "
-                           f"{why}, or use --vehicle sih_quadx")
+            else "drop --realtime, use --output actuators"
+        raise QuadinvError("demo: the paper's vehicle flies --output rates only in lockstep (on "
+                           "the wall clock its attitude loop diverges: about 1 rad/s^2 of "
+                           f"torque headroom); {why}, or use --vehicle sih_quadx")
     port = _free_udp_port()
     px4_version = (1, 13, 3) if args.output == "actuators" else (1, 14, 3)
     sim_cfg = SimConfig.from_vehicle_file(

@@ -136,7 +136,7 @@ def test_ctrl_c_lands_and_disarms_with_the_mavsdk_backend(tmp_path: Path) -> Non
      "mqtt url: 'notaurl' is not mqtt://"),
     (["fly", "--mission", "hover", "--backend", "mavsdk", "--lockstep", "--connect",
       "udpin://127.0.0.1:1"], "--lockstep needs --backend pymavlink"),
-    (["demo", "--realtime"], "the paper's vehicle flies only in lockstep"),
+    (["demo", "--realtime"], "the paper's vehicle flies --output rates only in lockstep"),
     (["demo", "--backend", "mavsdk"], "--backend mavsdk runs on the wall clock, or use "
                                       "--vehicle sih_quadx"),
 ])
