@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import sys
 import tomllib
 import types
 import typing
@@ -74,7 +75,10 @@ def _check_number(path: str, value: Any, info: ParamInfo | None, want_int: bool)
             value = int(value)
         else:
             raise ConfigError(f"{path}: expected an integer, got {value!r}")
-    if not math.isfinite(value):
+    if isinstance(value, int):
+        if abs(value) > sys.float_info.max:  # math.isfinite would raise OverflowError
+            raise ConfigError(f"{path}: out of range, an integer of {value.bit_length()} bits")
+    elif not math.isfinite(value):
         raise ConfigError(f"{path}: must be finite, got {value!r}")
     if info is not None:
         unit = f" {info.unit}" if info.unit else ""

@@ -46,15 +46,22 @@ class MissionHeader:
                                   default=0.0, min=-POS_LIMIT_M, max=POS_LIMIT_M)
 
 
+MIN_SEGMENT_S = 0.05
+"""Shortest move or hover (s): a min-jerk move's peak acceleration grows as 1/T^2, and a
+vanishing duration would divide by zero when the trajectory is built."""
+MIN_SPEED_M_S = 0.01
+"""Slowest speed-given move (m/s): below it a move of any length would last for days."""
+
+
 @dataclass(frozen=True)
 class MoveSegment:
     to_position_ned_m: tuple[float, float, float] = param(
         "Segment end position, PX4 local NED", unit="m", min=-POS_LIMIT_M, max=POS_LIMIT_M)
     duration_s: float | None = param("Segment duration", unit="s", default=None,
-                                     min=0.0, min_exclusive=True, max=86400.0)
+                                     min=MIN_SEGMENT_S, max=86400.0)
     speed_m_s: float | None = param(
         "Mean speed along the segment (it lasts at least 1 s and turns yaw at most 0.5 rad/s "
-        "on average)", unit="m/s", default=None, min=0.0, min_exclusive=True, max=100.0)
+        "on average)", unit="m/s", default=None, min=MIN_SPEED_M_S, max=100.0)
     yaw_deg: float | None = param("Yaw at the end of the segment (default: unchanged)",
                                   unit="deg", default=None, min=-360.0, max=360.0)
 
@@ -65,7 +72,7 @@ class MoveSegment:
 
 @dataclass(frozen=True)
 class HoverSegment:
-    hover_s: float = param("Hover time", unit="s", min=0.0, min_exclusive=True, max=86400.0)
+    hover_s: float = param("Hover time", unit="s", min=MIN_SEGMENT_S, max=86400.0)
     yaw_deg: float | None = param("Yaw during the hover (turned to in min-jerk)", unit="deg",
                                   default=None, min=-360.0, max=360.0)
 

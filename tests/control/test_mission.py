@@ -62,6 +62,12 @@ def _m(*segments, **header):
     (_m({"hover_s": 1}, start_position_ned_m=[0, 0, float("nan")]), r"start_position_ned_m"),
     ({"mission": {"segment": [{"hover_s": 1}]}}, r"mission.name: missing"),
     ({"mission": [1, 2]}, r"mission: expected a table"),
+    # vanishing durations and speeds: a clear error, not a division by zero or an overflow
+    (_m({"to_position_ned_m": [1, 2, 3], "duration_s": 1e-300}), r"segment\[0\].duration_s"),
+    (_m({"to_position_ned_m": [1, 2, 3], "speed_m_s": 1e-300}), r"segment\[0\].speed_m_s"),
+    (_m({"hover_s": 1e-300}), r"segment\[0\].hover_s"),
+    (_m({"hover_s": 10**5000}), r"segment\[0\].hover_s: out of range"),  # no OverflowError
+    (_m({"to_position_ned_m": [1, 2, -10**400], "duration_s": 2}), r"to_position_ned_m\[2\]"),
 ])
 def test_bad_missions_are_rejected_naming_the_field(data, field):
     with pytest.raises(ConfigError, match=field):
