@@ -117,6 +117,7 @@ class Autopilot:
         self.wind_ned: Vec3 = (0.0, 0.0, 0.0)
         self.dist_case = 0
         self.dist_t0_us = 0
+        self._pv: dict[str, float] = params.live_values
         params.on_change(self._param_changed)
 
     # --- parameters ------------------------------------------------------------------------
@@ -460,14 +461,14 @@ class Autopilot:
         return (hx, hy, hz), (0.0, 0.0, 0.0)
 
     def _update_gusts(self, dt: float) -> None:
-        p = self.params
+        p = self._pv
         std = p["SIM_GUST_STD"]
         if std <= 0.0:
             if self.gust[0] or self.gust[1] or self.gust[2]:
                 self.gust = [0.0, 0.0, 0.0]
             self.wind_ned = (p["SIM_WIND_N"], p["SIM_WIND_E"], p["SIM_WIND_D"])
             return
-        tau = self.params["SIM_GUST_TAU"]
+        tau = p["SIM_GUST_TAU"]
         a = math.exp(-dt / tau)
         s = std * math.sqrt(1 - a * a)
         g = self.gust

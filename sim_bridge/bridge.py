@@ -22,6 +22,7 @@ import gc
 import logging
 import math
 import os
+import socket
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
@@ -84,6 +85,10 @@ class SimConfig:
     px4_params: tuple[tuple[str, float], ...] = ()
     """PX4 parameter overrides applied at boot (e.g. the vehicle file's [px4_params])."""
     idle_grant_s: float = 0.02
+    lockstep_spin_us: int = 0
+    """Lockstep only: after a quantum, wait this long (us of wall time) for the client's next
+    datagram by polling the socket instead of sleeping in the event loop (0 = sleep at once).
+    A bounded busy wait: it saves the wake-up of an idle CPU per quantum and costs that CPU."""
     lockstep_pipeline: bool = False
     """Lockstep only: compute the next quantum while the client computes its setpoint. Each
     setpoint then takes effect one quantum after the tick that it answers (a fixed,
@@ -96,6 +101,10 @@ class SimConfig:
             raise ConfigError(f"speed: {self.speed} must be in (0, 1000]")
         if self.lockstep_pipeline and not self.lockstep:
             raise ConfigError("lockstep_pipeline: needs lockstep (not real time)")
+        if not 0 <= self.lockstep_spin_us <= 10_000:
+            raise ConfigError(f"lockstep_spin_us: {self.lockstep_spin_us} us must be in 0..10000")
+        if self.lockstep_spin_us and not self.lockstep:
+            raise ConfigError("lockstep_spin_us: needs lockstep (not real time)")
         if self.physics_rate_hz <= 0 or self.lockstep_rate_hz <= 0 \
                 or self.physics_rate_hz % self.lockstep_rate_hz:
             raise ConfigError(f"physics_rate_hz: {self.physics_rate_hz} Hz must be a multiple of "
@@ -140,6 +149,8 @@ class _Link(asyncio.DatagramProtocol):
             self.set_interval(mid, int(1e6 / hz), 0)
         self.rx_frames = 0
         self.out: dict[Any, list[bytes]] = {}
+        self._spinning = False
+        self._spin_sock: socket.socket | None = None
 
     def connection_made(self, transport: asyncio.BaseTransport) -> None:
         self.transport = transport  # type: ignore[assignment]
@@ -149,11 +160,53 @@ class _Link(asyncio.DatagramProtocol):
         try:
             # the lockstep client's datagram: one SET_ATTITUDE_TARGET (compiled fast path)
             if b.fast_path is not None and b.fast_path.datagram(b, self, data, addr):
+                if b.spin_s > 0.0 and not self._spinning:
+                    self._spin(b)
                 return
             b._on_datagram(self, data, addr)
         except Exception:  # a bad packet must never kill the emulator
             log.exception("%s link: error handling a datagram from %s", self.name, addr)
         b.flush()
+
+    def _spin(self, b: SimBridge) -> None:
+        """Lockstep: poll the socket for the client's next datagrams for up to ``b.spin_s``
+        after each, handling them here, then go back to the event loop (see
+        SimConfig.lockstep_spin_us). Anything but the usual setpoint datagram ends the wait
+        after the general path has handled it."""
+        sock = self._spin_sock
+        if sock is None:
+            assert self.transport is not None
+            fd = self.transport.get_extra_info("socket").fileno()
+            sock = self._spin_sock = socket.socket(fileno=os.dup(fd))
+            sock.setblocking(False)
+        fast = b.fast_path
+        assert fast is not None
+        clock = time.perf_counter
+        recv = sock.recvfrom
+        wait_s = b.spin_s
+        self._spinning = True
+        try:
+            end = clock() + wait_s
+            while True:
+                try:
+                    data, addr = recv(65536)
+                except BlockingIOError:
+                    if clock() > end:
+                        return
+                    continue
+                if not fast.datagram(b, self, data, addr):
+                    self.datagram_received(data, addr)
+                    return
+                end = clock() + wait_s
+        finally:
+            self._spinning = False
+
+    def close(self) -> None:
+        if self._spin_sock is not None:
+            self._spin_sock.close()
+            self._spin_sock = None
+        if self.transport is not None:
+            self.transport.close()
 
     def error_received(self, exc: Exception) -> None:
         log.debug("%s link: %s", self.name, exc)
@@ -289,6 +342,7 @@ class SimBridge:
         """The quanta (sim_bridge/lockstep.py): run_quantum, the tick, pipelining."""
         self.fast_path: Lockstep | None = self.lockstep if config.lockstep else None
         """Lockstep: the compiled path of the client's setpoint datagram."""
+        self.spin_s = config.lockstep_spin_us * 1e-6
 
     # --- lifecycle -------------------------------------------------------------------------
 
@@ -349,8 +403,7 @@ class SimBridge:
 
     def _close_links(self) -> None:
         for link in self.links:
-            if link.transport is not None:
-                link.transport.close()
+            link.close()
 
     async def wait_closed(self) -> None:
         await self._closed.wait()

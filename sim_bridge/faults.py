@@ -75,12 +75,18 @@ class FaultInjector:
                          or p["SIM_FI_REORD"] or self._tlm_off_until_us)
         self.noisy = bool(p["SIM_FI_NOISE_P"] or p["SIM_FI_NOISE_V"] or p["SIM_FI_NOISE_A"]
                           or p["SIM_FI_NOISE_G"])
+        self._quiet_config = not self._any and p["SIM_FI_IN_LOSS"] <= 0.0
         """Whether any sensor noise is on (checked once per reported estimate)."""
 
     @property
     def active(self) -> bool:
         """Whether outgoing packets must go through :meth:`send` (cheap: checked per packet)."""
         return self._any or bool(self._queue) or self._held is not None
+
+    def quiet(self) -> bool:
+        """No fault acts on packets now: no loss, latency, duplication, reordering or dropout
+        configured (either direction) and nothing delayed or held (one call on the hot path)."""
+        return self._quiet_config and not self._queue and self._held is None
 
     @property
     def pending(self) -> bool:

@@ -27,6 +27,15 @@ _ATT_TARGET = struct.Struct("<I4fffffBBB3f").unpack
 """Wire order: time_boot_ms, q[4], body roll/pitch/yaw rate, thrust, target_system,
 target_component, type_mask, thrust_body[3] (extension)."""
 _ZEROS = bytes(_ATT_TARGET_LEN)
+# Setpoint's fields are given positionally, the others as its very default objects (a
+# NamedTuple built with keywords costs twice as much, once per quantum). ``Any`` keeps them
+# Python objects in the compiled twin: an unboxed NaN, reboxed, is another object, and tuples
+# of NaN compare equal only when their NaN is the same object.
+_DEFAULT: Any = Setpoint._field_defaults
+_NAN: Any = _DEFAULT["yaw_rad"]
+_NAN3: Any = _DEFAULT["position_ned"]
+_Q_IDENTITY: Any = _DEFAULT["q_ned_frd"]
+_NO_CONTROLS: Any = _DEFAULT["controls"]
 
 
 def single_frame_payload(data: bytes, msgid: int, crc_extra: bytes) -> bytes | None:
@@ -64,13 +73,14 @@ def attitude_target(payload: bytes, sysid: int) -> Any:
         return "SET_ATTITUDE_TARGET with non-finite values ignored"
     if mask & 128:
         rates = (nan if mask & 1 else rr, nan if mask & 2 else pr, nan if mask & 4 else yr)
-        return Setpoint("rates", rates_frd=rates, thrust=thrust)
+        return Setpoint("rates", rates, _Q_IDENTITY, thrust, _NAN3, _NAN3, _NAN3, _NAN, _NAN,
+                        _NO_CONTROLS)
     # the sum in order, as sum() adds: the same double as before and in both builds
     n = math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
     if not n > 0.5 or not math.isfinite(n):
         return "SET_ATTITUDE_TARGET with an invalid quaternion ignored"
-    return Setpoint("attitude", q_ned_frd=(qw / n, qx / n, qy / n, qz / n), thrust=thrust,
-                    yaw_rate_rad_s=nan if mask & 4 else yr)
+    return Setpoint("attitude", _NAN3, (qw / n, qx / n, qy / n, qz / n), thrust, _NAN3, _NAN3,
+                    _NAN3, _NAN, nan if mask & 4 else yr, _NO_CONTROLS)
 
 
 # The compiled twin (mypyc, built by setup.py from this very file) when it is present and

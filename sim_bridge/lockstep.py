@@ -41,6 +41,8 @@ MAX_PEERS = 8
 """Talkers remembered per link (the bridge forgets the oldest beyond this)."""
 _SET_ATTITUDE_TARGET = 82
 _SYSTEM_TIME = 2
+_TARGET_SYSTEM = 36
+"""Offset of target_system in a SET_ATTITUDE_TARGET payload (after time, q, rates, thrust)."""
 
 Held = list[tuple[Any, dict[Any, list[bytes]]]]
 
@@ -116,7 +118,7 @@ class Lockstep:
         """Advance simulated time by one quantum, queueing the telemetry that comes due."""
         ap = self.ap
         faults = bridge.faults
-        if faults.active or faults.pending:
+        if not faults.quiet() and (faults.active or faults.pending):
             for _ in range(self.steps_per_quantum):
                 ap.step()
                 if ap.time_us >= self.next_due_us:
@@ -163,17 +165,27 @@ class Lockstep:
             return
         # pipelined: with nothing held (the first setpoint, or after an idle grant) the quantum
         # is run first, as in strict lockstep
-        held = self.held
-        if held is None:
+        if self.held is None:
             self.run_quantum(bridge)
-            tick_us = self.ap.time_us
+            self.tick(link, addr, self.ap.time_us)
+            self.flush()
         else:
-            self.held = None
-            restore(held)
-            tick_us = self.held_tick_us
-        self.tick(link, addr, tick_us)
-        self.flush()  # the client computes its next setpoint from here on ...
-        self.run_quantum(bridge)  # ... while this runs
+            self._send_held(link, addr)
+        self._run_ahead(bridge)
+
+    def _send_held(self, link: Any, addr: Any) -> None:
+        """Pipelined: send the quantum computed ahead and its tick (the client computes its
+        next setpoint from here on)."""
+        held = self.held
+        assert held is not None
+        self.held = None
+        restore(held)
+        self.tick(link, addr, self.held_tick_us)
+        self.flush()
+
+    def _run_ahead(self, bridge: Any) -> None:
+        """Pipelined: run the next quantum with the setpoint now applied, holding its output."""
+        self.run_quantum(bridge)
         links = self.links
         self.held = [(lk, lk.out) for lk in links]
         for lk in links:
@@ -198,24 +210,37 @@ class Lockstep:
         payload = single_frame_payload(data, _SET_ATTITUDE_TARGET, self.att_crc_extra)
         if payload is None:
             return False
-        faults = bridge.faults
-        if faults.active or faults.pending or bridge.params["SIM_FI_IN_LOSS"] > 0.0:
+        if not bridge.faults.quiet():
             return False
         peers: dict[Any, float] = link.peers
         if len(peers) >= MAX_PEERS and addr not in peers:
             return False  # the general path forgets the oldest talker
+        ahead = self.pipeline and self.held is not None
+        if ahead:
+            # what is held does not depend on this setpoint: send it before decoding this one,
+            # once the datagram is known to grant a quantum (addressed to us or to all)
+            target = payload[_TARGET_SYSTEM] if len(payload) > _TARGET_SYSTEM else 0
+            if target != 0 and target != self.sysid:
+                return False
+            self._send_held(link, addr)
         sp = attitude_target(payload, self.sysid)
-        if sp is None or isinstance(sp, str):
+        if not ahead and (sp is None or isinstance(sp, str)):
             return False  # not for us, or rejected with a STATUSTEXT: the general path
         now = time.monotonic()
         peers[addr] = now
         link.rx_frames += 1
         ap = self.ap
-        ap.setpoint = sp
+        if isinstance(sp, str):
+            bridge._reject_setpoint(sp)  # as the general path: still proof of life and time
+        else:
+            ap.setpoint = sp
         ap.commander.setpoint_received(ap.time_s)
         bridge.setpoints_received += 1
         bridge._last_setpoint_wall = now
-        self.grant(bridge, link, addr)
+        if ahead:
+            self._run_ahead(bridge)
+        else:
+            self.grant(bridge, link, addr)
         return True
 
 

@@ -187,6 +187,12 @@ class ParamStore:
     def __getitem__(self, name: str) -> float:
         return self._values[name]
 
+    @property
+    def live_values(self) -> dict[str, float]:
+        """The live name -> value table (read-only by convention: use :meth:`set`), for the
+        compiled per-step code, where a dict lookup costs far less than a method call."""
+        return self._values
+
     def definition(self, name: str) -> ParamDef:
         return _BY_NAME[name]
 

@@ -24,6 +24,8 @@ from sim_bridge.telemetry import odometry_payload
 _HEADER_V2 = struct.Struct("<BBBBBBBHB").pack  # MAVLink 2 header, as quadinv_mav's codec
 _CRC = struct.Struct("<H").pack
 _ODOMETRY = 331
+_SYSTEM_TIME = 2
+_SYSTEM_TIME_PAYLOAD = struct.Struct("<QI").pack  # time_unix_usec, time_boot_ms (the tick)
 _FAR_US = 10_000_000
 """How far ahead the next due time is looked for when no stream is due sooner (us)."""
 
@@ -61,7 +63,11 @@ class Framer:
 
     def frame(self, seq: int, msgid: int, values: list[Any]) -> bytes:
         """The frame of ``values`` with sequence number ``seq`` (0..255)."""
-        payload: bytes | None = odometry_payload(values) if msgid == _ODOMETRY else None
+        payload: bytes | None = None
+        if msgid == _ODOMETRY:
+            payload = odometry_payload(values)
+        elif msgid == _SYSTEM_TIME:
+            payload = _SYSTEM_TIME_PAYLOAD(values[0], values[1])
         if payload is None:
             payload = self.packers[msgid](values)
         payload = payload.rstrip(b"\x00") or b"\x00"

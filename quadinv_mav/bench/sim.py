@@ -9,7 +9,8 @@ RTF = simulated seconds / wall seconds of the 20 s offboard flight.
 
 Strict lockstep (each setpoint applies to the quantum it grants) and pipelined lockstep
 (``sim --pipeline``: the emulator computes the next quantum while the client computes, so each
-setpoint applies one quantum later; ``sim_lockstep_rtf_pipelined``, flown twice).
+setpoint applies one quantum later; ``sim_lockstep_rtf_pipelined``, flown twice), each also
+with the emulator polling its socket for up to SPIN_US between datagrams (``--spin-us``).
 
 Two figures: both processes free to move between the cores (``sim_lockstep_rtf``), and both
 pinned to one core (``sim_lockstep_rtf_pinned``: PERFORMANCE_FACTS measures the cross-core
@@ -37,6 +38,8 @@ from typing import Any
 from quadinv_mav.mavlink.codec import Codec, crc_x25
 
 FLIGHT_S = 20.0
+SPIN_US = 100
+"""``sim --spin-us`` of the spinning flights (us)."""
 RATE_HZ = 250
 _WANTED = frozenset((0, 2, 77, 331))  # HEARTBEAT, SYSTEM_TIME, COMMAND_ACK, ODOMETRY
 
@@ -154,7 +157,8 @@ def _proc_cpu_s(pid: int) -> float:
 
 
 def fly(pinned: bool, flight_s: float = FLIGHT_S, lean: bool = False,
-        emulator_tree: str | None = None, pipeline: bool = False) -> dict[str, float]:
+        emulator_tree: str | None = None, pipeline: bool = False,
+        spin_us: int = 0) -> dict[str, float]:
     """One lockstep flight against a separate emulator process; returns RTF and details.
 
     ``lean``: the client turns off every default stream but HEARTBEAT and ODOMETRY (with
@@ -170,6 +174,8 @@ def fly(pinned: bool, flight_s: float = FLIGHT_S, lean: bool = False,
            "--param", "NAV_RCL_ACT=0", "--param", "COM_RCL_EXCEPT=4"]
     if pipeline:
         cmd.append("--pipeline")
+    if spin_us:
+        cmd += ["--spin-us", str(spin_us)]
     preexec = None
     if pinned and hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {0})
@@ -306,14 +312,16 @@ def run(quick: bool) -> dict[str, object]:
     if ref_tree:  # the previous version, interleaved with this one in the same run
         ref.append(fly(pinned=False, flight_s=flight, emulator_tree=ref_tree)["rtf"])
     free = fly(pinned=False, flight_s=flight)
-    piped = fly(pinned=False, flight_s=flight, pipeline=True)
+    spun = fly(pinned=False, flight_s=flight, spin_us=SPIN_US)
+    piped = fly(pinned=False, flight_s=flight, pipeline=True, spin_us=SPIN_US)
+    piped_sleep = fly(pinned=False, flight_s=flight, pipeline=True)
     ref_free = floor_rtf(pinned=False)
     pinned = fly(pinned=True, flight_s=flight)
     ref_pinned = floor_rtf(pinned=True)
     lean = fly(pinned=False, flight_s=flight, lean=True)
     core = core_rtf(flight)
     extra: dict[str, object] = {}
-    piped_again = fly(pinned=False, flight_s=flight, pipeline=True)
+    piped_again = fly(pinned=False, flight_s=flight, pipeline=True, spin_us=SPIN_US)
     if ref_tree:
         again = fly(pinned=False, flight_s=flight)
         ref.append(fly(pinned=False, flight_s=flight, emulator_tree=ref_tree)["rtf"])
@@ -323,8 +331,11 @@ def run(quick: bool) -> dict[str, object]:
                  "sim_lockstep_rtf_vs_reference_tree": round(sum(ours) / sum(ref), 2)}
     return {**extra,
         "sim_lockstep_rtf": round(free["rtf"], 1),
+        # the emulator polls for the next datagram for up to SPIN_US instead of sleeping
+        "sim_lockstep_rtf_spin": round(spun["rtf"], 1),
         # pipelined lockstep (sim --pipeline): each setpoint one quantum later, see SIM_BRIDGE.md
         "sim_lockstep_rtf_pipelined": round(piped["rtf"], 1),
+        "sim_lockstep_rtf_pipelined_no_spin": round(piped_sleep["rtf"], 1),
         "sim_lockstep_rtf_pipelined_repeat": round(piped_again["rtf"], 1),
         "sim_lockstep_pipelined_emulator_cpu_us": round(piped["emulator_cpu_us"], 1),
         "sim_lockstep_pipelined_client_cpu_us": round(piped["client_cpu_us"], 1),

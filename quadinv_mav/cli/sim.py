@@ -56,6 +56,9 @@ def register(sub: Any) -> None:
     p.add_argument("--pipeline", action="store_true",
                    help="with --lockstep: compute the next quantum while the client computes; "
                         "each setpoint takes effect one quantum later (a fixed link delay)")
+    p.add_argument("--spin-us", type=int, default=0, metavar="US",
+                   help="with --lockstep: poll for the client's next datagram for up to US "
+                        "microseconds instead of sleeping (faster lockstep, costs a CPU)")
     p.add_argument("--physics-rate", type=int, default=1000, help="physics rate, Hz")
     p.add_argument("--home", type=_home, default=None, help="home LAT,LON,ALT (deg, deg, m AMSL)")
     p.add_argument("--px4-version", type=_version, default=(1, 14, 3),
@@ -106,7 +109,8 @@ async def _main(args: argparse.Namespace) -> int:
     kwargs: dict[str, Any] = dict(
         instance=args.instance, lockstep=args.lockstep, speed=args.speed,
         lockstep_rate_hz=args.lockstep_rate, physics_rate_hz=args.physics_rate,
-        lockstep_pipeline=args.pipeline, px4_version=args.px4_version, api_port=args.api_port,
+        lockstep_pipeline=args.pipeline, lockstep_spin_us=args.spin_us,
+        px4_version=args.px4_version, api_port=args.api_port,
         api_target=_target(args.api_target), gcs_link=not args.no_gcs,
         px4_params=_params(args.param),
     )

@@ -143,3 +143,24 @@ def test_queued_frames_leave_in_order_in_datagrams_of_at_most_1400_bytes() -> No
         assert n == len(d) and len(d) + sizes[k] > MAX_DATAGRAM
     # a frame longer than a datagram still goes out, alone
     assert [d for d, addr in link.transport.sent if addr == b] == [b"x" * 2000, b"y"]
+
+
+@pytest.mark.parametrize("kwargs", [{"lockstep_spin_us": -1}, {"lockstep_spin_us": 20_000},
+                                    {"lockstep": False, "lockstep_spin_us": 100}])
+def test_spin_wait_is_bounded_and_needs_lockstep(kwargs) -> None:
+    with pytest.raises(ConfigError, match="lockstep_spin_us"):
+        SimConfig.from_vehicle_file("sih_quadx", **kwargs)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("pipeline", [False, True])
+def test_polling_for_the_next_datagram_changes_no_result(pipeline) -> None:
+    """The emulator in its own process, a client over real UDP (the benchmark's): with and
+    without the busy wait, the same flight to the same float."""
+    from quadinv_mav.bench.sim import fly
+
+    sleeping = fly(pinned=False, flight_s=2.0, pipeline=pipeline)
+    spinning = fly(pinned=False, flight_s=2.0, pipeline=pipeline, spin_us=500)
+    assert sleeping["sim_s"] == spinning["sim_s"] == 2.0
+    assert sleeping["final_z_ned_m"] < -0.5  # it climbed
+    assert spinning["final_z_ned_m"] == sleeping["final_z_ned_m"]
