@@ -633,8 +633,16 @@ class Flight:
                 self._land_hold = False
                 self._release_stream()
         t_ground: float | None = None
+        frozen = (self.clock.now(), time.monotonic())  # lockstep: the clock may stop for ever
         while self.clock.now() < deadline:
             if not self.tracker.armed and self.tracker.heartbeat_seen:
+                break
+            if self.clock.now() != frozen[0]:
+                frozen = (self.clock.now(), time.monotonic())
+            elif time.monotonic() - frozen[1] > self.p.lockstep_silence_s:
+                log.error("the flight clock stood still %.1f s of wall time while landing: "
+                          "giving up on the landing (the emulator is gone)",
+                          self.p.lockstep_silence_s)
                 break
             if self.tracker.on_ground:
                 t_ground = t_ground if t_ground is not None else self.clock.now()
@@ -671,6 +679,7 @@ class Flight:
         assert isinstance(clock, LockstepClock)
         tick_timeout = self.p.tick_timeout_s
         gate = self._stream_gate
+        silent_since, silence_s = 0.0, self.p.lockstep_silence_s
         while not self._stop:
             if not gate.is_set():
                 # a command is taking effect at this simulated instant (_hold_stream); a
@@ -698,6 +707,16 @@ class Flight:
                 # a lost setpoint (or a stalled emulator): send again; if it was only late,
                 # wait_grant waits for both acknowledgements, so one setpoint stays in flight
                 log.debug("no tick acknowledgement within %.2f s: re-sending", tick_timeout)
+                now_wall = time.monotonic()
+                silent_since = silent_since or now_wall
+                if now_wall - silent_since > silence_s:
+                    # simulated time would stand still for ever: nothing, staleness
+                    # included, could end the flight
+                    raise FlightError(
+                        f"lockstep: no tick acknowledgement for {silence_s:g} s of wall "
+                        "time: the emulator stopped (or is no longer in --lockstep)")
+            else:
+                silent_since = 0.0
 
     async def _wall_fallback_loop(self) -> None:
         """Wall clock: steps come from :meth:`_on_pacing`; when the pacing telemetry is late

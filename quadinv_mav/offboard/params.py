@@ -49,6 +49,9 @@ class OffboardParams:
     tick_timeout_s: float = param(
         "Lockstep: wall time to wait for a tick acknowledgement before re-sending (a lost "
         "setpoint)", unit="s", default=0.1, min=0.005, max=30.0)
+    lockstep_silence_s: float = param(
+        "Lockstep: wall time without any tick acknowledgement after which the emulator counts "
+        "as gone and the flight ends with an error", unit="s", default=5.0, min=0.5, max=60.0)
     land_timeout_s: float = param("Clock time allowed for landing and disarming", unit="s",
                                   default=60.0, min=1.0, max=600.0)
 

@@ -228,3 +228,21 @@ async def test_the_autopilot_leaving_offboard_mid_mission_ends_it_with_a_landing
     land = [t for t, what in r.events if what.startswith("land:")]
     assert land and 0.0 < land[0] - switched[0] <= 1.0 + 2 / 250  # the 1 Hz heartbeat
     assert not r.mission_completed and r.landed and r.disarmed
+
+
+async def test_a_lockstep_emulator_that_dies_mid_mission_ends_the_flight_with_an_error() -> None:
+    # its simulated time stops for ever: no staleness can be seen on it, the wall-time
+    # silence of the tick acknowledgements ends the flight (and its landing wait)
+    gone: list[bool] = []
+
+    def kill(flight: Flight, sim: SimBridge) -> None:
+        if not gone and flight.phase == "mission" and flight.clock.now() - flight._t_start > 5:
+            gone.append(True)
+            assert sim.api.transport is not None
+            sim.api.transport.close()  # the emulator's API socket: nothing in, nothing out
+
+    with pytest.raises(FlightError, match=r"lockstep: no tick acknowledgement for 1 s of wall "
+                                          r"time: the emulator stopped"):
+        await fly_lockstep("sih_quadx", mission("hover"), during=kill,
+                           params=OffboardParams(lockstep_silence_s=1.0))
+    assert gone
