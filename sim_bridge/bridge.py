@@ -170,17 +170,15 @@ class _Link(asyncio.DatagramProtocol):
 
     def _spin(self, b: SimBridge) -> None:
         """Lockstep: poll the socket for the client's next datagrams for up to ``b.spin_s``
-        after each, handling them here, then go back to the event loop (see
-        SimConfig.lockstep_spin_us). Anything but the usual setpoint datagram ends the wait
-        after the general path has handled it."""
+        after each, handling each as the event loop would (through ``datagram_received``, so
+        a tap on it sees them), then go back to the event loop (see
+        SimConfig.lockstep_spin_us)."""
         sock = self._spin_sock
         if sock is None:
             assert self.transport is not None
             fd = self.transport.get_extra_info("socket").fileno()
             sock = self._spin_sock = socket.socket(fileno=os.dup(fd))
             sock.setblocking(False)
-        fast = b.fast_path
-        assert fast is not None
         clock = time.perf_counter
         recv = sock.recvfrom
         wait_s = b.spin_s
@@ -194,9 +192,7 @@ class _Link(asyncio.DatagramProtocol):
                     if clock() > end:
                         return
                     continue
-                if not fast.datagram(b, self, data, addr):
-                    self.datagram_received(data, addr)
-                    return
+                self.datagram_received(data, addr)
                 end = clock() + wait_s
         finally:
             self._spinning = False

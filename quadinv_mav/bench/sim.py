@@ -158,7 +158,7 @@ def _proc_cpu_s(pid: int) -> float:
 
 def fly(pinned: bool, flight_s: float = FLIGHT_S, lean: bool = False,
         emulator_tree: str | None = None, pipeline: bool = False,
-        spin_us: int = 0) -> dict[str, float]:
+        spin_us: int = 0, emulator_args: tuple[str, ...] = ()) -> dict[str, float]:
     """One lockstep flight against a separate emulator process; returns RTF and details.
 
     ``lean``: the client turns off every default stream but HEARTBEAT and ODOMETRY (with
@@ -176,6 +176,7 @@ def fly(pinned: bool, flight_s: float = FLIGHT_S, lean: bool = False,
         cmd.append("--pipeline")
     if spin_us:
         cmd += ["--spin-us", str(spin_us)]
+    cmd += emulator_args
     preexec = None
     if pinned and hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {0})

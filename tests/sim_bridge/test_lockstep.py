@@ -164,3 +164,21 @@ def test_polling_for_the_next_datagram_changes_no_result(pipeline) -> None:
     assert sleeping["sim_s"] == spinning["sim_s"] == 2.0
     assert sleeping["final_z_ned_m"] < -0.5  # it climbed
     assert spinning["final_z_ned_m"] == sleeping["final_z_ned_m"]
+
+
+@pytest.mark.slow
+def test_sim_log_records_every_setpoint_received_while_polling(tmp_path) -> None:
+    """`sim --log` taps datagram_received: the busy wait hands its datagrams through it too."""
+    from quadinv_mav.bench.sim import RATE_HZ, fly
+    from quadinv_mav.logs.tlog_reader import TlogReader
+
+    log = tmp_path / "sim.tlog"
+    r = fly(pinned=False, flight_s=1.0, pipeline=True, spin_us=2000,
+            emulator_args=("--log", str(log)))
+    assert r["sim_s"] == 1.0
+    msgs = list(TlogReader(log, decode=None))
+    setpoints = [m for m in msgs if m.msgid == 82]
+    # the client's 300 + 2 setpoints before the flight and RATE_HZ x 1 s in it, all on link 3
+    assert len(setpoints) == 302 + RATE_HZ
+    assert all(m.sysid == 255 and m.t_us & 3 == 3 for m in setpoints)
+    assert sum(m.msgid == 2 for m in msgs) >= len(setpoints)  # a tick for each
