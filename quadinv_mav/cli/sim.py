@@ -13,6 +13,7 @@ import argparse
 import asyncio
 import contextlib
 import signal
+import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -128,6 +129,7 @@ async def _main(args: argparse.Namespace) -> int:
         sim = await stack.enter_async_context(SimBridge(config, on_event=console))
         holder.append(sim)
         extra = ""
+        writer = None
         if args.log:
             from quadinv_mav.logs.tlog import TlogWriter
 
@@ -155,6 +157,10 @@ async def _main(args: argparse.Namespace) -> int:
               + "); Ctrl-C to stop", flush=True)
         await stop.wait()
         print("sim: stopping", flush=True)
+        if writer is not None and writer.error is not None:
+            print(f"sim: {writer.error}; the log holds the {writer.records} records before it",
+                  file=sys.stderr, flush=True)
+            return 1
     return 0
 
 
