@@ -84,6 +84,10 @@ LIFTOFF_HEIGHT_M = 0.05
 STREAM_HOLD_GUARD_S = 3.0
 """Lockstep: the longest wall time the stream waits for a command's answer (the command layer
 re-sends every 0.5 s, 4 tries)."""
+TILT_MARGIN = 0.8
+"""A commanded trajectory may need at most this share of ``max_tilt_deg`` (tracking adds)."""
+THRUST_MARGIN = 0.8
+"""... and at most this share of the motors' thrust (the attitude loop needs the rest)."""
 
 MSG_SET_ATTITUDE_TARGET = mavlink2.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET
 MSG_SET_ACTUATOR_CONTROL_TARGET = mavlink2.MAVLINK_MSG_ID_SET_ACTUATOR_CONTROL_TARGET
@@ -280,7 +284,7 @@ class Flight:
                 return CommandResult(False, f"unknown command {type(command).__name__}")
         except QuadinvError as exc:
             return CommandResult(False, str(exc))
-        reason = self._outside_fence(traj)
+        reason = self._outside_fence(traj) or self._too_fast(traj)
         if reason:
             return CommandResult(False, reason)
         self._set_trajectory(traj, mission=False)
@@ -298,17 +302,38 @@ class Flight:
                 return f"above the altitude limit ({self.p.max_altitude_m:g} m)"
         return ""
 
+    def _too_fast(self, traj: Trajectory) -> str:
+        """Why ``traj`` cannot be flown (its reference needs more tilt than TILT_MARGIN of the
+        tilt that aborts the mission, or more thrust than THRUST_MARGIN of the motors'), or
+        "". Sampled at 10 Hz, as the fence (a min-jerk piece's peaks last ~0.3 of it)."""
+        v = self.cfg.vehicle
+        g = v.gravity_m_s2
+        tilt_max = math.radians(self.p.max_tilt_deg) * TILT_MARGIN
+        acc_max = THRUST_MARGIN * 4.0 * v.motor_max_thrust_n / v.mass_kg
+        n = max(2, int(traj.duration_s * 10))
+        for i in range(n + 1):
+            a = traj.reference_at(traj.duration_s * i / n).acc_nwu_m_s2
+            up = a[2] + g  # the specific force the thrust must give, NWU (z up)
+            horiz = math.hypot(a[0], a[1])
+            tilt = math.atan2(horiz, up)
+            if tilt > tilt_max or math.hypot(horiz, up) > acc_max:
+                return (f"too fast to fly: the reference needs a tilt of {math.degrees(tilt):.0f}"
+                        f" deg and {math.hypot(horiz, up):.1f} m/s^2 of thrust (limits "
+                        f"{math.degrees(tilt_max):.0f} deg, {acc_max:.1f} m/s^2): slow it down")
+        return ""
+
     # --- public control ----------------------------------------------------------------------
     def event(self, what: str) -> None:
         self.events.append((self.clock.now() - self._t_start, what))
 
-    def request_land(self, reason: str) -> None:
-        """End the mission now and land (idempotent; first reason wins)."""
+    def request_land(self, reason: str, *, planned: bool = False) -> None:
+        """End the mission now and land (idempotent; first reason wins). A landing that is
+        not ``planned`` (the mission's end, reason "mission complete", is) is a failsafe."""
+        planned = planned or reason == "mission complete"
         if not self._land_event.is_set():
             self.event(f"land: {reason}")
-            log.log(logging.INFO if reason == "mission complete" else logging.WARNING,
-                    "landing: %s", reason)
-            if not self.failsafe and reason != "mission complete":
+            log.log(logging.INFO if planned else logging.WARNING, "landing: %s", reason)
+            if not self.failsafe and not planned:
                 self.failsafe = reason
             if self.clock.lockstep and self.phase in ("mission", "hold") and not self._land_hold:
                 # the hand-over to PX4's land at the very tick of the decision: simulated time
@@ -557,11 +582,19 @@ class Flight:
             self.request_land(f"the autopilot left {self._expected_mode} (mode {mode})"
                               f"{px4.autopilot_said(tr)}")
             return
+        if not tr.armed and tr.heartbeat_seen and t - self._expected_since > 1.5:
+            self.request_land("the autopilot disarmed the vehicle")  # end the flight
+            return
         cur = self._traj
-        if (self._traj_is_mission and cur is not None
-                and self._since(t, self._traj_t0) >= cur.duration_s):
+        if cur is None or self._since(t, self._traj_t0) < cur.duration_s:
+            return
+        if self._traj_is_mission:
             self.mission_completed = True
             self.request_land("mission complete")
+        elif cur.phases and cur.phases[-1].startswith("land"):
+            # a commanded trajectory is a reference to hold at its end, unless it lands
+            self.request_land("commanded mission complete (it ends with a landing)",
+                              planned=True)
 
     def _since(self, t: float, t0: float) -> float:
         """``t - t0``; in lockstep exactly the whole milliseconds between them, so that the

@@ -192,6 +192,9 @@ async def test_bad_commands_in_flight_are_rejected_with_a_reason_and_change_noth
                                          "speed_m_s": 5}]}}))
         acks.append(await f.command('{"id": "big", "command": "goto", "position_ned_m": [1, 0, -'
                                     + "9" * 400 + "]}"))
+        # inside every limit but the vehicle's: 30 m at 100 m/s needs ~80 deg of tilt
+        acks.append(await f.command({"id": "fast", "command": "goto",
+                                     "position_ned_m": [30, 0, -2], "speed_m_s": 100}))
         await f.client.publish(CMD, b"\x89PNG not json", qos=1)
         garbage = await f.obs.wait_for(lambda m: m[0] == ACK and m[1]["id"] is None)
         huge = json.dumps({"id": "huge", "command": "goto", "position_ned_m": [1.0, 0.0, -4.0],
@@ -204,13 +207,14 @@ async def test_bad_commands_in_flight_are_rejected_with_a_reason_and_change_noth
         assert f.flight._traj is before
         assert f.truth_distance_m(HOVER_NED_M) < 0.3
         assert f.flight.phase == "mission"
-    assert [a["status"] for a in acks] == ["rejected"] * 6
+    assert [a["status"] for a in acks] == ["rejected"] * 7
     assert "geofence" in acks[0]["reason"]
     assert "altitude" in acks[1]["reason"] or "500" in acks[1]["reason"]
     assert "must be finite" in acks[2]["reason"]
     assert "unknown command" in acks[3]["reason"]
     assert "geofence" in acks[4]["reason"]
     assert acks[5]["reason"] == "goto: position_ned_m[2]: must be finite, got -inf"
+    assert acks[6]["reason"].startswith("too fast to fly: the reference needs a tilt of")
     assert garbage[1]["status"] == "rejected" and "UTF-8" in garbage[1]["reason"]
     assert too_large[1] == {"id": None, "status": "rejected",
                             "reason": f"payload too large: {len(huge)} bytes > 65536"}
@@ -250,6 +254,35 @@ async def test_mission_hold_and_abort_over_mqtt_are_flown_by_the_emulated_vehicl
     assert result.landed and result.disarmed and result.failsafe == "remote abort"
     assert math.dist(f.sim.truth.position_ned_m[:2], stopped_at[:2]) < 0.3  # landed in place
     assert f.adapter.commands_applied == 4
+
+
+async def test_a_commanded_mission_that_ends_with_a_landing_ends_the_flight(
+        broker: Broker) -> None:
+    spot = (2.0, -1.0, -3.0)
+    async with flying(broker) as f:
+        ack = await f.command({"id": "m2", "command": "mission", "mission": {
+            "name": "hop and land", "segment": [
+                {"to_position_ned_m": list(spot), "duration_s": 3.0}, {"hover_s": 1.0},
+                {"land": True, "speed_m_s": 1.0}]}})
+        async with asyncio.timeout(120):
+            result = await f.task  # no `land` command: the mission's own landing ends it
+    assert ack["status"] == "accepted"
+    assert result.landed and result.disarmed and result.failsafe == ""
+    assert f.flight.phase == "done"
+    assert math.dist(f.sim.truth.position_ned_m[:2], spot[:2]) < 0.3  # landed there
+    assert any("commanded mission complete" in what for _, what in f.flight.events)
+
+
+async def test_a_vehicle_the_autopilot_disarms_in_flight_ends_its_flight(broker: Broker) -> None:
+    async with flying(broker) as f:
+        # a GCS's kill switch (force disarm) while the vehicle hovers at 2 m
+        ap = f.sim.autopilot
+        ok, _ = ap.commander.disarm(ap.time_s, True)
+        assert ok
+        async with asyncio.timeout(60):
+            result = await f.task
+    assert result.disarmed and result.failsafe == "the autopilot disarmed the vehicle"
+    assert f.flight.phase == "done"
 
 
 async def test_broker_restart_mid_flight_is_survived_and_no_acknowledged_command_is_lost(
