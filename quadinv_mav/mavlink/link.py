@@ -123,9 +123,7 @@ class MavLink:
         if msg.get_srcSystem() == self.sysid and msg.get_srcComponent() == self.compid:
             return
         if self.taps:
-            frame = bytes(msg.get_msgbuf())
-            for tap in self.taps:
-                tap("in", frame)
+            self._tap("in", bytes(msg.get_msgbuf()))
         self.rx_count[mtype] = self.rx_count.get(mtype, 0) + 1
         if mtype == "HEARTBEAT":
             self.heartbeats[(msg.get_srcSystem(), msg.get_srcComponent())] = msg
@@ -192,8 +190,18 @@ class MavLink:
         self.transport.write(frame)
         self.last_tx_mono = time.monotonic()
         self.tx_count += 1
-        for tap in self.taps:
-            tap("out", frame)
+        if self.taps:
+            self._tap("out", frame)
+
+    def _tap(self, direction: str, frame: bytes) -> None:
+        """Hand ``frame`` to every tap. A tap that raises is removed, logged once: a recorder's
+        bug must not drop a received message or break a send."""
+        for tap in list(self.taps):
+            try:
+                tap(direction, frame)
+            except Exception:
+                log.exception("link tap %r failed: removed, the link goes on without it", tap)
+                self.taps.remove(tap)
 
     def heartbeat(self) -> None:
         self.send(self.mav.heartbeat_encode(

@@ -217,6 +217,28 @@ async def test_tcp_client_and_server_exchange_frames_and_tap_sees_both_direction
     assert ("out", 21) in seen and any(d == "in" for d, _ in seen)
 
 
+async def test_a_failing_tap_is_dropped_and_costs_no_message_and_no_send(
+        udp_port: int, caplog) -> None:
+    calls: list[str] = []
+
+    def broken_recorder(direction: str, frame: bytes) -> None:
+        calls.append(direction)
+        raise OSError(28, "No space left on device")
+
+    client, vehicle = _pair(udp_port)
+    client.taps.append(broken_recorder)
+    async with client, vehicle:
+        vehicle.heartbeat()
+        hb = await client.wait_for(lambda m: m.get_type() == "HEARTBEAT", 2.0)  # still seen
+        got = vehicle.expect(lambda m: m.get_type() == "ATTITUDE")
+        client.send(client.mav.attitude_encode(7, 0, 0, 0, 0, 0, 0))  # still sent
+        assert (await asyncio.wait_for(got, 2.0)).time_boot_ms == 7
+    assert hb.get_srcSystem() == 1
+    assert len(calls) == 1  # called once (its first frame, either way), then removed
+    assert broken_recorder not in client.taps
+    assert "link tap" in caplog.text and "removed" in caplog.text
+
+
 async def test_tcp_connect_refused_is_a_clear_error(tcp_port: int) -> None:
     port = tcp_port
     with pytest.raises(LinkError, match=r"cannot connect.*is the autopilot or simulator running"):
