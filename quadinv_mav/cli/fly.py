@@ -145,9 +145,11 @@ async def fly(args: argparse.Namespace, cfg: FlightConfig, connect: str, *, lock
         raise QuadinvError("--lockstep needs --backend pymavlink (MAVSDK runs on the wall "
                            "clock: run the emulator in real time, --speed 1)")
     if args.mqtt:
-        from quadinv_mav.mqtt.settings import parse_broker_url
+        from quadinv_mav.mqtt.settings import check_topic_level, parse_broker_url
 
-        parse_broker_url(args.mqtt)  # a bad URL now, not after discovery
+        parse_broker_url(args.mqtt)  # a bad URL or vehicle id now, not after discovery
+        if args.mqtt_id is not None:
+            check_topic_level("--mqtt-id", args.mqtt_id)
     if not args.quiet and not args.json:
         print(f"connecting {spec} (pymavlink: {spec.pymavlink()}), backend {args.backend}",
               file=sys.stderr)

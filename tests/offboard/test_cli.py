@@ -134,6 +134,8 @@ def test_ctrl_c_lands_and_disarms_with_the_mavsdk_backend(tmp_path: Path) -> Non
      "baud -3 out of range"),
     (["fly", "--mission", "hover", "--mqtt", "notaurl", "--connect", "udpin://127.0.0.1:1"],
      "mqtt url: 'notaurl' is not mqtt://"),
+    (["fly", "--mission", "hover", "--mqtt", "mqtt://127.0.0.1:1", "--mqtt-id", "a/b",
+      "--connect", "udpin://127.0.0.1:1"], "--mqtt-id: 'a/b' must be"),
     (["fly", "--mission", "hover", "--backend", "mavsdk", "--lockstep", "--connect",
       "udpin://127.0.0.1:1"], "--lockstep needs --backend pymavlink"),
     (["demo", "--realtime"], "the paper's vehicle flies --output rates only in lockstep"),
