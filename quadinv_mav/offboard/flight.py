@@ -95,6 +95,49 @@ MSG_SET_ACTUATOR_CONTROL_TARGET = mavlink2.MAVLINK_MSG_ID_SET_ACTUATOR_CONTROL_T
 PHASES = ("connect", "prestream", "arming", "mission", "hold", "landing", "done")
 
 
+_RAMP_SAMPLES = 24
+"""Samples of each speed ramp of a circle piece for the speed check."""
+_MINJERK_ACCEL_PEAKS = (0.5 - math.sqrt(3.0) / 6.0, 0.5 + math.sqrt(3.0) / 6.0)
+"""Where a min-jerk move's acceleration peaks, as fractions of its duration."""
+
+
+def _fence_points(traj: Trajectory, center_nwu_m: Vec3) -> list[Vec3]:
+    """Points (NWU, m) whose being inside a convex fence centred on ``center_nwu_m`` means
+    ``traj`` is: a straight piece's two ends; for a circle piece, the points of its horizontal
+    circle nearest to and farthest from the centre."""
+    home = center_nwu_m
+    pts: list[Vec3] = []
+    for p in traj.pieces:
+        c = p.circle
+        if c is None:
+            pts += [p.p0_nwu_m, p.p1_nwu_m]
+            continue
+        dx, dy = c.center_nwu_m[0] - home[0], c.center_nwu_m[1] - home[1]
+        d = math.hypot(dx, dy)
+        ux, uy = (dx / d, dy / d) if d > 0.0 else (1.0, 0.0)
+        for k in (-1.0, 1.0):
+            pts.append((c.center_nwu_m[0] + k * c.radius_m * ux,
+                        c.center_nwu_m[1] + k * c.radius_m * uy, c.center_nwu_m[2]))
+    return pts
+
+
+def _accel_peak_times(traj: Trajectory) -> list[float]:
+    """Times (s) at which ``traj``'s acceleration is largest: each straight piece's two
+    peaks; a circle piece's speed ramps (sampled) and its cruise (centripetal, constant)."""
+    out: list[float] = []
+    for p in traj.pieces:
+        c = p.circle
+        if c is None:
+            out += [p.t0_s + p.duration_s * f for f in _MINJERK_ACCEL_PEAKS]
+            continue
+        ramp = min(c.ramp_s, p.duration_s / 2.0)
+        for i in range(_RAMP_SAMPLES + 1):
+            f = ramp * i / _RAMP_SAMPLES
+            out += [p.t0_s + f, p.t1_s - f]
+        out.append(p.t0_s + p.duration_s / 2.0)
+    return out
+
+
 @dataclass(frozen=True)
 class FlightConfig:
     vehicle: VehicleParams
@@ -291,11 +334,12 @@ class Flight:
         return CommandResult(True)
 
     def _outside_fence(self, traj: Trajectory) -> str:
+        """Why ``traj`` leaves the geofence or the altitude limit, or "". The fence (a disc
+        around home, a ceiling) is convex and a straight min-jerk piece stays on the segment
+        between its ends: its two ends decide. A circle piece is sampled."""
         assert self._safety is not None
         home = self._safety.home
-        n = max(2, int(traj.duration_s * 10))
-        for i in range(n + 1):
-            p = frames.nwu_to_ned(traj.reference_at(traj.duration_s * i / n).pos_nwu_m)
+        for p in map(frames.nwu_to_ned, _fence_points(traj, frames.ned_to_nwu(home))):
             if math.hypot(p[0] - home[0], p[1] - home[1]) > self.p.geofence_radius_m:
                 return f"outside the geofence ({self.p.geofence_radius_m:g} m from the start)"
             if home[2] - p[2] > self.p.max_altitude_m:
@@ -305,14 +349,14 @@ class Flight:
     def _too_fast(self, traj: Trajectory) -> str:
         """Why ``traj`` cannot be flown (its reference needs more tilt than TILT_MARGIN of the
         tilt that aborts the mission, or more thrust than THRUST_MARGIN of the motors'), or
-        "". Sampled at 10 Hz, as the fence (a min-jerk piece's peaks last ~0.3 of it)."""
+        "". Checked at each straight piece's two acceleration peaks (a min-jerk move's
+        acceleration peaks at 0.211 and 0.789 of it) and along each circle piece."""
         v = self.cfg.vehicle
         g = v.gravity_m_s2
         tilt_max = math.radians(self.p.max_tilt_deg) * TILT_MARGIN
         acc_max = THRUST_MARGIN * 4.0 * v.motor_max_thrust_n / v.mass_kg
-        n = max(2, int(traj.duration_s * 10))
-        for i in range(n + 1):
-            a = traj.reference_at(traj.duration_s * i / n).acc_nwu_m_s2
+        for t in _accel_peak_times(traj):
+            a = traj.reference_at(t).acc_nwu_m_s2
             up = a[2] + g  # the specific force the thrust must give, NWU (z up)
             horiz = math.hypot(a[0], a[1])
             tilt = math.atan2(horiz, up)
