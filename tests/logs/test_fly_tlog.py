@@ -10,7 +10,6 @@ import json
 import os
 import queue
 import signal
-import socket
 import subprocess
 import sys
 import threading
@@ -20,6 +19,7 @@ from contextlib import contextmanager
 from pathlib import Path
 
 import pytest
+from testkit import free_udp_port, short_hop_toml
 
 from quadinv_mav.logs.tlog import LINK_OUTGOING
 from quadinv_mav.logs.tlog_reader import TlogReader
@@ -28,34 +28,13 @@ pytestmark = [pytest.mark.io, pytest.mark.slow]
 
 REPO = Path(__file__).resolve().parents[2]
 MAVLOGDUMP = Path(sys.executable).parent / "mavlogdump.py"
-SHORT = """
-[mission]
-name = "short_hop"
-description = "1 m up in 2 s, hover 1 s, land"
-
-[[mission.segment]]
-to_position_ned_m = [0.0, 0.0, -1.0]
-duration_s = 2.0
-
-[[mission.segment]]
-hover_s = 1.0
-
-[[mission.segment]]
-land = true
-speed_m_s = 0.5
-"""
-
-
-def _free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
+SHORT = short_hop_toml(1.0)
 
 
 @contextmanager
 def _emulator() -> Iterator[int]:
     """`quadinv-mav sim --lockstep` in a subprocess; yields the UDP port `fly` listens on."""
-    api, client = _free_udp_port(), _free_udp_port()
+    api, client = free_udp_port(), free_udp_port()
     sim = subprocess.Popen(
         [sys.executable, "-m", "quadinv_mav.cli.main", "sim", "--lockstep", "--no-gcs",
          "--api-port", str(api), "--api-target", f"127.0.0.1:{client}",

@@ -12,13 +12,13 @@ import contextlib
 import itertools
 import json
 import math
-import socket
 from collections.abc import AsyncIterator
 from dataclasses import dataclass
 from typing import Any
 
 import pytest
 from mqtt_testkit import AckWaiter, Broker, GatedBackoff, observer
+from testkit import free_udp_port
 
 from quadinv_mav.cli.demo import emulator_params
 from quadinv_mav.config.vehicle import load_vehicle, vehicle_path
@@ -39,12 +39,6 @@ sim_bridge = pytest.importorskip("sim_bridge")
 
 CMD, ACK, STATE = "quadinv/sys1/cmd", "quadinv/sys1/ack", "quadinv/sys1/state"
 HOVER_NED_M = (0.0, 0.0, -3.0)
-
-
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 @dataclass

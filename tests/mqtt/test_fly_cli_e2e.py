@@ -7,13 +7,13 @@ import asyncio
 import json
 import math
 import signal
-import socket
 import sys
 from pathlib import Path
 from typing import Any
 
 import pytest
 from mqtt_testkit import Broker, observer
+from testkit import free_udp_port, short_hop_toml
 
 pytestmark = [pytest.mark.io, pytest.mark.mqtt, pytest.mark.slow]
 
@@ -113,28 +113,7 @@ async def test_two_fly_processes_on_one_broker_are_commanded_and_monitored(
     assert len(offline) == 2
 
 
-SHORT_HOP = """
-[mission]
-name = "short_hop"
-description = "1 m up in 2 s, hover 2 s, land"
-
-[[mission.segment]]
-to_position_ned_m = [0.0, 0.0, -1.0]
-duration_s = 2.0
-
-[[mission.segment]]
-hover_s = 2.0
-
-[[mission.segment]]
-land = true
-speed_m_s = 0.5
-"""
-
-
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
+SHORT_HOP = short_hop_toml(2.0)
 
 
 async def test_fly_with_mqtt_is_sys_of_the_vehicle_under_the_urls_prefix(

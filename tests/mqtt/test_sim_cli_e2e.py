@@ -5,22 +5,16 @@ from __future__ import annotations
 import asyncio
 import math
 import signal
-import socket
 import sys
 from pathlib import Path
 
 import pytest
 from mqtt_testkit import Broker, observer
+from testkit import free_udp_port
 
 pytestmark = [pytest.mark.io, pytest.mark.mqtt, pytest.mark.slow]
 
 REPO = Path(__file__).resolve().parents[2]
-
-
-def _free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 async def test_sim_publishes_ground_truth_under_sys_of_its_sysid(broker: Broker) -> None:
@@ -28,8 +22,8 @@ async def test_sim_publishes_ground_truth_under_sys_of_its_sysid(broker: Broker)
     # the prefix comes from the URL, as it would for `fly` given the same URL
     sim = await asyncio.create_subprocess_exec(
         sys.executable, "-m", "quadinv_mav.cli.main", "sim", "--lockstep", "--instance", "1",
-        "--no-gcs", "--api-port", str(_free_udp_port()),
-        "--api-target", f"127.0.0.1:{_free_udp_port()}", "--mqtt", f"{broker.url}?prefix=lab/sim",
+        "--no-gcs", "--api-port", str(free_udp_port()),
+        "--api-target", f"127.0.0.1:{free_udp_port()}", "--mqtt", f"{broker.url}?prefix=lab/sim",
         "--mqtt-rate", "20", cwd=REPO, stdout=asyncio.subprocess.DEVNULL,
         stderr=asyncio.subprocess.PIPE)
     try:

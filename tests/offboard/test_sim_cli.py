@@ -5,13 +5,13 @@ from __future__ import annotations
 import json
 import queue
 import signal
-import socket
 import subprocess
 import sys
 import threading
 from pathlib import Path
 
 import pytest
+from testkit import free_udp_port, short_hop_toml
 
 from quadinv_mav.cli.main import main
 from quadinv_mav.logs.reflight import command_stream
@@ -21,34 +21,13 @@ from quadinv_mav.logs.tlog_reader import TlogReader
 pytestmark = [pytest.mark.io, pytest.mark.slow]
 
 REPO = Path(__file__).resolve().parents[2]
-SHORT = """
-[mission]
-name = "short_hop"
-description = "1 m up in 2 s, hover 1 s, land"
-
-[[mission.segment]]
-to_position_ned_m = [0.0, 0.0, -1.0]
-duration_s = 2.0
-
-[[mission.segment]]
-hover_s = 1.0
-
-[[mission.segment]]
-land = true
-speed_m_s = 0.5
-"""
-
-
-def _free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
+SHORT = short_hop_toml(1.0)
 
 
 def test_sim_log_records_both_directions_like_the_clients_own_tlog(tmp_path, capsys):
     mission = tmp_path / "short_hop.toml"
     mission.write_text(SHORT)
-    api, client = _free_udp_port(), _free_udp_port()
+    api, client = free_udp_port(), free_udp_port()
     sim_log, fly_log = tmp_path / "sim" / "sim.tlog", tmp_path / "fly" / "flight.tlog"
     sim = subprocess.Popen(
         [sys.executable, "-m", "quadinv_mav.cli.main", "sim", "--lockstep", "--no-gcs",

@@ -8,11 +8,11 @@ loaded host. Every wait is on an event with a timeout, never a fixed sleep.
 from __future__ import annotations
 
 import asyncio
-import socket
 from collections.abc import AsyncIterator
 from typing import Any
 
 import pytest
+from testkit import free_udp_port
 
 from sim_bridge import SimBridge, SimConfig
 
@@ -29,12 +29,6 @@ from mavsdk.asyncio.plugins.telemetry import FlightMode, LandedState, TelemetryA
 
 pytestmark = [pytest.mark.io, pytest.mark.mavsdk, pytest.mark.slow]
 SPEED = 2.0
-
-
-def _free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 class Drone:
@@ -55,7 +49,7 @@ class Drone:
 
 @pytest.fixture
 async def drone() -> AsyncIterator[tuple[SimBridge, Drone]]:
-    port = _free_udp_port()
+    port = free_udp_port()
     cfg = SimConfig.from_vehicle_file("sih_quadx", lockstep=False, speed=SPEED, api_port=0,
                                       api_target=("127.0.0.1", port), gcs_link=False)
     async with SimBridge(cfg) as sim:
