@@ -147,7 +147,8 @@ def _run_ulog(args: argparse.Namespace, path: Path, progress: Any) -> int:
         raise QuadinvError("--stream and --format work on .tlog files; a .ulg has no MAVLink")
     if args.controller:
         return _run_controller(args, path, progress)
-    summary = summarize_ulog(path)
+    summary = summarize_ulog(path, progress)
+    progress.close()
     if args.types or args.nottypes:
         _filter_types(summary, _split(args.types), _split(args.nottypes))
     if args.plot:

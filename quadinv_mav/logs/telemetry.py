@@ -262,11 +262,11 @@ def _topic(ulog: Any, name: str) -> Any:
     return min(ds, key=lambda d: d.multi_id) if ds else None
 
 
-def telemetry_from_ulog(path: str | Path) -> Telemetry:
+def telemetry_from_ulog(path: str | Path, progress: Any = None) -> Telemetry:
     """Extract the vehicle's channels from a PX4 ULog through pyulog."""
     from quadinv_mav.logs.ulog import open_ulog
 
-    ulog = open_ulog(path)
+    ulog = open_ulog(path, progress)
     t0 = ulog.start_timestamp
     tel = Telemetry(source=str(path), vehicle=str(ulog.msg_info_dict.get("ver_hw", "PX4")),
                     t0_unix_s=0.0)
@@ -322,5 +322,5 @@ def telemetry_from_ulog(path: str | Path) -> Telemetry:
 def load_telemetry(path: str | Path, *, dialect: str = "all", progress: Any = None) -> Telemetry:
     """Telemetry of a .ulg (pyulog) or a .tlog."""
     if str(path).lower().endswith(".ulg"):
-        return telemetry_from_ulog(path)
+        return telemetry_from_ulog(path, progress)
     return telemetry_from_tlog(path, dialect=dialect, progress=progress)

@@ -12,6 +12,8 @@ from __future__ import annotations
 import contextlib
 import io
 import logging
+import os
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -33,15 +35,37 @@ def _release(v: int) -> str:
     return f"{v >> 24 & 0xFF}.{v >> 16 & 0xFF}.{v >> 8 & 0xFF} {kinds.get(v & 0xFF, v & 0xFF)}"
 
 
-def open_ulog(path: str | Path) -> Any:
+class _ProgressFile:
+    """A binary file that reports how far it has been read: ``progress(done, total)`` (bytes)
+    on every read (pyulog reads a ULog through one call, in small pieces)."""
+
+    def __init__(self, f: Any, total: int, progress: Callable[[int, int], None]) -> None:
+        self._f = f
+        self._total = total
+        self._progress = progress
+
+    def read(self, n: int = -1) -> bytes:
+        data: bytes = self._f.read(n)
+        self._progress(self._f.tell(), self._total)
+        return data
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._f, name)
+
+
+def open_ulog(path: str | Path, progress: Callable[[int, int], None] | None = None) -> Any:
     """``pyulog.ULog(path)``; its stdout warnings go to logging, its errors become one
-    LogFormatError line."""
+    LogFormatError line. ``progress(done_bytes, total_bytes)`` follows the parse."""
     from pyulog import ULog
 
     captured = io.StringIO()
     try:
-        with contextlib.redirect_stdout(captured):
-            ulog = ULog(str(path))
+        with contextlib.redirect_stdout(captured), open(path, "rb") as f:
+            src: Any = f if progress is None else _ProgressFile(
+                f, os.fstat(f.fileno()).st_size, progress)
+            ulog = ULog(src)
+    except OSError as exc:
+        raise LogFormatError(f"cannot read ULog {path}: {exc.strerror or exc}") from None
     except Exception as exc:  # pyulog raises bare exceptions on corrupt files
         raise LogFormatError(f"cannot read ULog {path}: {exc}") from None
     finally:
@@ -81,8 +105,9 @@ def truncated_tail(data: bytes, appended_offsets: list[int]) -> int:
     return max(n - p, 0)
 
 
-def summarize_ulog(path: str | Path) -> dict[str, Any]:
-    ulog = open_ulog(path)
+def summarize_ulog(path: str | Path,
+                   progress: Callable[[int, int], None] | None = None) -> dict[str, Any]:
+    ulog = open_ulog(path, progress)
     appended = [int(o) for o in getattr(ulog, "_appended_offsets", None) or []]
     try:
         truncated = truncated_tail(Path(path).read_bytes(), appended)

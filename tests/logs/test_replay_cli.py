@@ -231,6 +231,19 @@ def test_progress_bar_on_stderr_when_asked_and_none_by_default_off_a_terminal(ca
     assert rc == 0 and err == ""
 
 
+@pytest.mark.parametrize("name", ["px4_sitl_quad_events_pyulog.ulg",
+                                  "px4_fmuv4pro_quad_appended_multiple_pyulog.ulg"])
+@pytest.mark.parametrize("controller", [False, True])
+def test_a_ulog_parse_draws_the_progress_bar_too(capsys, shared_log, name, controller):
+    path = shared_log(name)
+    rc, out, err = _run(capsys, path, "--json", "--progress",
+                        *(("--controller",) if controller else ()))
+    assert rc == 0 and json.loads(out)
+    frames = err.split("\r")
+    assert len(frames) >= 2 and frames[-1].rstrip().endswith("100.0%")
+    assert f"reading {path.name} [" in err and err.endswith("\n")
+
+
 @pytest.mark.io
 @pytest.mark.parametrize("name, extra", [
     ("ac_quad_2013-10-13_165851_mavlink-log.tlog", {}),
