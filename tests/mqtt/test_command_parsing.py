@@ -61,10 +61,14 @@ def test_mission_as_json_of_the_toml_schema_is_accepted_unchanged() -> None:
      "goto: speed_m_s: 1e-10 m/s must be >= 0.1 m/s"),
     ({"id": "x", "command": "goto", "position_ned_m": [0, 0, -1], "duration_s": 86400},
      "goto: duration_s: 86400 s must be <= 3600.0 s"),
-    # the same bounds for a mission (limits.py), and segments too short to compute
+    # the same bounds for a mission (limits.py: stricter than a mission file's) ...
+    ({"id": "x", "command": "mission", "mission": {"name": "m", "segment": [
+        {"hover_s": 1}, {"to_position_ned_m": [0, 0, -1], "speed_m_s": 0.05}]}},
+     "mission.segment[1].speed_m_s: 0.05 m/s must be >= 0.1 m/s in a command"),
+    # ... and a mission file's own bounds (control/mission.py) before them
     ({"id": "x", "command": "mission", "mission": {"name": "m", "segment": [
         {"hover_s": 1}, {"to_position_ned_m": [0, 0, -1], "speed_m_s": 1e-10}]}},
-     "mission.segment[1].speed_m_s: 1e-10 m/s must be >= 0.1 m/s in a command"),
+     "mission.segment[1].speed_m_s: 1e-10 m/s must be >= 0.01 m/s"),
     ({"id": "x", "command": "mission", "mission": {"name": "m", "segment": [
         {"to_position_ned_m": [0, 0, -1], "duration_s": 2}, {"hover_s": 2000},
         {"hover_s": 2000}]}},
@@ -73,7 +77,7 @@ def test_mission_as_json_of_the_toml_schema_is_accepted_unchanged() -> None:
         {"hover_s": 500}] * 10}}, "mission: lasts 5000 s"),
     ({"id": "x", "command": "mission", "mission": {"name": "m", "segment": [
         {"to_position_ned_m": [0, 0, -1], "duration_s": 2}, {"hover_s": 1e-300}]}},
-     "mission: a segment is too short to compute (float division by zero)"),
+     "mission.segment[1].hover_s: 1e-300 s must be >= 0.05 s"),
     ({"id": "x", "command": "goto", "position_ned_m": [0, 0, 2e5]},
      "goto: position_ned_m[2]: 200000.0 m must be <= 100000.0 m"),
     ({"id": "x", "command": "goto", "position_ned_m": [0, "1", 0]},
