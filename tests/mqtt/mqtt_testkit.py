@@ -214,6 +214,20 @@ class FencedCommander:
         return CommandResult(True)
 
 
+class GatedCommander(FencedCommander):
+    """A FencedCommander that holds each command until ``gate`` is set; ``entered`` tells
+    that one has arrived (a commander busy for as long as a test wants)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.gate = asyncio.Event()
+        self.entered = asyncio.Event()
+
+    async def submit(self, command: Command) -> CommandResult:
+        self.entered.set()
+        await self.gate.wait()
+        return await super().submit(command)
+
 class AckWaiter:
     """Subscribes to acks (and anything else) and lets a test wait for specific messages."""
 

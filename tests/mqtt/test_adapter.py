@@ -9,7 +9,14 @@ import time
 
 import aiomqtt
 import pytest
-from mqtt_testkit import Broker, FencedCommander, GatedBackoff, free_port, observer
+from mqtt_testkit import (
+    Broker,
+    FencedCommander,
+    GatedBackoff,
+    GatedCommander,
+    free_port,
+    observer,
+)
 
 from quadinv_mav.mqtt.adapter import MAX_QUEUED_COMMANDS, MqttAdapter
 from quadinv_mav.mqtt.backoff import Backoff
@@ -187,16 +194,7 @@ async def test_a_retained_command_is_never_applied(broker: Broker,
 
 async def test_a_command_flood_is_bounded_and_the_excess_rejected_as_busy(
         broker: Broker) -> None:
-    class SlowCommander(FencedCommander):
-        gate = asyncio.Event()
-        entered = asyncio.Event()
-
-        async def submit(self, command: Command) -> CommandResult:
-            self.entered.set()
-            await self.gate.wait()
-            return await super().submit(command)
-
-    commander = SlowCommander()
+    commander = GatedCommander()
     n = MAX_QUEUED_COMMANDS + 1 + 40  # one in the commander, a full queue, 40 too many
     async with observer(broker, ACK) as (client, obs), \
             MqttAdapter(broker.url, "sys1", commander):
@@ -310,15 +308,6 @@ async def test_broker_restart_is_survived_and_no_acknowledged_command_is_lost(
 
 async def test_an_ack_made_while_the_broker_is_away_is_delivered_when_it_is_back(
         broker: Broker) -> None:
-    class GatedCommander(FencedCommander):
-        gate = asyncio.Event()
-        entered = asyncio.Event()
-
-        async def submit(self, command: Command) -> CommandResult:
-            self.entered.set()
-            await self.gate.wait()
-            return await super().submit(command)
-
     commander = GatedCommander()
     backoff = GatedBackoff()
     async with MqttAdapter(broker.url, "sys1", commander, backoff=backoff) as adapter:
