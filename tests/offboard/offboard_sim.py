@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
-import socket
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
+
+from testkit import free_udp_port
 
 from quadinv_mav.cli.demo import emulator_params
 from quadinv_mav.config.vehicle import load_vehicle, vehicle_path
@@ -17,12 +18,6 @@ from quadinv_mav.offboard.clock import LockstepClock
 from quadinv_mav.offboard.flight import Flight, FlightConfig, FlightResult
 from quadinv_mav.offboard.params import OffboardParams
 from sim_bridge.bridge import SimBridge, SimConfig
-
-
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def mission(name_or_mapping: str | Mapping[str, Any]) -> Mission:

@@ -45,6 +45,22 @@ async def test_case1_path_scaled_to_the_sih_quadx_tracks_within_2_cm(output: str
     assert r.mission_completed and r.landed and r.disarmed
 
 
+@pytest.mark.parametrize(("vehicle", "flight", "latency_ms", "rms_m"), [
+    ("sih_quadx", "hover", 50.0, 0.15),
+    # the paper's vehicle (1 rad/s^2 of torque headroom) diverges from about 20 ms on
+    # (docs/OFFBOARD.md, "The paper's vehicle on the wall clock")
+    ("paper", "paper_case1", 12.0, 1 * CM)])
+async def test_telemetry_arriving_late_still_flies_within_each_vehicles_margin(
+        vehicle: str, flight: str, latency_ms: float, rms_m: float) -> None:
+    """SIM_FI_LAT_MS delays every telemetry frame by that much simulated time: the controller
+    works on state that old, deterministically."""
+    f = await fly_lockstep(vehicle, mission(flight), extra_px4_params=(
+        ("SIM_FI_LAT_MS", latency_ms),), params=OffboardParams(tick_timeout_s=1.0))
+    r = f.result
+    assert r.mission_completed and r.landed and r.disarmed and not r.failsafe
+    assert all(e <= rms_m for e in r.rms_pos_err_m), r.rms_pos_err_m
+
+
 async def test_every_flight_streams_setpoints_of_the_chosen_mode_and_records_both_ways() -> None:
     f = await fly_lockstep("sih_quadx", mission("hover"))
     out_ids = {b[7] | b[8] << 8 | b[9] << 16 for d, b in f.tlog if d == "out" and b[0] == 0xFD}
