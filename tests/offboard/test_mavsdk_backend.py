@@ -31,11 +31,16 @@ def _config(output: str = "rates") -> FlightConfig:
                         output=output)
 
 
-async def test_mavsdk_backend_flies_hover_and_lands() -> None:
+def _sih_quadx(lockstep: bool) -> tuple[int, SimConfig]:
+    """A free port for the flight and the emulator's config sending to it (SIH quadx)."""
     port = free_udp_port()
-    cfg = SimConfig.from_vehicle_file("sih_quadx", api_port=0, api_target=("127.0.0.1", port),
-                                      gcs_link=False, lockstep=False,
-                                      px4_params=emulator_params("sih_quadx"))
+    return port, SimConfig.from_vehicle_file(
+        "sih_quadx", api_port=0, api_target=("127.0.0.1", port), gcs_link=False,
+        lockstep=lockstep, px4_params=emulator_params("sih_quadx"))
+
+
+async def test_mavsdk_backend_flies_hover_and_lands() -> None:
+    port, cfg = _sih_quadx(False)
     frames: list[tuple[str, int, int]] = []  # direction, msgid low byte, source component
     async with SimBridge(cfg) as sim:
         res, record = await fly_mavsdk(parse_connection(f"udpin://127.0.0.1:{port}"), _config(),
@@ -62,10 +67,7 @@ async def test_mavsdk_backend_refuses_the_actuator_output() -> None:
 
 
 async def test_mavsdk_backend_holds_then_lands_on_telemetry_loss() -> None:
-    port = free_udp_port()
-    cfg = SimConfig.from_vehicle_file("sih_quadx", api_port=0, api_target=("127.0.0.1", port),
-                                      gcs_link=False, lockstep=False,
-                                      px4_params=emulator_params("sih_quadx"))
+    port, cfg = _sih_quadx(False)
     cut: list[float] = []
     async with SimBridge(cfg) as sim:
         def progress(d: Mapping[str, Any]) -> None:  # every 0.5 s of the mission
@@ -88,10 +90,7 @@ async def test_mavsdk_backend_holds_then_lands_on_telemetry_loss() -> None:
 
 async def test_mavsdk_backend_refuses_a_lockstep_emulator_before_arming() -> None:
     # MAVSDK has no lockstep: its setpoints would advance the emulator's time at their rate
-    port = free_udp_port()
-    cfg = SimConfig.from_vehicle_file("sih_quadx", api_port=0, api_target=("127.0.0.1", port),
-                                      gcs_link=False, lockstep=True,
-                                      px4_params=emulator_params("sih_quadx"))
+    port, cfg = _sih_quadx(True)
     async with SimBridge(cfg) as sim:
         with pytest.raises(FlightError, match=r"clock ran 0\.\d\dx wall time.*no lockstep"):
             await fly_mavsdk(parse_connection(f"udpin://127.0.0.1:{port}"), _config())
@@ -101,10 +100,7 @@ async def test_mavsdk_backend_refuses_a_lockstep_emulator_before_arming() -> Non
 async def test_mavsdk_backend_lands_when_the_autopilot_leaves_offboard() -> None:
     from sim_bridge.modes import Mode
 
-    port = free_udp_port()
-    cfg = SimConfig.from_vehicle_file("sih_quadx", api_port=0, api_target=("127.0.0.1", port),
-                                      gcs_link=False, lockstep=False,
-                                      px4_params=emulator_params("sih_quadx"))
+    port, cfg = _sih_quadx(False)
     switched: list[float] = []
     async with SimBridge(cfg) as sim:
         def progress(d: Mapping[str, Any]) -> None:  # every 0.5 s of the mission
