@@ -39,6 +39,7 @@ from quadinv_mav.errors import LinkError
 from quadinv_mav.mavlink.codec import Codec, frame_length
 from sim_bridge.autopilot import Autopilot, Setpoint, sih_params
 from sim_bridge.commander import SEV_CRITICAL, SEV_INFO, Event
+from sim_bridge.estimator import EstimateModel
 from sim_bridge.faults import FaultInjector
 from sim_bridge.inbound import attitude_target, single_frame_payload
 from sim_bridge.lockstep import Lockstep, flush_link
@@ -307,6 +308,8 @@ class SimBridge:
                 raise ConfigError(f"px4_params.{exc}") from None
         self.autopilot.setpoint_accepted_actuator = config.px4_version < (1, 14, 0)
         self.faults = FaultInjector(self.params, lambda: self.autopilot.time_us)
+        self.estimate_model = EstimateModel(self.params)
+        """What the telemetry reports as the estimate (SIM_EST_*, sim_bridge/estimator.py)."""
         self.codec = Codec("common")
         self.telemetry = TelemetryBuilder(self)
         # streamed messages: precompiled payload packers and CRC seeds (codec specs)
@@ -336,6 +339,7 @@ class SimBridge:
                                  self._att_crc_extra, self.boot_unix_us,
                                  config.lockstep_pipeline)
         """The quanta (sim_bridge/lockstep.py): run_quantum, the tick, pipelining."""
+        self.lockstep.estimate_model = self.estimate_model
         self.fast_path: Lockstep | None = self.lockstep if config.lockstep else None
         """Lockstep: the compiled path of the client's setpoint datagram."""
         self.spin_s = config.lockstep_spin_us * 1e-6

@@ -111,12 +111,17 @@ class Lockstep:
         self.held: Held | None = None
         """Pipelined: the output of the quantum computed ahead, per link."""
         self.held_tick_us = 0
+        self.estimate_model: Any = None
+        """The reported-estimate model (sim_bridge/estimator.py), advanced once per quantum."""
 
     # --- quanta ------------------------------------------------------------------------------
 
     def run_quantum(self, bridge: Any) -> None:
         """Advance simulated time by one quantum, queueing the telemetry that comes due."""
         ap = self.ap
+        model = self.estimate_model
+        if model is not None and model.enabled:
+            model.update(ap)  # at the quantum's start: its telemetry reports this output
         faults = bridge.faults
         if not faults.quiet() and (faults.active or faults.pending):
             for _ in range(self.steps_per_quantum):

@@ -142,6 +142,18 @@ DEFINITIONS: tuple[ParamDef, ...] = (
     _f("SIM_FI_NOISE_A", 0.0, 0.0, 0.5, "attitude estimate noise (std per axis)", "rad"),
     _f("SIM_FI_NOISE_G", 0.0, 0.0, 1.0, "gyro noise (std)", "rad/s"),
     _i("SIM_FI_SEED", 1, 0, 2**31 - 1, "random seed of fault injection, noise and gusts"),
+    # the reported estimate (sim_bridge/estimator.py; docs/SIM_BRIDGE.md "The px4 estimate")
+    _i("SIM_EST_MODE", 0, 0, 1, "reported estimate: 0 the truth, 1 PX4-like EKF2 output"),
+    _f("SIM_EST_DELAY_MS", 25.0, 0.0, 500.0, "estimate: state delay", "ms"),
+    _f("SIM_EST_RATE_HZ", 125.0, 1.0, 1000.0, "estimate: output rate", "Hz"),
+    _f("SIM_EST_VH_STD", 0.10, 0.0, 10.0, "estimate: horizontal velocity error (std)", "m/s"),
+    _f("SIM_EST_VV_STD", 0.05, 0.0, 10.0, "estimate: vertical velocity error (std)", "m/s"),
+    _f("SIM_EST_V_TAU", 2.0, 0.01, 600.0, "estimate: velocity error correlation time", "s"),
+    _f("SIM_EST_P_TAU", 5.0, 0.01, 600.0, "estimate: position error correction time", "s"),
+    _f("SIM_EST_P_NOISE", 0.02, 0.0, 10.0, "estimate: white position noise (std)", "m"),
+    _f("SIM_EST_V_NOISE", 0.05, 0.0, 10.0, "estimate: white velocity noise (std)", "m/s"),
+    _f("SIM_EST_Z_OFF", 0.0, -100.0, 100.0, "estimate: altitude offset (NED z)", "m"),
+    _f("SIM_EST_Z_DRIFT", -0.01, -1.0, 1.0, "estimate: altitude drift (NED z)", "m/s"),
 )
 
 _BY_NAME: dict[str, ParamDef] = {d.name: d for d in DEFINITIONS}

@@ -96,6 +96,8 @@ class TelemetryBuilder:
         self.ap: Autopilot = bridge.autopilot
         """Typed, so that the compiled builders read its state as C fields."""
         self.faults: Any = bridge.faults
+        self.model: Any = bridge.estimate_model
+        """The reported-estimate model (sim_bridge/estimator.py), off by default."""
         home = bridge.config.home
         self.home: tuple[float, float, float] = (float(home[0]), float(home[1]),
                                                  float(home[2]))
@@ -123,12 +125,23 @@ class TelemetryBuilder:
         ap = self.ap
         if self._est_t_us == ap.time_us:
             return self._est
-        bd = ap.body
         f = self.faults
-        pos: Vec3 = (bd.px, bd.py, bd.pz)
-        vel: Vec3 = (bd.vx, bd.vy, bd.vz)
-        q: Quat = (bd.qw, bd.qx, bd.qy, bd.qz)
-        om: Vec3 = (bd.wx, bd.wy, bd.wz)
+        model = self.model
+        pos: Vec3
+        vel: Vec3
+        q: Quat
+        om: Vec3
+        if model.enabled:  # what PX4's estimator reports (sim_bridge/estimator.py)
+            if not model.started:
+                model.update(ap)
+            out: Estimate = model.output
+            pos, vel, q, om = out
+        else:
+            bd = ap.body
+            pos = (bd.px, bd.py, bd.pz)
+            vel = (bd.vx, bd.vy, bd.vz)
+            q = (bd.qw, bd.qx, bd.qy, bd.qz)
+            om = (bd.wx, bd.wy, bd.wz)
         if f.noisy:
             sp: float = f.noise_position_m
             sv: float = f.noise_velocity_m_s

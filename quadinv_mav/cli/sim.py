@@ -69,6 +69,10 @@ def register(sub: Any) -> None:
     p.add_argument("--no-gcs", action="store_true", help="do not open the GCS link")
     p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
                    help="set a PX4 parameter at boot (repeatable)")
+    p.add_argument("--estimator", choices=("ideal", "px4"), default="ideal",
+                   help="what the telemetry reports as the estimate: the truth (ideal, the "
+                        "default) or a PX4 EKF2-like estimate with delay, wander and noise "
+                        "(px4; SIM_EST_* parameters, docs/SIM_BRIDGE.md)")
     p.add_argument("--log", default=None, metavar="PATH",
                    help="record the API link both ways as a .tlog (as a client's log reads)")
     p.add_argument("--mqtt", default=None, metavar="URL",
@@ -93,6 +97,13 @@ def _params(items: list[str]) -> tuple[tuple[str, float], ...]:
     return tuple(out)
 
 
+def _estimator_params(name: str) -> tuple[tuple[str, float], ...]:
+    """``--estimator``: the parameters of the preset (``--param`` given later overrides)."""
+    from sim_bridge.estimator import PX4_PRESET
+
+    return PX4_PRESET if name == "px4" else ()
+
+
 def _target(text: str | None) -> tuple[str, int] | None:
     if text is None:
         return None
@@ -113,7 +124,7 @@ async def _main(args: argparse.Namespace) -> int:
         lockstep_pipeline=args.pipeline, lockstep_spin_us=args.spin_us,
         px4_version=args.px4_version, api_port=args.api_port,
         api_target=_target(args.api_target), gcs_link=not args.no_gcs,
-        px4_params=_params(args.param),
+        px4_params=_estimator_params(args.estimator) + _params(args.param),
     )
     if args.home is not None:
         kwargs["home"] = args.home
