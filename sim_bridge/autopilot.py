@@ -34,7 +34,7 @@ _ZERO4 = (0.0, 0.0, 0.0, 0.0)
 _RATE_KEYS = ("MC_ROLLRATE", "MC_PITCHRATE", "MC_YAWRATE", "MC_RR_", "MC_PR_", "MC_YR_",
               "IMU_DGYRO")
 _VEHICLE_KEYS = ("SIH_MASS", "SIH_IXX", "SIH_IYY", "SIH_IZZ", "SIH_T_MAX", "SIH_Q_MAX",
-                 "SIH_L_ROLL", "SIH_KDV", "SIH_KDW", "SIH_T_TAU", "SIM_JP")
+                 "SIH_L_ROLL", "SIH_KDV", "SIH_KDW", "SIH_T_TAU", "SIM_JP", "SIM_KDV2")
 _ATT_KEYS = ("MC_ROLL_P", "MC_PITCH_P", "MC_YAW_P", "MC_YAW_WEIGHT", "MC_ROLLRATE_MAX",
              "MC_PITCHRATE_MAX", "MC_YAWRATE_MAX")
 
@@ -47,7 +47,7 @@ def sih_params(v: VehicleParams) -> dict[str, float]:
             "SIH_Q_MAX": v.yaw_moment_coeff_m * v.motor_max_thrust_n,
             "SIH_L_ROLL": v.arm_length_m / arm_factor, "SIH_KDV": v.linear_drag_n_s_m,
             "SIH_KDW": v.angular_damping_nm_s_rad, "SIH_T_TAU": v.motor_time_constant_s,
-            "SIM_JP": v.rotor_inertia_kg_m2}
+            "SIM_JP": v.rotor_inertia_kg_m2, "SIM_KDV2": v.quadratic_drag_n_s2_m2}
 
 
 class Setpoint(NamedTuple):
@@ -155,6 +155,7 @@ class Autopilot:
             "SIH_KDW": {"angular_damping_nm_s_rad": value},
             "SIH_T_TAU": {"motor_time_constant_s": value},
             "SIM_JP": {"rotor_inertia_kg_m2": value},
+            "SIM_KDV2": {"quadratic_drag_n_s2_m2": value},
         }[name]  # type: ignore[assignment]
         try:
             new = dataclasses.replace(v, **changes)  # type: ignore[arg-type]

@@ -125,6 +125,7 @@ DEFINITIONS: tuple[ParamDef, ...] = (
     _f("SIH_KDW", 0.025, 0.0, 100.0, "angular damping", "N m s/rad"),
     _f("SIH_T_TAU", 0.05, 0.0, 1.0, "motor time constant", "s"),
     _f("SIM_JP", 0.0, 0.0, 100.0, "rotor inertia (the paper's Jp)", "kg m^2"),
+    _f("SIM_KDV2", 0.0, 0.0, 10.0, "quadratic drag k: F = -k |v| v (not in SIH)", "N s^2/m^2"),
     _i("SIM_DIST_CASE", 0, 0, 3, "input disturbance: 0 none, 3 paper Case 3"),
     _f("SIM_WIND_N", 0.0, -50.0, 50.0, "steady wind towards north", "m/s"),
     _f("SIM_WIND_E", 0.0, -50.0, 50.0, "steady wind towards east", "m/s"),

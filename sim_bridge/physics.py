@@ -57,7 +57,7 @@ class RigidBody:
     """The simulated vehicle. Mutable by design: it is the simulation state, stepped in place."""
 
     __slots__ = ("_a_dt", "_a_val", "_consts", "_cx", "_cy", "_cz", "_h_gain", "ax", "ay", "az",
-                 "fac", "g", "ixx", "iyy", "izz", "jp", "k", "kdv", "kdw", "m", "mixer",
+                 "fac", "g", "ixx", "iyy", "izz", "jp", "k", "kdq", "kdv", "kdw", "m", "mixer",
                  "on_ground", "px", "py", "pz", "qw", "qx", "qy", "qz", "spin", "t_max", "tau_m",
                  "thrust_n", "u", "vehicle", "vx", "vy", "vz", "wx", "wy", "wz")
 
@@ -75,6 +75,7 @@ class RigidBody:
         self.jp = vehicle.rotor_inertia_kg_m2
         self.k = vehicle.thrust_coeff_n_s2
         self.kdv = vehicle.linear_drag_n_s_m
+        self.kdq = vehicle.quadratic_drag_n_s2_m2
         self.kdw = vehicle.angular_damping_nm_s_rad
         self.tau_m = vehicle.motor_time_constant_s
         self.spin = (1.0, 1.0, -1.0, -1.0) if vehicle.layout == "x" else (1.0, -1.0, 1.0, -1.0)
@@ -147,6 +148,13 @@ class RigidBody:
         fx = -thrust * r02 - kdv * (vx - wind_ned[0]) + force_ned[0]
         fy = -thrust * r12 - kdv * (vy - wind_ned[1]) + force_ned[1]
         fz = -thrust * r22 + mg - kdv * (vz - wind_ned[2]) + force_ned[2]
+        kdq = self.kdq
+        if kdq > 0.0:  # quadratic drag -k |v_air| v_air (not in SIH: a mismatch to fly)
+            rx, ry, rz = vx - wind_ned[0], vy - wind_ned[1], vz - wind_ned[2]
+            kv = kdq * math.sqrt(rx * rx + ry * ry + rz * rz)
+            fx -= kv * rx
+            fy -= kv * ry
+            fz -= kv * rz
         ax, ay, az = fx * inv_m, fy * inv_m, fz * inv_m
         # rotational dynamics
         wx, wy, wz = self.wx, self.wy, self.wz

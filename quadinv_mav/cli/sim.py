@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import contextlib
+import dataclasses
 import signal
 import sys
 import time
@@ -69,6 +70,10 @@ def register(sub: Any) -> None:
     p.add_argument("--no-gcs", action="store_true", help="do not open the GCS link")
     p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
                    help="set a PX4 parameter at boot (repeatable)")
+    p.add_argument("--mismatch", default="", metavar="KEY=VALUE,...",
+                   help="fly a vehicle that differs from --vehicle: mass, inertia, drag, "
+                        "motor_tau, rate_gains (factors), quadratic_drag (N s^2/m^2), "
+                        "latency_ms (sim_bridge/mismatch.py)")
     p.add_argument("--estimator", choices=("ideal", "px4"), default="ideal",
                    help="what the telemetry reports as the estimate: the truth (ideal, the "
                         "default) or a PX4 EKF2-like estimate with delay, wander and noise "
@@ -129,6 +134,12 @@ async def _main(args: argparse.Namespace) -> int:
     if args.home is not None:
         kwargs["home"] = args.home
     config = SimConfig.from_vehicle_file(args.vehicle, **kwargs)
+    if args.mismatch:
+        from sim_bridge.mismatch import mismatch_params, parse_mismatch
+
+        perturbed = mismatch_params(parse_mismatch(args.mismatch), config.vehicle,
+                                    dict(config.px4_params))
+        config = dataclasses.replace(config, px4_params=config.px4_params + perturbed)
     holder: list[Any] = []
     console = Console(lambda: holder[0].time_s if holder else 0.0)
     stop = asyncio.Event()

@@ -53,6 +53,9 @@ class VehicleParams:
                                      unit="N s/m", default=0.0, min=0.0, max=100.0)
     angular_damping_nm_s_rad: float = param("Angular damping (SIH_KDW)", unit="N m s/rad",
                                             default=0.0, min=0.0, max=100.0)
+    quadratic_drag_n_s2_m2: float = param(
+        "Quadratic translational drag coefficient: F = -k |v| v (SIH has none: 0)",
+        unit="N s^2/m^2", default=0.0, min=0.0, max=10.0)
 
     def __post_init__(self) -> None:
         if 4.0 * self.motor_max_thrust_n <= self.mass_kg * self.gravity_m_s2:
