@@ -16,6 +16,7 @@ from typing import Any
 
 from quadinv_mav import frames
 from quadinv_mav.config.spec import ConfigError, load_dataclass, param, read_toml
+from quadinv_mav.control.paths import figure_eight, minimum_jerk_spline, waypoint_durations_s
 from quadinv_mav.control.trajectory import (
     Piece,
     Trajectory,
@@ -100,7 +101,38 @@ class CircleSegment:
                             default=False)
 
 
-Segment = MoveSegment | HoverSegment | LandSegment | CircleSegment
+@dataclass(frozen=True)
+class FigureEightSegment:
+    figure_eight_length_m: float = param(
+        "Length (north-south extent) of a horizontal figure-eight centred on the current "
+        "point, which it crosses twice per turn", unit="m", min=0.2, max=2000.0)
+    width_m: float = param("Width (east-west extent)", unit="m", min=0.1, max=2000.0)
+    speed_m_s: float = param("Peak speed (at the crossing)", unit="m/s", min=0.05, max=50.0)
+    turns: float = param("Number of figure-eights", min=0.0, min_exclusive=True, max=1000.0,
+                         default=1.0)
+    ramp_s: float = param("Time to reach (and to leave) the cruise", unit="s", min=0.1,
+                          max=600.0, default=3.0)
+
+
+@dataclass(frozen=True)
+class WaypointsSegment:
+    waypoints_ned_m: tuple[tuple[float, float, float], ...] = param(
+        "Points flown through on a minimum-jerk spline (PX4 local NED), from the current "
+        "point, stopping at the last", unit="m", min=-POS_LIMIT_M, max=POS_LIMIT_M)
+    speed_m_s: float = param("Mean speed between points", unit="m/s", min=MIN_SPEED_M_S,
+                             max=50.0)
+
+    def __post_init__(self) -> None:
+        if not 1 <= len(self.waypoints_ned_m) <= MAX_WAYPOINTS:
+            raise ConfigError(f"waypoints_ned_m: expected 1 to {MAX_WAYPOINTS} points, got "
+                              f"{len(self.waypoints_ned_m)}")
+
+
+MAX_WAYPOINTS = 200
+"""Most points in one waypoints segment (the spline solves a 6n x 6n system once)."""
+
+Segment = (MoveSegment | HoverSegment | LandSegment | CircleSegment | FigureEightSegment
+           | WaypointsSegment)
 
 
 @dataclass(frozen=True)
@@ -155,6 +187,23 @@ class Mission:
                 psi1 = psi
                 # a fractional number of turns ends elsewhere on the circle
                 target = piece_end_nwu_m(pieces[-1])
+            elif isinstance(seg, FigureEightSegment):
+                curve, dur = figure_eight(pos, seg.figure_eight_length_m, seg.width_m,
+                                          seg.speed_m_s, seg.turns, seg.ramp_s)
+                psi1 = psi
+                target = curve.sample(dur, dur)[0]
+                pieces.append(Piece(f"eight{i}", t, dur, pos, target, psi, psi, curve=curve))
+            elif isinstance(seg, WaypointsSegment):
+                pts = [pos, *(frames.ned_to_nwu(w) for w in seg.waypoints_ned_m)]
+                durs = waypoint_durations_s(pts, seg.speed_m_s, MIN_SEGMENT_S * 20)
+                psi1 = psi
+                t_k = t
+                for k, (spl, d) in enumerate(zip(minimum_jerk_spline(pts, durs), durs,
+                                                 strict=True)):
+                    pieces.append(Piece(f"waypoints{i}.{k}", t_k, d, pts[k], pts[k + 1], psi,
+                                        psi, curve=spl))
+                    t_k += d
+                target = pts[-1]
             elif isinstance(seg, HoverSegment):
                 psi1 = psi if seg.yaw_deg is None else unwrap_to(psi, math.radians(seg.yaw_deg))
                 target = pos
@@ -165,18 +214,27 @@ class Mission:
                 dur = max(abs(pos[2] - ground_z_nwu) / seg.speed_m_s, 0.5)
                 psi1 = psi
                 pieces.append(Piece(f"land{i}", t, dur, pos, target, psi, psi1))
-            t += pieces[-1].duration_s
+            t = pieces[-1].t1_s
             pos, psi = target, psi1
         return Trajectory(pieces)
+
+
+_KINDS = ("to_position_ned_m", "hover_s", "land", "circle_radius_m", "figure_eight_length_m",
+          "waypoints_ned_m")
+"""The key that says which kind a segment is."""
 
 
 def _segment(path: str, seg: Any) -> Segment:
     if not isinstance(seg, Mapping):
         raise ConfigError(f"{path}: expected a table, got {type(seg).__name__}")
-    kinds = [k for k in ("to_position_ned_m", "hover_s", "land", "circle_radius_m") if k in seg]
+    kinds = [k for k in _KINDS if k in seg]
     if len(kinds) != 1:
-        raise ConfigError(f"{path}: a segment needs exactly one of to_position_ned_m, hover_s, "
-                          f"land or circle_radius_m (got {', '.join(kinds) or 'none'})")
+        raise ConfigError(f"{path}: a segment needs exactly one of {', '.join(_KINDS)} "
+                          f"(got {', '.join(kinds) or 'none'})")
+    if kinds[0] == "figure_eight_length_m":
+        return load_dataclass(FigureEightSegment, seg, path=path)
+    if kinds[0] == "waypoints_ned_m":
+        return load_dataclass(WaypointsSegment, seg, path=path)
     if kinds[0] == "to_position_ned_m":
         return load_dataclass(MoveSegment, seg, path=path)
     if kinds[0] == "hover_s":

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 from quadinv_mav import frames
 from quadinv_mav.control import minjerk
 from quadinv_mav.control.fastinit import fast_constructor
+from quadinv_mav.control.paths import Curve
 from quadinv_mav.control.types import Reference, Vec3
 from quadinv_mav.errors import QuadinvError
 
@@ -43,6 +44,9 @@ class Piece:
     psi1_rad: float
     circle: Circle | None = None
     """A circle piece flies this instead of the straight min-jerk move (p1 = p0)."""
+    curve: Curve | None = None
+    """A curved piece (figure-eight, spline: control/paths.py) flies this instead; p1 is where
+    it ends."""
 
     @property
     def t1_s(self) -> float:
@@ -84,6 +88,8 @@ def circle_piece(phase: str, t0_s: float, start_nwu_m: Vec3, psi_rad: float, rad
 
 def piece_end_nwu_m(p: Piece) -> Vec3:
     """Where a piece ends (NWU, m)."""
+    if p.curve is not None:
+        return p.curve.sample(p.duration_s, p.duration_s)[0]
     if p.circle is None:
         return p.p1_nwu_m
     return _circle_reference(p.circle, p.duration_s, p.duration_s)[0]
@@ -176,8 +182,12 @@ class Trajectory:
             tau = 0.0
         elif tau > p.duration_s:
             tau = p.duration_s
-        if p.circle is not None:
-            pos, vel, acc, jerk, snap = _circle_reference(p.circle, tau, p.duration_s)
+        if p.circle is not None or p.curve is not None:
+            if p.curve is not None:
+                pos, vel, acc, jerk, snap = p.curve.sample(tau, p.duration_s)
+            else:
+                assert p.circle is not None
+                pos, vel, acc, jerk, snap = _circle_reference(p.circle, tau, p.duration_s)
             psi = p.psi0_rad
             if psi > _PI or psi < -_PI:
                 psi = (psi + _PI) % _TWO_PI - _PI
