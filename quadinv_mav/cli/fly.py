@@ -11,6 +11,7 @@ import argparse
 import asyncio
 import contextlib
 import json
+import logging
 import signal
 import sys
 from collections.abc import Callable, Iterator, Mapping
@@ -78,7 +79,12 @@ def _gains_file(args: argparse.Namespace, vehicle_name: str) -> Path:
     if args.gains is not None:
         return gains_path(args.gains)
     own = gains_path(vehicle_name)
-    return own if own.exists() else gains_path("paper")
+    if own.exists():
+        return own
+    logging.getLogger("quadinv_mav.cli.fly").warning(
+        "no gains file configs/gains/%s.toml for vehicle %r: flying the paper's gains (give "
+        "--gains)", vehicle_name, vehicle_name)
+    return gains_path("paper")
 
 
 def flight_config(args: argparse.Namespace) -> FlightConfig:

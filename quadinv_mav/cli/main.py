@@ -22,6 +22,7 @@ COMMANDS: tuple[str, ...] = (
     "sim",
     "paper",
     "replay",
+    "identify",
     "doctor",
     "mqtt_monitor",
     "bench",

@@ -14,6 +14,8 @@ tlog: record time, ulog: ``timestamp``) and values in PX4 frames (NED / FRD, rad
 * ``armed``: HEARTBEAT base_mode armed bit; ulog ``vehicle_status.arming_state == 2``
 * ``sent_rates_frd_rad_s`` / ``sent_thrust``: SET_ATTITUDE_TARGET an offboard client sent to the
   vehicle (our ``fly`` tlogs record them), any source
+* ``accel_frd_m_s2``: HIGHRES_IMU specific force; ulog ``sensor_combined``
+* ``hover_thrust_px4``: ulog ``hover_thrust_estimate`` (PX4's own, valid samples only)
 
 A tlog whose time jumps back by more than 1 s holds overlapping recordings: the segment with
 the most position and attitude samples is used (``segments``, ``segment``).
@@ -54,6 +56,10 @@ class Telemetry:
     sent_rates_frd_rad_s: Channel | None = None
     """SET_ATTITUDE_TARGET body rates an offboard client sent (e.g. our ``fly``)."""
     sent_thrust: Channel | None = None
+    accel_frd_m_s2: Channel | None = None
+    """Specific force, body FRD (HIGHRES_IMU; ulog ``sensor_combined``)."""
+    hover_thrust_px4: Channel | None = None
+    """PX4's own hover-thrust estimate (ulog ``hover_thrust_estimate``, where it is valid)."""
     t0_unix_s: float = 0.0
     notes: list[str] = field(default_factory=list)
 
@@ -79,7 +85,7 @@ def _channel(rows: list[tuple[float, ...]]) -> Channel | None:
 
 _TLOG_TYPES = ("HEARTBEAT", "LOCAL_POSITION_NED", "GLOBAL_POSITION_INT", "ATTITUDE",
                "ATTITUDE_QUATERNION", "ATTITUDE_TARGET", "POSITION_TARGET_LOCAL_NED",
-               "SERVO_OUTPUT_RAW", "SET_ATTITUDE_TARGET")
+               "SERVO_OUTPUT_RAW", "SET_ATTITUDE_TARGET", "HIGHRES_IMU")
 
 
 def telemetry_from_tlog(path: str | Path | bytes, *, dialect: str = "all",
@@ -127,7 +133,7 @@ def telemetry_from_tlog(path: str | Path | bytes, *, dialect: str = "all",
     if len(segs) > 1:
         tel.notes.append(f"{len(segs)} overlapping time segments; using segment {best}")
     rows: dict[str, list[tuple[float, ...]]] = {k: [] for k in (
-        "lpos", "gpos", "att", "attq", "tgt", "ptgt", "servo", "armed", "sent")}
+        "lpos", "gpos", "att", "attq", "tgt", "ptgt", "servo", "armed", "sent", "imu")}
     I = idx
     lp, gp, at, aq = (I["LOCAL_POSITION_NED"], I["GLOBAL_POSITION_INT"], I["ATTITUDE"],
                       I["ATTITUDE_QUATERNION"])
@@ -184,6 +190,9 @@ def telemetry_from_tlog(path: str | Path | bytes, *, dialect: str = "all",
             rows["servo"].append((ts, *(v[sv[f"servo{i}_raw"]] for i in range(1, 9))))
         elif name == "HEARTBEAT":
             rows["armed"].append((ts, float(bool(v[hbi["base_mode"]] & 128))))
+        elif name == "HIGHRES_IMU":
+            im = I["HIGHRES_IMU"]
+            rows["imu"].append((ts, v[im["xacc"]], v[im["yacc"]], v[im["zacc"]]))
     if rows["lpos"]:
         c = _channel(rows["lpos"])
         if c is not None:
@@ -211,6 +220,7 @@ def telemetry_from_tlog(path: str | Path | bytes, *, dialect: str = "all",
     if sent is not None:
         tel.sent_rates_frd_rad_s, tel.sent_thrust = (sent[0], sent[1][:, :3]), (sent[0],
                                                                                sent[1][:, 3:])
+    tel.accel_frd_m_s2 = _channel(rows["imu"])
     _vehicle_clock(tel, clock)
     return tel
 
@@ -249,7 +259,8 @@ def _vehicle_clock(tel: Telemetry, pairs: list[tuple[float, float]]) -> None:
 
     for name in ("pos_ned_m", "vel_ned_m_s", "euler_rad", "omega_frd_rad_s",
                  "att_target_euler_rad", "att_target_rates_frd_rad_s", "att_target_thrust",
-                 "pos_target_ned_m", "servo", "armed", "sent_rates_frd_rad_s", "sent_thrust"):
+                 "pos_target_ned_m", "servo", "armed", "sent_rates_frd_rad_s", "sent_thrust",
+                 "accel_frd_m_s2"):
         setattr(tel, name, remap(getattr(tel, name)))
     tel.notes.append(f"record times run at {1 / ratio:.2f}x the vehicle clock (lockstep?): "
                      "time axis = the vehicle's time_boot_ms")
@@ -313,6 +324,18 @@ def telemetry_from_ulog(path: str | Path, progress: Any = None) -> Telemetry:
     ao = _topic(ulog, "actuator_outputs")
     if ao is not None:
         tel.servo = (ts(ao), cols(ao, *(f"output[{i}]" for i in range(8))))
+    if tel.att_target_thrust is None:
+        ths = _topic(ulog, "vehicle_thrust_setpoint")
+        if ths is not None:  # PX4 >= 1.13: the FRD thrust vector, z < 0 lifts
+            tel.att_target_thrust = (ts(ths), -cols(ths, "xyz[2]"))
+    sc = _topic(ulog, "sensor_combined")
+    if sc is not None:
+        tel.accel_frd_m_s2 = (ts(sc), cols(sc, "accelerometer_m_s2[0]", "accelerometer_m_s2[1]",
+                                           "accelerometer_m_s2[2]"))
+    he = _topic(ulog, "hover_thrust_estimate")
+    if he is not None:
+        ok = np.asarray(he.data["valid"]) > 0
+        tel.hover_thrust_px4 = (ts(he)[ok], cols(he, "hover_thrust")[ok])
     vs = _topic(ulog, "vehicle_status")
     if vs is not None:
         tel.armed = (ts(vs), (np.asarray(vs.data["arming_state"]) == 2).astype(float)[:, None])
