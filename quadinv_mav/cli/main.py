@@ -23,6 +23,7 @@ COMMANDS: tuple[str, ...] = (
     "paper",
     "replay",
     "identify",
+    "campaign",
     "doctor",
     "mqtt_monitor",
     "bench",
