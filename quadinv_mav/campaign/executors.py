@@ -25,8 +25,8 @@ FlightFn = Callable[[FlightTask], dict[str, Any]]
 MAX_POOL_RESTARTS = 3
 
 
-def _with_worker(fn: FlightFn, task: FlightTask) -> dict[str, Any]:
-    row = fn(task)
+def _with_worker(fn: Callable[[Any], dict[str, Any]], item: Any) -> dict[str, Any]:
+    row = fn(item)
     row["worker"] = f"{os.uname().nodename}:{os.getpid()}"
     return row
 
@@ -37,38 +37,45 @@ def _error_row(task: FlightTask, why: str) -> dict[str, Any]:
             "diverged": False, "failsafe": "", "error": why, "runtime_s": 0.0, "worker": ""}
 
 
-def run_local(tasks: list[FlightTask], fn: FlightFn, workers: int | None = None
-              ) -> Iterator[dict[str, Any]]:
-    """Fly ``tasks`` in ``workers`` processes (default: every core); rows as they finish."""
+ErrorRow = Callable[[Any, str], dict[str, Any]]
+
+
+def map_local(items: list[Any], fn: Callable[[Any], dict[str, Any]], workers: int | None,
+              error_row: ErrorRow) -> Iterator[dict[str, Any]]:
+    """``fn`` over ``items`` in ``workers`` processes (default: every core), rows as they
+    finish; an item whose ``fn`` raises gives ``error_row(item, reason)``; the items a dead
+    worker took down are run again in a new pool (reported)."""
     n = workers or os.cpu_count() or 1
-    pending = {t.index: t for t in tasks}
+    pending = dict(enumerate(items))
     restarts = 0
     while pending:
         try:
             with ProcessPoolExecutor(max_workers=min(n, len(pending))) as pool:
-                futs = {pool.submit(_with_worker, fn, t): t for t in pending.values()}
+                futs = {pool.submit(_with_worker, fn, it): k for k, it in pending.items()}
                 for fut in as_completed(futs):
-                    task = futs[fut]
+                    k = futs[fut]
                     exc = fut.exception()
                     if isinstance(exc, BrokenProcessPool):
                         raise exc
-                    row = (_error_row(task, f"{type(exc).__name__}: {exc}") if exc is not None
-                           else fut.result())
-                    pending.pop(task.index, None)
+                    row = (error_row(pending[k], f"{type(exc).__name__}: {exc}")
+                           if exc is not None else fut.result())
+                    pending.pop(k, None)
                     yield row
         except BrokenProcessPool:
             restarts += 1
-            log.warning("a worker process died: %d flight(s) flown again (restart %d)",
+            log.warning("a worker process died: %d item(s) run again (restart %d)",
                         len(pending), restarts)
             if restarts > MAX_POOL_RESTARTS:
-                for t in pending.values():
-                    yield _error_row(t, "worker process died repeatedly")
+                for it in pending.values():
+                    yield error_row(it, "worker process died repeatedly")
                 return
 
 
-def run_dask(tasks: list[FlightTask], fn: FlightFn, address: Any, retries: int = 3
-             ) -> Iterator[dict[str, Any]]:
-    """Fly ``tasks`` on the Dask cluster at ``address`` (``tcp://host:8786``, or a Client)."""
+def map_dask(items: list[Any], fn: Callable[[Any], dict[str, Any]], address: Any,
+             error_row: ErrorRow, retries: int = 3) -> Iterator[dict[str, Any]]:
+    """``fn`` over ``items`` on the Dask cluster at ``address`` (``tcp://host:8786``, or a
+    Client); a lost worker's tasks are rescheduled (``retries``), one that still fails gives
+    ``error_row(item, reason)``."""
     try:
         from distributed import Client
         from distributed import as_completed as dask_completed
@@ -81,14 +88,25 @@ def run_dask(tasks: list[FlightTask], fn: FlightFn, address: Any, retries: int =
     except OSError as exc:
         raise QuadinvError(f"--dask {address}: cannot reach the scheduler ({exc})") from None
     try:
-        futs = client.map(_with_worker, [fn] * len(tasks), tasks, pure=False, retries=retries,
-                          key=[f"flight-{t.index}" for t in tasks])
-        by_key = {f.key: t for f, t in zip(futs, tasks, strict=True)}
+        futs = client.map(_with_worker, [fn] * len(items), items, pure=False, retries=retries)
+        by_key = {f.key: it for f, it in zip(futs, items, strict=True)}
         for fut in dask_completed(futs):
             try:
                 yield fut.result()
-            except Exception as exc:  # the task failed on every try (e.g. workers killed)
-                yield _error_row(by_key[fut.key], f"{type(exc).__name__}: {exc}")
+            except Exception as exc:  # failed on every try (e.g. its workers were killed)
+                yield error_row(by_key[fut.key], f"{type(exc).__name__}: {exc}")
     finally:
         if own:
             client.close()
+
+
+def run_local(tasks: list[FlightTask], fn: FlightFn, workers: int | None = None
+              ) -> Iterator[dict[str, Any]]:
+    """Fly ``tasks`` in ``workers`` processes (default: every core); rows as they finish."""
+    return map_local(tasks, fn, workers, _error_row)
+
+
+def run_dask(tasks: list[FlightTask], fn: FlightFn, address: Any, retries: int = 3
+             ) -> Iterator[dict[str, Any]]:
+    """Fly ``tasks`` on the Dask cluster at ``address`` (``tcp://host:8786``, or a Client)."""
+    return map_dask(tasks, fn, address, _error_row, retries)

@@ -21,6 +21,17 @@ VOLATILE = ("runtime_s", "worker")
 """Columns that depend on where and when a flight ran (left out when runs are compared)."""
 
 
+def table_from_rows(rows: list[dict[str, Any]]) -> pa.Table:
+    """A table with the union of the rows' columns (first seen first; missing = null):
+    ``pa.Table.from_pylist`` alone takes the first row's columns and drops the others', and
+    an error row first would drop every metric."""
+    names: dict[str, None] = {}
+    for r in rows:
+        for k in r:
+            names.setdefault(k, None)
+    return pa.Table.from_pylist([{k: r.get(k) for k in names} for r in rows])
+
+
 class ResultsStore:
     """The rows of one campaign in ``out_dir``."""
 
@@ -60,12 +71,12 @@ class ResultsStore:
             n += 1
             path = self.parts / f"part-{first:08d}-{n}.parquet"
         tmp = path.with_suffix(".tmp")
-        pq.write_table(pa.Table.from_pylist(rows), tmp)
+        pq.write_table(table_from_rows(rows), tmp)
         os.replace(tmp, path)  # whole or absent, never half a file
 
     def finish(self, csv: bool = False) -> Path:
         """``flights.parquet`` (and ``flights.csv``) of all rows, by index."""
-        table = pa.Table.from_pylist(self.rows())
+        table = table_from_rows(self.rows())
         path = self.out_dir / "flights.parquet"
         pq.write_table(table, path)
         if csv:

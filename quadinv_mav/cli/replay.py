@@ -15,7 +15,15 @@ def register(sub: Any) -> None:
     p = sub.add_parser("replay", help="summarise / export / controller-replay a .tlog or .ulg",
                        description="Read a MAVLink .tlog or PX4 .ulg robustly and summarise it; "
                        "export messages; run the controller offline against it; re-stream it.")
-    p.add_argument("log", type=Path, help="the .tlog or .ulg file")
+    p.add_argument("log", nargs="+",
+                   help="the .tlog or .ulg file; several files, folders or globs "
+                        "('logs/**/*.tlog') summarise an archive, one row per file")
+    p.add_argument("--summary", type=Path, metavar="OUT.parquet",
+                   help="archive: write the rows here (.parquet, or .csv)")
+    p.add_argument("--workers", type=int, default=None,
+                   help="archive: local worker processes (default: every core)")
+    p.add_argument("--dask", default=None, metavar="tcp://HOST:8786",
+                   help="archive: read on this Dask scheduler's workers")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     p.add_argument("--types", action="append", metavar="T1,T2",
                    help="only these message types (wildcards allowed, e.g. 'ATTITUDE*')")
@@ -62,10 +70,68 @@ def _open_out(args: argparse.Namespace) -> Any:
         raise QuadinvError(f"cannot write {args.out}: {exc}") from None
 
 
+def _run_archive(args: argparse.Namespace) -> int:
+    """Many logs: one summary row each (an error row for a file that cannot be read)."""
+    from quadinv_mav.campaign.executors import map_dask, map_local
+    from quadinv_mav.logs.archive import archive_error_row, archive_row, expand
+    from quadinv_mav.logs.progress import Progress
+
+    files = [str(f) for f in expand(list(args.log))]
+    if not files:
+        raise QuadinvError("no .tlog or .ulg file in " + " ".join(args.log))
+    if args.workers is not None and not 1 <= args.workers <= 1024:
+        raise QuadinvError(f"--workers: {args.workers} must be 1..1024")
+    bar = Progress("archive", enabled=args.progress)
+    rows = []
+    it = (map_dask(files, archive_row, args.dask, archive_error_row) if args.dask
+          else map_local(files, archive_row, args.workers, archive_error_row))
+    try:
+        for row in it:
+            rows.append(row)
+            bar(len(rows), len(files))
+    finally:
+        bar.close()
+    rows.sort(key=lambda r: r["file"])
+    if args.summary is not None:
+        from quadinv_mav.campaign.results import table_from_rows
+
+        table = table_from_rows(rows)
+        try:
+            if args.summary.suffix.lower() == ".csv":
+                import pyarrow.csv as pacsv
+
+                pacsv.write_csv(table, args.summary)
+            else:
+                import pyarrow.parquet as pq
+
+                pq.write_table(table, args.summary)
+        except OSError as exc:
+            raise QuadinvError(f"--summary {args.summary}: {exc.strerror}") from None
+    if args.json:
+        print(json.dumps(rows, default=str))
+    else:
+        bad = [r for r in rows if r.get("error")]
+        n_msgs = sum(int(r.get("messages") or 0) for r in rows)
+        print(f"{len(rows)} logs, {n_msgs} messages, {len(bad)} unreadable"
+              + (f" -> {args.summary}" if args.summary else ""))
+        for r in rows:
+            if r.get("error"):
+                print(f"  {r['file']}: {r['error']}")
+            else:
+                print(f"  {r['file']}: {r['vehicle']} {r['firmware']} {r['duration_s']:.0f} s, "
+                      f"{r['messages']} messages, modes {r['flight_modes'] or '-'}, "
+                      f"{r['failsafes']} failsafe texts")
+    return 0
+
+
 def run(args: argparse.Namespace) -> int:
     from quadinv_mav.logs.progress import Progress
 
-    path: Path = args.log
+    logs: list[str] = args.log
+    if (len(logs) > 1 or args.summary is not None or args.dask is not None
+            or any(c in logs[0] for c in "*?[") or Path(logs[0]).is_dir()):
+        return _run_archive(args)
+    path = args.log = Path(logs[0])
     if not path.exists():
         raise QuadinvError(f"log {path} does not exist (give a .tlog or .ulg file)")
     if not path.is_file():

@@ -139,3 +139,12 @@ def test_a_killed_campaign_resumes_to_the_same_result(tmp_path: Path) -> None:
     assert _stable(ResultsStore(part).rows()) == _stable(ResultsStore(tmp_path / "whole").rows())
     assert rest.cells == whole.cells
     assert (part / "flights.parquet").is_file() and (part / "errors.png").is_file()
+
+
+def test_an_error_row_first_keeps_every_metric_column(tmp_path: Path) -> None:
+    store = ResultsStore(tmp_path)
+    err = {"index": 0, "cell": 0, "error": "FlightError: x"}
+    good = {"index": 1, "cell": 0, "error": "", "rms_3d_m": 0.01, "completed": True}
+    store.append([err, good])
+    rows = store.rows()
+    assert rows[1]["rms_3d_m"] == 0.01 and rows[0]["rms_3d_m"] is None
