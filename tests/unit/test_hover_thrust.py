@@ -26,7 +26,7 @@ def _fly(h_true: float, prior: float, seconds: float, seed: int = 1,
 @pytest.mark.parametrize("prior", [0.39, 0.59])  # 20 % off either way
 def test_a_wrong_prior_converges_to_the_true_hover_thrust_in_seconds(prior: float) -> None:
     est = _fly(0.49, prior, 20.0)
-    # measured (2026-12-18): within 1 % after 3.4 s from 0.39, 2.6 s from 0.59
+    # measured (2026-12-18): within 1 % (and staying) after 0.74 s from 0.39, 0.60 s from 0.59
     assert abs(est[int(5.0 / DT)] - 0.49) < 0.01 * 0.49
     assert abs(np.mean(est[-100:]) - 0.49) < 0.003
 
