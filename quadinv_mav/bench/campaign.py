@@ -1,0 +1,99 @@
+"""Campaign and archive throughput: flights per core, the Dask executor against the local
+pool (same flights, same run), and archive replay against pymavlink on the same files.
+
+Keys: ``campaign_flight_rtf_per_core`` (simulated / wall seconds of hover flights on one local
+worker: the real `fly` code against the emulator in strict lockstep over loopback),
+``campaign_local_1_wall_s`` / ``campaign_local_2_wall_s``, ``campaign_dask_1_wall_s`` /
+``campaign_dask_2_wall_s`` (a LocalCluster of 1 and 2 worker processes),
+``campaign_dask_overhead_frac`` (dask 1 / local 1 - 1), ``campaign_dask_speedup_2_workers``
+(dask 1 / dask 2), ``archive_replay_msgs_per_s`` (the archive summary rows of the tlogs, one
+worker) and ``archive_pymavlink_msgs_per_s`` (pymavlink's mavutil reading the same files), and
+``campaign_inprocess_rtf_per_core`` / ``campaign_1000_case3_wall_s``: None until the in-process
+emulator core exists (docs/CAMPAIGNS.md).
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from pathlib import Path
+from typing import Any
+
+from quadinv_mav.bench.replay import _SHARED, _pymavlink_rate
+
+_REPO = Path(__file__).resolve().parents[2]
+
+
+def _tasks(n: int) -> list[Any]:
+    from quadinv_mav.campaign.plan import plan
+    from quadinv_mav.campaign.spec import campaign_from_mapping
+
+    c = campaign_from_mapping({
+        "campaign": {"name": "bench", "seed": 1, "flights_per_cell": n, "missions": ["hover"],
+                     "vehicle": "sih_quadx"},
+        "perturb": {"mass": {"uniform": [0.9, 1.1]}}})
+    return plan(c)
+
+
+def _warm_up() -> None:
+    """What a forked local worker inherits: the flight's modules, imported."""
+    import quadinv_mav.cli.campaign_flight
+    import quadinv_mav.offboard.flight
+    import sim_bridge.bridge  # noqa: F401
+
+
+def _campaign(quick: bool) -> dict[str, Any]:
+    from distributed import Client, LocalCluster
+
+    from quadinv_mav.campaign.executors import run_dask, run_local
+    from quadinv_mav.cli.campaign_flight import fly_task
+
+    _warm_up()
+    tasks = _tasks(2 if quick else 6)
+    out: dict[str, Any] = {"campaign_flights": len(tasks)}
+
+    def timed(rows: Any) -> tuple[float, list[dict[str, Any]]]:
+        t = time.perf_counter()
+        got = list(rows)
+        return time.perf_counter() - t, got
+
+    w1, rows = timed(run_local(tasks, fly_task, workers=1))
+    sim_s = sum(float(r.get("sim_duration_s") or 0.0) for r in rows)
+    out["campaign_flight_errors"] = sum(1 for r in rows if r.get("error"))
+    out["campaign_flight_rtf_per_core"] = sim_s / w1 if w1 > 0 else None
+    out["campaign_local_1_wall_s"] = w1
+    out["campaign_local_2_wall_s"], _ = timed(run_local(tasks, fly_task, workers=2))
+    for n in (1, 2):
+        with LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                          dashboard_address=None, silence_logs=40) as lc, Client(lc) as client:
+            client.run(_warm_up)  # workers up, the flight's modules imported, before timing
+            out[f"campaign_dask_{n}_wall_s"], _ = timed(run_dask(tasks, fly_task, client))
+    out["campaign_dask_overhead_frac"] = out["campaign_dask_1_wall_s"] / w1 - 1.0
+    out["campaign_dask_speedup_2_workers"] = (out["campaign_dask_1_wall_s"]
+                                              / out["campaign_dask_2_wall_s"])
+    out["campaign_inprocess_rtf_per_core"] = None
+    out["campaign_1000_case3_wall_s"] = None
+    return out
+
+
+def _archive(quick: bool) -> dict[str, Any]:
+    from quadinv_mav.logs.archive import archive_row
+
+    files = sorted(_SHARED.glob("tlogs/*.tlog")) or sorted((_REPO / "tests" / "data")
+                                                             .glob("*.tlog"))
+    if quick:
+        files = files[:2]
+    t = time.perf_counter()
+    msgs = sum(int(archive_row(f).get("messages") or 0) for f in files)
+    ours = msgs / (time.perf_counter() - t)
+    t = time.perf_counter()
+    n_pm = sum(_pymavlink_rate(f)[1] for f in files)
+    pm = n_pm / (time.perf_counter() - t)
+    return {"archive_files": len(files), "archive_messages": msgs,
+            "archive_replay_msgs_per_s": ours, "archive_pymavlink_msgs_per_s": pm,
+            "archive_speedup": ours / pm if pm > 0 else None}
+
+
+def run(quick: bool = False) -> dict[str, Any]:
+    os.environ.setdefault("MAVLINK20", "1")
+    return {**_archive(quick), **_campaign(quick)}
