@@ -37,9 +37,11 @@ def _tasks(n: int) -> list[Any]:
 
 def _warm_up() -> None:
     """What a forked local worker inherits: the flight's modules, imported."""
-    import quadinv_mav.cli.campaign_flight
-    import quadinv_mav.offboard.flight
-    import sim_bridge.bridge  # noqa: F401
+    import importlib
+
+    for m in ("quadinv_mav.cli.campaign_flight", "quadinv_mav.offboard.flight",
+              "sim_bridge.bridge"):
+        importlib.import_module(m)
 
 
 def _campaign(quick: bool) -> dict[str, Any]:
