@@ -15,6 +15,7 @@ time but is not applied). Sensors: Gaussian noise on the estimate the telemetry 
 from __future__ import annotations
 
 import collections
+import math
 import random
 from collections.abc import Callable
 from typing import Any
@@ -61,6 +62,8 @@ class FaultInjector:
         self._tlm_off_until_us = 0
         self.dropped = 0
         """Packets dropped by loss or dropout so far."""
+        self.bad_left = 0
+        """Position / attitude samples still to corrupt (SIM_FI_BAD_N from the moment set)."""
         self._any = False
         params.on_change(self._changed)
         self._changed("", 0.0)
@@ -70,6 +73,8 @@ class FaultInjector:
             self._tlm_off_until_us = self._now_us() + int(value * 1e6)
         elif name == "SIM_FI_SEED":
             self.rng.seed(int(value))
+        elif name == "SIM_FI_BAD_N":
+            self.bad_left = int(value)
         p = self._params
         self._any = bool(p["SIM_FI_LOSS"] or p["SIM_FI_LAT_MS"] or p["SIM_FI_DUP"]
                          or p["SIM_FI_REORD"] or self._tlm_off_until_us)
@@ -138,6 +143,20 @@ class FaultInjector:
         while q and q[0][0] <= now:
             _, data, addr, send = q.popleft()
             send(data, addr)
+
+    def corrupt(self, values: tuple[float, ...], kind: str) -> tuple[float, ...]:
+        """One corrupted sample (SIM_FI_BAD_KIND): all NaN, or wild: ``kind`` "position"
+        (x, y, z, vx, vy, vz) jumps randomly by up to 50 m per axis, "attitude" (q, rates)
+        becomes a random unit quaternion. Counts down ``bad_left``."""
+        self.bad_left -= 1
+        if self._params["SIM_FI_BAD_KIND"] == 0:
+            return tuple(math.nan for _ in values)
+        rng = self.rng
+        if kind == "position":  # a random jump of up to 50 m per axis, each sample its own
+            return (*(v + rng.uniform(-50.0, 50.0) for v in values[:3]), *values[3:])
+        q = [rng.gauss(0.0, 1.0) for _ in range(4)]
+        n = math.sqrt(sum(x * x for x in q)) or 1.0
+        return (*(x / n for x in q), *values[4:])
 
     def noise(self, std: float) -> float:
         return self.rng.gauss(0.0, std) if std > 0.0 else 0.0

@@ -204,11 +204,16 @@ class TelemetryBuilder:
 
     def attitude_quaternion(self) -> list[Any]:
         _, _, q, om = self.estimate()
+        if self.faults.bad_left > 0:  # SIM_FI_BAD_N: a corrupted sample
+            c = self.faults.corrupt((*q, *om), "attitude")
+            return [self.ap.time_us // 1000, *c, [0.0, 0.0, 0.0, 0.0]]
         return [self.ap.time_us // 1000, q[0], q[1], q[2], q[3], om[0], om[1], om[2],
                 [0.0, 0.0, 0.0, 0.0]]
 
     def local_position_ned(self) -> list[Any]:
         pos, vel, _, _ = self.estimate()
+        if self.faults.bad_left > 0:  # SIM_FI_BAD_N: a corrupted sample
+            return [self.ap.time_us // 1000, *self.faults.corrupt((*pos, *vel), "position")]
         return [self.ap.time_us // 1000, pos[0], pos[1], pos[2], vel[0], vel[1], vel[2]]
 
     def odometry(self) -> list[Any]:

@@ -63,7 +63,11 @@ class ThrustModel:
         return self.vehicle.thrust_from_normalized(thrust_norm)
 
 
-def _clamp(v: float, lo: float, hi: float) -> float:
+def _clamp(v: float, lo: float, hi: float, nan: float = 0.0) -> float:
+    """``v`` within [lo, hi]; a NaN becomes ``nan`` (comparisons with NaN are all false, so a
+    plain clamp would pass it through to the autopilot)."""
+    if v != v:
+        return nan
     return lo if v < lo else hi if v > hi else v
 
 
@@ -82,6 +86,8 @@ class RatesMapper:
         self.t_lo = params.thrust_min_norm
         self.t_hi = params.thrust_max_norm
         self.thrust = ThrustModel(vehicle, params.hover_thrust_norm)
+        self.hover_norm = self.thrust.normalized(vehicle.weight_n)
+        """Thrust sent in place of a NaN (hover rather than a drop)."""
 
     def set_bandwidth(self, bandwidth_rad_s: Vec3) -> None:
         """Per-axis (roll, pitch, yaw) rate-loop bandwidth, e.g. from the autopilot's gains."""
@@ -108,8 +114,8 @@ class RatesMapper:
              _clamp(cmd_flu[1], -self.max_rp, self.max_rp),
              _clamp(cmd_flu[2], -self.max_y, self.max_y))
         t_raw = self.thrust.normalized(out.thrust_n)
-        t = _clamp(t_raw, self.t_lo, self.t_hi)
-        sat = c != cmd_flu or t != t_raw
+        t = _clamp(t_raw, self.t_lo, self.t_hi, self.hover_norm)
+        sat = c != cmd_flu or t != t_raw  # a NaN never equals itself: counted as saturated
         return Setpoint(out.thrust_n, t, frames.flu_to_frd(tau_flu), frames.flu_to_frd(c),
                         (0.0, 0.0, 0.0, t), sat)
 
@@ -129,13 +135,14 @@ class ActuatorsMapper:
         self.t_lo = params.thrust_min_norm
         self.t_hi = params.thrust_max_norm
         self.thrust = ThrustModel(vehicle, params.hover_thrust_norm)
+        self.hover_norm = self.thrust.normalized(vehicle.weight_n)
 
     def map(self, out: ControlOutput, eta_rad: Vec3, omega_frd_rad_s: Vec3) -> Setpoint:
         tau_flu = frames.paper_torque_to_torque_flu(eta_rad[0], eta_rad[1], eta_rad[2], out.tau_nm)
         tau_frd = frames.flu_to_frd(tau_flu)
         r, p, y, t_raw = self.mixer.normalized_from_physical(tau_frd, out.thrust_n)
         rc, pc, yc = _clamp(r, -1.0, 1.0), _clamp(p, -1.0, 1.0), _clamp(y, -1.0, 1.0)
-        t = _clamp(t_raw, self.t_lo, self.t_hi)
+        t = _clamp(t_raw, self.t_lo, self.t_hi, self.hover_norm)
         sat = (rc, pc, yc, t) != (r, p, y, t_raw)
         return Setpoint(out.thrust_n, t, tau_frd, ZERO3, (rc, pc, yc, t), sat)
 

@@ -24,6 +24,7 @@ from typing import Any
 from quadinv_mav import frames
 from quadinv_mav.control.types import State
 from quadinv_mav.mavlink.dialect import mavlink2
+from quadinv_mav.offboard.gate import TelemetryGate
 
 log = logging.getLogger(__name__)
 
@@ -93,6 +94,8 @@ class TelemetryTracker:
         self.counts: dict[str, int] = {}
         self.time_boot_s = 0.0
         """The autopilot's own time of the newest ATTITUDE_QUATERNION."""
+        self.gate = TelemetryGate()
+        """Checks every position and attitude sample before it reaches the state."""
         self._update_waiters: list[asyncio.Future[None]] = []
         self.state_ready = asyncio.Event()
         """Set once both a position and an attitude arrived."""
@@ -115,9 +118,13 @@ class TelemetryTracker:
                 self.on_pacing()
 
     def _local_position(self, m: Any) -> None:
-        self.pos_ned_m = (m.x, m.y, m.z)
-        self.vel_ned_m_s = (m.vx, m.vy, m.vz)
-        self.t_pos_s = self.t_primary_pos_s = self._now()
+        now = self._now()
+        pos, vel = (m.x, m.y, m.z), (m.vx, m.vy, m.vz)
+        if self.gate.position(now, pos, vel, m.time_boot_ms) is not None:
+            return  # counted by the gate; the state keeps the last good sample
+        self.pos_ned_m = pos
+        self.vel_ned_m_s = vel
+        self.t_pos_s = self.t_primary_pos_s = now
 
     def _attitude_quaternion(self, m: Any) -> None:
         self.time_boot_s = m.time_boot_ms * 1e-3
@@ -126,23 +133,28 @@ class TelemetryTracker:
                 if not fut.done():
                     fut.set_result(None)
             self._update_waiters.clear()
-        self._set_attitude((m.q1, m.q2, m.q3, m.q4), (m.rollspeed, m.pitchspeed, m.yawspeed))
-        self.t_primary_att_s = self.t_att_s
+        if self._set_attitude((m.q1, m.q2, m.q3, m.q4), (m.rollspeed, m.pitchspeed, m.yawspeed),
+                              m.time_boot_ms):
+            self.t_primary_att_s = self.t_att_s
 
     def _attitude(self, m: Any) -> None:
         if self.counts.get("ATTITUDE_QUATERNION") or self.counts.get("ODOMETRY"):
             return  # euler only as a fallback source
-        self._set_attitude(frames.euler_zyx_to_q_ned_frd(m.roll, m.pitch, m.yaw),
-                           (m.rollspeed, m.pitchspeed, m.yawspeed))
-
-    def _set_attitude(self, q: Quat, omega_frd: Vec3) -> None:
-        try:
-            self.q_ned_frd = frames.quat_normalize(q)
-        except ValueError:
-            log.warning("ignoring attitude with a degenerate quaternion %r", q)
+        if not all(map(math.isfinite, (m.roll, m.pitch, m.yaw))):
+            self.gate.attitude(self._now(), (math.nan,) * 4, (0.0, 0.0, 0.0))  # counted
             return
+        self._set_attitude(frames.euler_zyx_to_q_ned_frd(m.roll, m.pitch, m.yaw),
+                           (m.rollspeed, m.pitchspeed, m.yawspeed), m.time_boot_ms)
+
+    def _set_attitude(self, q: Quat, omega_frd: Vec3, boot_ms: int | None = None) -> bool:
+        """Take an attitude sample through the gate; False when it was rejected."""
+        now = self._now()
+        if self.gate.attitude(now, q, omega_frd, boot_ms) is not None:
+            return False  # counted by the gate; the state keeps the last good sample
+        self.q_ned_frd = frames.quat_normalize(q)
         self.omega_frd_rad_s = omega_frd
-        self.t_att_s = self._now()
+        self.t_att_s = now
+        return True
 
     def _odometry(self, m: Any) -> None:
         q = (m.q[0], m.q[1], m.q[2], m.q[3])
@@ -153,20 +165,25 @@ class TelemetryTracker:
             self._set_attitude(q, (m.rollspeed, m.pitchspeed, m.yawspeed))
         if now - self.t_primary_pos_s <= PRIMARY_STALE_S:
             return
-        if self.q_ned_frd is None or not all(map(math.isfinite, (m.x, m.y, m.z))):
+        if self.q_ned_frd is None:
             return
-        self.pos_ned_m = (m.x, m.y, m.z)
         v = (m.vx, m.vy, m.vz)
         body = m.child_frame_id in _BODY_FRAMES
-        self.vel_ned_m_s = frames.frd_to_ned(self.q_ned_frd, v) if body else v
-        self.t_pos_s = self._now()
+        vel = frames.frd_to_ned(self.q_ned_frd, v) if body and all(map(math.isfinite, v)) else v
+        if self.gate.position(now, (m.x, m.y, m.z), vel) is not None:
+            return  # counted by the gate
+        self.pos_ned_m = (m.x, m.y, m.z)
+        self.vel_ned_m_s = vel
+        self.t_pos_s = now
 
     def _highres_imu(self, m: Any) -> None:
         if self.t_att_s == -math.inf:
             return  # rates without an attitude are of no use
         if self._now() - self.t_primary_att_s <= PRIMARY_STALE_S:
             return  # the attitude stream's own rates
-        self.omega_frd_rad_s = (m.xgyro, m.ygyro, m.zgyro)
+        w = (m.xgyro, m.ygyro, m.zgyro)
+        if self.gate.rates(w) is None:
+            self.omega_frd_rad_s = w
 
     def _heartbeat(self, m: Any) -> None:
         if m.autopilot == mavlink2.MAV_AUTOPILOT_INVALID:
