@@ -37,6 +37,7 @@ from quadinv_mav.config.spec import ConfigError, read_toml
 from quadinv_mav.config.vehicle import VehicleParams, load_vehicle, vehicle_path
 from quadinv_mav.errors import LinkError
 from quadinv_mav.mavlink.codec import Codec, frame_length
+from quadinv_mav.mavlink.signing import SigningKey
 from sim_bridge.autopilot import Autopilot, Setpoint, sih_params
 from sim_bridge.commander import SEV_CRITICAL, SEV_INFO, Event
 from sim_bridge.faults import FaultInjector
@@ -45,6 +46,7 @@ from sim_bridge.lockstep import Lockstep, flush_link
 from sim_bridge.modes import Mode
 from sim_bridge.params import ParamStore, decode_value
 from sim_bridge.physics import TruthState
+from sim_bridge.signing_gate import SigningGate
 from sim_bridge.streams import Framer, Streams, send_due
 from sim_bridge.telemetry import (
     API_RATES_HZ,
@@ -93,6 +95,11 @@ class SimConfig:
     """Lockstep only: compute the next quantum while the client computes its setpoint. Each
     setpoint then takes effect one quantum after the tick that it answers (a fixed,
     deterministic link delay of 1 / lockstep_rate_hz); see docs/ARCHITECTURE.md."""
+    signing_key: SigningKey | None = None
+    """MAVLink 2 signing key at boot (None: unsigned until a SETUP_SIGNING sets one); see
+    sim_bridge/signing_gate.py and docs/SIGNING.md."""
+    require_signing: bool = False
+    """With a key: accept only signed frames (and unsigned HEARTBEAT / RADIO_STATUS, as PX4)."""
 
     def __post_init__(self) -> None:
         if not 0 <= self.instance <= 200:
@@ -336,9 +343,20 @@ class SimBridge:
                                  self._att_crc_extra, self.boot_unix_us,
                                  config.lockstep_pipeline)
         """The quanta (sim_bridge/lockstep.py): run_quantum, the tick, pipelining."""
-        self.fast_path: Lockstep | None = self.lockstep if config.lockstep else None
-        """Lockstep: the compiled path of the client's setpoint datagram."""
+        self.signing = SigningGate(config.signing_key, config.require_signing,
+                                   lambda text, sev: self.statustext(text, sev), self.codec.name)
+        """MAVLink 2 signing: the key, what is signed and accepted (sim_bridge/signing_gate.py)."""
+        self.fast_path: Lockstep | None = None
+        """Lockstep, no signing key: the compiled path of the client's setpoint datagram."""
+        self._signing_changed()
         self.spin_s = config.lockstep_spin_us * 1e-6
+
+    def _signing_changed(self) -> None:
+        """After the key changed: sign with it (or not), and take the unsigned fast path of
+        the lockstep setpoint only while there is no key."""
+        state = self.signing.state
+        self._framer.signer = state
+        self.fast_path = self.lockstep if self.config.lockstep and state is None else None
 
     # --- lifecycle -------------------------------------------------------------------------
 
@@ -512,7 +530,8 @@ class SimBridge:
 
     def _encode(self, link: _Link, msgid: int, values: list[Any]) -> bytes:
         link.seq = (link.seq + 1) & 0xFF
-        return self.codec.encode(msgid, values, seq=link.seq, sysid=self.sysid, compid=1)
+        return self.codec.encode(msgid, values, seq=link.seq, sysid=self.sysid, compid=1,
+                                 signer=self.signing.state)
 
     def send(self, link: _Link, msgid: int, values: list[Any], addr: Any = None, *,
              telemetry: bool = False) -> None:
@@ -565,17 +584,25 @@ class SimBridge:
 
     # --- receiving -------------------------------------------------------------------------
 
-    def _on_datagram(self, link: _Link, data: bytes, addr: Any) -> None:
+    def _add_peer(self, link: _Link, addr: Any) -> None:
         link.peers[addr] = time.monotonic()
         if len(link.peers) > 8:  # forget the oldest talkers
             for a in sorted(link.peers, key=link.peers.__getitem__)[:-8]:
                 del link.peers[a]
-        # the lockstep client's datagram: one SET_ATTITUDE_TARGET (fast path, same result)
-        payload = single_frame_payload(data, 82, self._att_crc_extra)
-        if payload is not None:
-            link.rx_frames += 1
-            self._on_setpoint(link, 82, payload, addr)
-            return
+
+    def _on_datagram(self, link: _Link, data: bytes, addr: Any) -> None:
+        gate = self.signing if self.signing.active else None
+        if gate is None:
+            self._add_peer(link, addr)
+            # the lockstep client's datagram: one SET_ATTITUDE_TARGET (fast path, same result)
+            payload = single_frame_payload(data, 82, self._att_crc_extra)
+            if payload is not None:
+                link.rx_frames += 1
+                self._on_setpoint(link, 82, payload, addr)
+                return
+        # with a signing key, a sender becomes a peer (gets telemetry) with its first
+        # accepted frame: rejected frames change nothing
+        new_peer = gate is not None
         codec = self.codec
         off = 0
         n = len(data)
@@ -591,6 +618,12 @@ class SimBridge:
             off += ln
             if frame is None or frame.crc_ok is False:
                 continue
+            if gate is not None:
+                if not gate.accept(data[start:off], frame.msgid, frame.sysid, frame.compid):
+                    continue
+                if new_peer:
+                    new_peer = False
+                    self._add_peer(link, addr)
             link.rx_frames += 1
             mid = frame.msgid
             if mid in SETPOINT_IDS:
@@ -853,6 +886,15 @@ class SimBridge:
             self.send(link, 4, [m.time_usec, m.seq, m.get_srcSystem(), m.get_srcComponent()],
                       addr)
 
+    def _h_setup_signing(self, link: _Link, m: Any, addr: Any) -> None:
+        """SETUP_SIGNING for us: install (or, all zeros, remove) the key (signing_gate.py)."""
+        if not self._for_us(m.target_system) or m.target_component not in (0, 1):
+            return
+        text = self.signing.setup(bytes(m.secret_key), int(m.initial_timestamp))
+        self._signing_changed()
+        self._announce(Event("text", text))
+        self.statustext(text, SEV_INFO)
+
     def _h_timesync(self, link: _Link, m: Any, addr: Any) -> None:
         if m.tc1 == 0:
             self.send(link, 111, [self.autopilot.time_us * 1000, m.ts1], addr)
@@ -869,6 +911,7 @@ _HANDLERS: dict[str, Callable[[SimBridge, _Link, Any, Any], None]] = {
     "MISSION_REQUEST_LIST": SimBridge._h_mission_request_list,
     "PING": SimBridge._h_ping,
     "TIMESYNC": SimBridge._h_timesync,
+    "SETUP_SIGNING": SimBridge._h_setup_signing,
 }
 
 __all__ = ["RealtimeSchedule", "SimBridge", "SimConfig"]

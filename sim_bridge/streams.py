@@ -4,10 +4,10 @@ The hot path of the emulator's compute (run for every physics step with a stream
 for mypyc and compiled by setup.py (quadinv_mav/native.py chooses the twin). ``Streams`` is one
 link's table (message id -> interval and next due time, simulated us); ``Framer`` frames the
 emulator's own, well-formed telemetry values exactly as ``Codec.encode`` does (MAVLink 2,
-unsigned, component 1, zero trimming) without its argument checks; ``send_due`` builds, frames
-and queues every due stream of every link. The links (``bridge._Link``: asyncio protocols, not
-compiled) are duck-typed: ``seq`` (int), ``streams`` (:class:`Streams`), ``out`` (addr -> list of
-queued frames) and ``destinations()``.
+component 1, zero trimming; signed when it has a signer) without its argument checks;
+``send_due`` builds, frames and queues every due stream of every link. The links
+(``bridge._Link``: asyncio protocols, not compiled) are duck-typed: ``seq`` (int), ``streams``
+(:class:`Streams`), ``out`` (addr -> list of queued frames) and ``destinations()``.
 """
 
 from __future__ import annotations
@@ -52,7 +52,8 @@ class Framer:
     """MAVLink 2 frames of the emulator's telemetry (``sysid``, component 1).
 
     ``packers``: msgid -> values (pymavlink field order) -> full payload (the codec's specs);
-    ``crc_extra``: msgid -> the one-byte CRC seed.
+    ``crc_extra``: msgid -> the one-byte CRC seed. ``signer``: None (unsigned frames, the
+    default) or a quadinv_mav.mavlink.signing.SigningState that signs every frame.
     """
 
     def __init__(self, sysid: int, packers: dict[int, Callable[[list[Any]], bytes]],
@@ -60,6 +61,7 @@ class Framer:
         self.sysid = sysid
         self.packers = packers
         self.crc_extra = crc_extra
+        self.signer: Any = None
 
     def frame(self, seq: int, msgid: int, values: list[Any]) -> bytes:
         """The frame of ``values`` with sequence number ``seq`` (0..255)."""
@@ -71,11 +73,16 @@ class Framer:
         if payload is None:
             payload = self.packers[msgid](values)
         payload = payload.rstrip(b"\x00") or b"\x00"
-        body = _HEADER_V2(0xFD, len(payload), 0, 0, seq, self.sysid, 1, msgid & 0xFFFF,
-                          msgid >> 16) + payload
+        signer = self.signer
+        body = _HEADER_V2(0xFD, len(payload), 0 if signer is None else 1, 0, seq, self.sysid, 1,
+                          msgid & 0xFFFF, msgid >> 16) + payload
         crc: int = crc16.mcrf4xx(body[1:])
         crc = crc16.mcrf4xx(self.crc_extra[msgid], crc)
-        return body + _CRC(crc)
+        if signer is None:
+            return body + _CRC(crc)
+        body = body + _CRC(crc)
+        sig: bytes = signer.signature(body)
+        return body + sig
 
     def frame_on(self, link: Any, msgid: int, values: list[Any]) -> bytes:
         """:meth:`frame` with the link's next sequence number (advances ``link.seq``)."""

@@ -69,7 +69,12 @@ def register(sub: Any) -> None:
     p.add_argument("--sysid", type=int, default=DEFAULT_SYSID, help="own system id (1)")
     p.add_argument("--compid", type=int, default=DEFAULT_COMPID, help="own component id (191)")
     p.add_argument("--target-sysid", type=int, default=None,
-                   help="autopilot system id (default: the first autopilot heard)")
+                   help="autopilot system id (default: the one autopilot heard; two are an "
+                        "error naming both)")
+    p.add_argument("--signing-key", default=None, metavar="FILE",
+                   help="MAVLink 2 signing: sign what is sent and accept only correctly signed "
+                        "frames; FILE holds the 32-byte key as 64 hex digits (default "
+                        "$QUADINV_SIGNING_KEY; docs/SIGNING.md)")
     add_flight_arguments(p, mission_default=None)
     p.set_defaults(func=run)
 
@@ -141,6 +146,9 @@ async def fly(args: argparse.Namespace, cfg: FlightConfig, connect: str, *, lock
     if args.backend == "mavsdk" and args.mqtt:
         raise QuadinvError("--mqtt needs --backend pymavlink (the MQTT commands drive "
                            "offboard.Flight; the MAVSDK backend has no remote commands)")
+    if args.backend == "mavsdk" and getattr(args, "signing_key", None):
+        raise QuadinvError("--signing-key needs --backend pymavlink (the MAVSDK backend's "
+                           "link is MAVSDK's own)")
     if args.backend == "mavsdk" and lockstep:
         raise QuadinvError("--lockstep needs --backend pymavlink (MAVSDK runs on the wall "
                            "clock: run the emulator in real time, --speed 1)")
@@ -200,7 +208,8 @@ async def _fly_pymavlink(args: argparse.Namespace, cfg: FlightConfig, spec: Any,
             tlog.write(frame, None if stamp is None else stamp(),
                        link_out if direction == "out" else link_in)
 
-        async with MavLink(spec, sysid=sysid, compid=compid, clock=clock, tap=tap) as link:
+        async with MavLink(spec, sysid=sysid, compid=compid, clock=clock, tap=tap,
+                           signing=signing_state(args)) as link:
             progress = None if args.quiet or args.json else print_progress
             flight = Flight(link, cfg, clock, progress=progress, vehicle_id=args.mqtt_id)
             with ctrl_c_lands(lambda: flight, enabled=handle_sigint):
@@ -209,6 +218,22 @@ async def _fly_pymavlink(args: argparse.Namespace, cfg: FlightConfig, spec: Any,
                 else:
                     res = await flight.run()
     return res, flight.record
+
+
+def signing_state(args: argparse.Namespace) -> Any:
+    """The link's SigningState from ``--signing-key FILE`` or $QUADINV_SIGNING_KEY (None:
+    unsigned; always None for a command without ``--signing-key``, e.g. ``demo``, whose
+    emulator has no key). The key is never printed; the fingerprint names it."""
+    from quadinv_mav.mavlink.signing import SigningState, resolve_key
+
+    if not hasattr(args, "signing_key"):
+        return None
+    key = resolve_key(args.signing_key)
+    if key is None:
+        return None
+    if not getattr(args, "quiet", False) and not getattr(args, "json", False):
+        print(f"signing with key {key.fingerprint}", file=sys.stderr)
+    return SigningState(key)
 
 
 @contextlib.contextmanager

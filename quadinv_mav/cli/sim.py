@@ -77,6 +77,13 @@ def register(sub: Any) -> None:
                    help="vehicle id on MQTT (default sys<sysid>, as `fly` uses)")
     p.add_argument("--mqtt-rate", type=float, default=10.0, metavar="HZ",
                    help="ground-truth publish rate, Hz (default 10)")
+    p.add_argument("--signing-key", default=None, metavar="FILE",
+                   help="MAVLink 2 signing: the 32-byte key as 64 hex digits in FILE (default "
+                        "$QUADINV_SIGNING_KEY; none: unsigned until a SETUP_SIGNING; "
+                        "docs/SIGNING.md)")
+    p.add_argument("--require-signing", action="store_true",
+                   help="with a key: reject unsigned messages (except HEARTBEAT and "
+                        "RADIO_STATUS, as PX4) and badly signed ones, counted")
     p.set_defaults(func=run)
 
 
@@ -104,10 +111,13 @@ def _target(text: str | None) -> tuple[str, int] | None:
 
 
 async def _main(args: argparse.Namespace) -> int:
+    from quadinv_mav.mavlink.signing import resolve_key
     from sim_bridge import SimBridge, SimConfig
     from sim_bridge.console import Console
 
+    key = resolve_key(args.signing_key)
     kwargs: dict[str, Any] = dict(
+        signing_key=key, require_signing=args.require_signing,
         instance=args.instance, lockstep=args.lockstep, speed=args.speed,
         lockstep_rate_hz=args.lockstep_rate, physics_rate_hz=args.physics_rate,
         lockstep_pipeline=args.pipeline, lockstep_spin_us=args.spin_us,
@@ -152,6 +162,11 @@ async def _main(args: argparse.Namespace) -> int:
                                          name="ground truth")
             stack.push_async_callback(_cancel, feeder)
             extra += f", ground truth on {pub.topic}"
+        if key is not None:
+            extra += (f", signing with key {key.fingerprint}"
+                      + (" (required)" if args.require_signing else " (unsigned accepted)"))
+        elif args.require_signing:
+            extra += ", signing required once a SETUP_SIGNING sets a key"
         print(f"sim: ready (sysid {sim.sysid}, API udp {sim.api_port}"
               + (f", GCS udp {sim.gcs_port}" if sim.gcs_port else "") + extra
               + "); Ctrl-C to stop", flush=True)

@@ -11,7 +11,8 @@ ASCII with replacement), lists for other arrays; a payload shorter than the mess
 (MAVLink 2 zero trimming, or a v1 frame without extensions) is zero-filled, a longer one is cut.
 
 Frame layout (MAVLink 2): ``FD len incompat compat seq sysid compid msgid(3 LE) payload crc(2 LE)
-[signature(13)]``; MAVLink 1: ``FE len seq sysid compid msgid payload crc``.
+[signature(13)]``; MAVLink 1: ``FE len seq sysid compid msgid payload crc``. Frames are signed
+when a signer (quadinv_mav/mavlink/signing.py) is given; parsing never verifies signatures.
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ import re
 import struct
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Any, NamedTuple
+from typing import Any, NamedTuple, Protocol
 
 from fastcrc import crc16
 
@@ -51,6 +52,12 @@ _new_frame = tuple.__new__
 
 class CodecError(QuadinvError):
     """A message id, field or value the dialect cannot encode or decode."""
+
+
+class Signer(Protocol):
+    """What the codec needs to sign a frame (quadinv_mav/mavlink/signing.py SigningState)."""
+
+    def signature(self, signed_body: bytes) -> bytes: ...
 
 
 class Frame(NamedTuple):
@@ -235,12 +242,13 @@ class Codec:
     # --- frames --------------------------------------------------------------------------------
 
     def encode(self, msgid: int, values: Sequence[Any], *, seq: int = 0, sysid: int = 1,
-               compid: int = 1, mavlink1: bool = False) -> bytes:
-        """Field values (``fieldnames`` order) -> one complete unsigned frame.
+               compid: int = 1, mavlink1: bool = False, signer: Signer | None = None) -> bytes:
+        """Field values (``fieldnames`` order) -> one complete frame.
 
         MAVLink 2 by default, with the payload's trailing zeros trimmed (at least one byte
         kept, as pymavlink and the C library do). ``mavlink1=True`` gives a v1 frame with the
         full untrimmed payload, as pymavlink's ``force_mavlink1`` does (msgid must be < 256).
+        ``signer`` (a :class:`~quadinv_mav.mavlink.signing.SigningState`) signs the v2 frame.
         """
         s = self._specs.get(msgid) or self.spec(msgid)
         try:
@@ -256,13 +264,35 @@ class Codec:
         if mavlink1:
             return self.frame(msgid, payload, seq=seq, sysid=sysid, compid=compid, mavlink1=True)
         payload = payload.rstrip(b"\x00") or b"\x00"
-        body = _HEADER_V2.pack(MAGIC_V2, len(payload), 0, 0, seq & 0xFF, sysid, compid,
-                               msgid & 0xFFFF, msgid >> 16) + payload
-        return body + _CRC.pack(crc_x25(self._extra_bytes[msgid], crc_x25(body[1:])))
+        body = _HEADER_V2.pack(MAGIC_V2, len(payload), 0 if signer is None else IFLAG_SIGNED,
+                               0, seq & 0xFF, sysid, compid, msgid & 0xFFFF, msgid >> 16
+                               ) + payload
+        body += _CRC.pack(crc_x25(self._extra_bytes[msgid], crc_x25(body[1:])))
+        return body if signer is None else body + signer.signature(body)
+
+    def sign(self, frame: bytes, signer: Signer) -> bytes:
+        """An unsigned MAVLink 2 ``frame`` (e.g. packed by pymavlink) signed by ``signer``: the
+        signed flag set, the CRC recomputed over the new header, the signature appended. A v1
+        frame cannot be signed and is returned as it is; CodecError for a frame of a message
+        the dialect lacks or a frame already signed."""
+        if not frame or frame[0] != MAGIC_V2:
+            return frame
+        if len(frame) < HEADER_LEN_V2 + 2 or frame[2] & IFLAG_SIGNED \
+                or len(frame) != HEADER_LEN_V2 + frame[1] + 2:
+            raise CodecError("sign: not one whole unsigned MAVLink 2 frame")
+        msgid = frame[7] | frame[8] << 8 | frame[9] << 16
+        xb = self._extra_bytes.get(msgid)
+        if xb is None:
+            raise CodecError(f"message id {msgid} is not in dialect {self.dialect!r}")
+        end = len(frame) - 2
+        body = frame[:2] + bytes((frame[2] | IFLAG_SIGNED,)) + frame[3:end]
+        body += _CRC.pack(crc_x25(xb, crc_x25(body[1:])))
+        return body + signer.signature(body)
 
     def frame(self, msgid: int, payload: bytes, *, seq: int = 0, sysid: int = 1,
-              compid: int = 1, mavlink1: bool = False) -> bytes:
-        """A packed payload -> one complete unsigned frame (v2 payloads are zero-trimmed)."""
+              compid: int = 1, mavlink1: bool = False, signer: Signer | None = None) -> bytes:
+        """A packed payload -> one complete frame (v2 payloads are zero-trimmed; ``signer``
+        signs a v2 frame)."""
         xb = self._extra_bytes.get(msgid)
         if xb is None:
             raise CodecError(f"message id {msgid} is not in dialect {self.dialect!r}")
@@ -272,10 +302,12 @@ class Codec:
             head = _HEADER_V1.pack(MAGIC_V1, len(payload), seq & 0xFF, sysid, compid, msgid)
         else:
             payload = payload.rstrip(b"\x00") or b"\x00"
-            head = _HEADER_V2.pack(MAGIC_V2, len(payload), 0, 0, seq & 0xFF, sysid, compid,
-                                   msgid & 0xFFFF, msgid >> 16)
+            head = _HEADER_V2.pack(MAGIC_V2, len(payload),
+                                   0 if signer is None else IFLAG_SIGNED, 0, seq & 0xFF, sysid,
+                                   compid, msgid & 0xFFFF, msgid >> 16)
         body = head + payload
-        return body + _CRC.pack(crc_x25(xb, crc_x25(body[1:])))
+        body += _CRC.pack(crc_x25(xb, crc_x25(body[1:])))
+        return body if signer is None or mavlink1 else body + signer.signature(body)
 
     def parse_frame(self, buf: bytes, offset: int = 0) -> Frame | None:
         """Parse the frame starting at ``buf[offset]``; None if it is incomplete or not a frame.

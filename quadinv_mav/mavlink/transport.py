@@ -4,6 +4,12 @@ Every transport delivers received bytes to ``on_bytes(data)`` from the event loo
 no blocking reads) and offers ``write(data)``, which never blocks: UDP ``sendto``, TCP and
 serial buffered writes. Stream transports (TCP client, serial) reconnect after a loss with
 jittered exponential backoff; a TCP server accepts the next client.
+
+``last_source`` is the source address of the bytes being delivered (UDP: ``(host, port)``;
+stream and serial transports: None, they have one peer). A UDP transport locked on one peer
+(:meth:`UdpTransport.lock_peer`, after discovery) drops datagrams from any other address
+(counted in ``foreign_datagrams``) and keeps replying to that peer: a stray sender can no
+longer redirect our setpoints to itself.
 """
 
 from __future__ import annotations
@@ -66,6 +72,8 @@ class Transport:
         self.bytes_in = 0
         self.bytes_out = 0
         self.dropped_writes = 0
+        self.last_source: Any = None
+        """Source address of the bytes being delivered (None: the one peer of the stream)."""
 
     @property
     def connected(self) -> bool:
@@ -115,6 +123,13 @@ class UdpTransport(Transport):
         self.peer: tuple[str, int] | None = None
         if spec.kind == "udpout":
             self.peer = (spec.host, spec.port)
+        self.locked_peer: tuple[str, int] | None = None
+        self.foreign_datagrams = 0
+        """Datagrams dropped because they did not come from the locked peer."""
+
+    def lock_peer(self, addr: tuple[str, int]) -> None:
+        """Accept datagrams from ``addr`` only and send to it (see module docstring)."""
+        self.locked_peer = self.peer = (addr[0], addr[1])
 
     @property
     def connected(self) -> bool:
@@ -135,8 +150,15 @@ class UdpTransport(Transport):
         self._tr, self._proto = tr, proto
 
     def _on_datagram(self, data: bytes, addr: tuple[Any, int]) -> None:
-        if self.spec.kind == "udpin":
-            self.peer = (addr[0], addr[1])
+        source = (addr[0], addr[1])
+        locked = self.locked_peer
+        if locked is not None:
+            if source != locked:
+                self.foreign_datagrams += 1
+                return
+        elif self.spec.kind == "udpin":
+            self.peer = source
+        self.last_source = source
         self._deliver(data)
 
     def write(self, data: bytes) -> None:
