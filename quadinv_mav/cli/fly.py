@@ -158,6 +158,8 @@ async def fly(args: argparse.Namespace, cfg: FlightConfig, connect: str, *, lock
         parse_broker_url(args.mqtt)  # a bad URL or vehicle id now, not after discovery
         if args.mqtt_id is not None:
             check_topic_level("--mqtt-id", args.mqtt_id)
+    # a bad key file now, before any I/O (the MAVSDK backend signs nothing: refused above)
+    signing = signing_state(args) if args.backend == "pymavlink" else None
     if not args.quiet and not args.json:
         print(f"connecting {spec} (pymavlink: {spec.pymavlink()}), backend {args.backend}",
               file=sys.stderr)
@@ -182,7 +184,7 @@ async def fly(args: argparse.Namespace, cfg: FlightConfig, connect: str, *, lock
     else:
         res, record = await _fly_pymavlink(args, cfg, spec, lockstep, sysid, compid,
                                            tlog_path, LINK_VEHICLE, LINK_OUTGOING, TlogWriter,
-                                           handle_sigint)
+                                           handle_sigint, signing)
     record.write_csv(tlog_path.with_name("control.csv"))
     figure = None
     if not args.no_figure:
@@ -196,7 +198,8 @@ async def fly(args: argparse.Namespace, cfg: FlightConfig, connect: str, *, lock
 
 async def _fly_pymavlink(args: argparse.Namespace, cfg: FlightConfig, spec: Any, lockstep: bool,
                          sysid: int, compid: int, tlog_path: Path, link_in: int, link_out: int,
-                         writer_cls: Any, handle_sigint: bool) -> tuple[FlightResult, Any]:
+                         writer_cls: Any, handle_sigint: bool, signing: Any = None
+                         ) -> tuple[FlightResult, Any]:
     from quadinv_mav.mavlink.link import MavLink
     from quadinv_mav.offboard.clock import LockstepClock, WallClock
     from quadinv_mav.offboard.flight import Flight
@@ -209,7 +212,7 @@ async def _fly_pymavlink(args: argparse.Namespace, cfg: FlightConfig, spec: Any,
                        link_out if direction == "out" else link_in)
 
         async with MavLink(spec, sysid=sysid, compid=compid, clock=clock, tap=tap,
-                           signing=signing_state(args)) as link:
+                           signing=signing) as link:
             progress = None if args.quiet or args.json else print_progress
             flight = Flight(link, cfg, clock, progress=progress, vehicle_id=args.mqtt_id)
             with ctrl_c_lands(lambda: flight, enabled=handle_sigint):
