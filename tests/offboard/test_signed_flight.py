@@ -26,11 +26,15 @@ HOP = {"name": "hop", "segment": [{"to_position_ned_m": [0.0, 0.0, -1.0], "durat
 
 
 def _configs(port: int, sim_key: SigningKey | None) -> tuple[SimConfig, FlightConfig]:
+    """The emulator grants itself time only after 0.5 s without a setpoint (default 20 ms):
+    a stall of this shared host mid-pre-stream then cannot slip in quanta without ticks, which
+    the flight would read as a slower lockstep rate ("--rate 250 Hz is faster than ...")."""
     veh = load_vehicle(vehicle_path("sih_quadx"))
     sim = SimConfig.from_vehicle_file("sih_quadx", api_port=0, api_target=("127.0.0.1", port),
                                       gcs_link=False, lockstep=True,
                                       px4_params=emulator_params(veh.name),
-                                      signing_key=sim_key, require_signing=True)
+                                      signing_key=sim_key, require_signing=True,
+                                      idle_grant_s=0.5)
     gp = gains_path("sih_quadx")
     fc = FlightConfig(vehicle=veh, gains=load_gains(gp), limits=load_limits(gp),
                       mission=mission_from_mapping(HOP), discover_timeout_s=1.0)
