@@ -15,9 +15,13 @@ from typing import Any
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 from simclient import LockstepClient, arm_offboard, start
+from testkit import free_udp_port
 
-from quadinv_mav.mavlink.signing import SigningKey, now_timestamp
-from sim_bridge import SimBridge
+from quadinv_mav.mavlink.commands import command_long
+from quadinv_mav.mavlink.discovery import discover
+from quadinv_mav.mavlink.link import MavLink
+from quadinv_mav.mavlink.signing import SigningKey, SigningState, now_timestamp
+from sim_bridge import SimBridge, SimConfig
 
 pytestmark = pytest.mark.io
 
@@ -181,3 +185,21 @@ async def test_optional_signing_accepts_unsigned_but_not_badly_signed_frames() -
     finally:
         await sim.aclose()
         tr.close()
+
+
+async def test_our_link_provisions_the_emulator_with_setup_signing_and_then_signs() -> None:
+    """MavLink.setup_signing: SETUP_SIGNING over the (still unsigned) link, then both sides sign
+    and our link accepts only the emulator's signed frames."""
+    udp_port = free_udp_port()
+    cfg = SimConfig.from_vehicle_file("sih_quadx", api_port=0, gcs_link=False, lockstep=True,
+                                      api_target=("127.0.0.1", udp_port), require_signing=True)
+    async with SimBridge(cfg) as sim, MavLink(f"udpin://127.0.0.1:{udp_port}") as link:
+        target = await discover(link, timeout_s=3.0, settle_s=0.0)
+        assert not sim.signing.active
+        fut = link.expect(lambda m: m.get_type() == "STATUSTEXT" and "Signing: key" in m.text)
+        link.setup_signing(target.sysid, target.compid, SigningState(KEY))
+        await asyncio.wait_for(fut, 2.0)
+        ack = await command_long(link, target, mavlink.MAV_CMD_REQUEST_MESSAGE, 148)
+    assert ack.result == 0 and sim.signing.active
+    assert sim.signing.accepted_signed > 0 and sim.signing.rejected == {}
+    assert link.rx_rejected == {}
