@@ -5,9 +5,12 @@ from __future__ import annotations
 import asyncio
 import hashlib
 import logging
+import os
 from pathlib import Path
 
 import pytest
+
+os.environ.setdefault("MAVLINK20", "1")  # mavutil's dialect: MAVLink 2 (it can sign)
 from pymavlink.dialects.v20 import common as mavlink2
 
 from quadinv_mav.mavlink.codec import Codec
@@ -220,3 +223,38 @@ async def test_signed_link_accepts_only_the_peers_correctly_signed_frames(udp_po
     msgs = [m for d in received for m in verifier.parse_buffer(d)]
     assert [(m.get_type(), m.time_usec) for m in msgs] == [("PING", 10), ("PING", 11)]
     assert verifier.signing.goodsig_count == 2
+
+
+def test_mavutil_setup_signing_peer_both_ways(tmp_path: Path) -> None:
+    """pymavlink's own API, ``mavutil`` connection ``setup_signing`` (its link id and its
+    initial timestamp from the clock): frames it signs verify here, and frames signed here
+    pass its check (with no unsigned callback, it refuses everything else)."""
+    from pymavlink import mavutil
+
+    out = tmp_path / "peer.raw"
+    out.write_bytes(b"")  # mavutil opens an existing file as a log (else: a serial port)
+    peer = mavutil.mavlink_connection(str(out), write=True, source_system=1, source_component=1)
+    peer.setup_signing(KEY.secret, sign_outgoing=True)
+    for _ in range(3):
+        peer.mav.heartbeat_send(2, 12, 0, 0, 4)
+    peer.close()
+    data = out.read_bytes()
+    assert data[:1] == b"\xfd", "mavutil loaded its MAVLink 1 dialect (MAVLINK20 unset)"
+    frames, off = [], 0
+    while off < len(data):
+        n = 10 + data[off + 1] + 2 + 13
+        frames.append(data[off:off + n])
+        off += n
+    rx = SigningState(KEY)
+    assert [rx.check(f) for f in frames] == [Verdict.OK] * 3
+    ours = tmp_path / "ours.raw"
+    state = SigningState(KEY)
+    ours.write_bytes(b"".join(_signed(state, seq=i) for i in range(4)))
+    for key, expected in ((KEY, 4), (OTHER, 0)):
+        reader = mavutil.mavlink_connection(str(ours), notimestamps=True)
+        reader.setup_signing(key.secret, sign_outgoing=False)
+        got = 0
+        while reader.recv_match(type="HEARTBEAT") is not None:
+            got += 1
+        reader.close()
+        assert got == expected, key
