@@ -1,8 +1,8 @@
 """The emulator's MAVLink 2 signing: what it signs, which received frames it lets through.
 
-PX4's rules (src/modules/mavlink/mavlink_sign_control.cpp, PX4 v1.18: ``MavlinkSignControl``
-``check_for_signing``, ``accept_unsigned``; the timestamp and stream rules are the MAVLink C
-library's, quadinv_mav/mavlink/signing.py):
+PX4's rules (src/modules/mavlink/mavlink_sign_control.cpp of PX4 main in 2026, the 1.18 line:
+``MavlinkSignControl`` ``check_for_signing``, ``accept_unsigned``; the timestamp and stream
+rules are the MAVLink C library's, quadinv_mav/mavlink/signing.py):
 
 - no key: nothing is signed and every frame is accepted; a SETUP_SIGNING for us installs a
   key (trust on first use, as PX4 with no key stored);

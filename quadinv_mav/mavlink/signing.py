@@ -63,8 +63,9 @@ MSG_SETUP_SIGNING = 256
 UNSIGNED_ALLOWED_AUTOPILOT: frozenset[int] = frozenset({MSG_HEARTBEAT, MSG_RADIO_STATUS})
 """Unsigned messages an autopilot with a key accepts on every link: PX4's ``unsigned_messages``
 (src/modules/mavlink/mavlink_sign_control.cpp, ``MavlinkSignControl::accept_unsigned``, PX4
-v1.18: HEARTBEAT and RADIO_STATUS; ADSB_VEHICLE and COLLISION only on a traffic-receiver link,
-which the emulator does not have)."""
+main in 2026, the 1.18 line): HEARTBEAT and RADIO_STATUS; ADSB_VEHICLE and COLLISION only on a
+traffic-receiver link, which the emulator does not have. Older PX4s (MAV_SIGN_CFG) accepted
+RADIO_STATUS, ADSB_VEHICLE and COLLISION unsigned."""
 UNSIGNED_ALLOWED_CLIENT: frozenset[int] = frozenset({MSG_RADIO_STATUS})
 """Unsigned messages the offboard client accepts: RADIO_STATUS (a SiK radio cannot sign). Not
 HEARTBEAT: an unsigned heartbeat would let anyone announce a phantom autopilot at discovery."""
