@@ -258,3 +258,26 @@ def test_mavutil_setup_signing_peer_both_ways(tmp_path: Path) -> None:
             got += 1
         reader.close()
         assert got == expected, key
+
+
+def test_the_watchdogs_keepalive_frames_are_signed_from_its_thread() -> None:
+    """``encode_values`` (the stall watchdog thread's frames) signs too; timestamps stay
+    strictly increasing when two threads sign at once."""
+    import threading
+
+    link = MavLink("udpout://127.0.0.1:9", signing=SigningState(KEY))  # never opened
+    frames: list[bytes] = []
+
+    def burst() -> None:
+        for _ in range(500):
+            frames.append(link.encode_values(mavlink2.MAVLINK_MSG_ID_PING, [1, 2, 0, 0]))
+
+    threads = [threading.Thread(target=burst) for _ in range(2)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    stamps = [int.from_bytes(f[-12:-6], "little") for f in frames]
+    assert len(set(stamps)) == 1000  # no two frames share a timestamp
+    rx = SigningState(KEY)
+    assert all(rx.check(f) is Verdict.OK for f in sorted(frames, key=lambda f: f[-12:-6][::-1]))
