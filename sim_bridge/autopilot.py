@@ -30,6 +30,7 @@ Vec3 = tuple[float, float, float]
 Quat = tuple[float, float, float, float]
 NAN = float("nan")
 _ZERO3 = (0.0, 0.0, 0.0)
+_RTL_IDLE = 3  # Return entered on the ground: RtlDirect::RTLState::IDLE
 _ZERO4 = (0.0, 0.0, 0.0, 0.0)
 _RATE_KEYS = ("MC_ROLLRATE", "MC_PITCHRATE", "MC_YAWRATE", "MC_RR_", "MC_PR_", "MC_YR_",
               "IMU_DGYRO")
@@ -393,7 +394,11 @@ class Autopilot:
                 vel_sp = (0.0, 0.0, vel_sp[2])
             self.q_sp, self.thrust_sp = self.pos_ctrl.update(
                 dt, pos, vel, acc, pos_sp, vel_sp, (NAN, NAN, NAN), self._hold_yaw)
-            if cmd.landed and mode in (Mode.LAND,):
+            if cmd.landed and (mode is Mode.LAND or mode is Mode.HOLD
+                               or (mode is Mode.RTL and self._rtl_phase == _RTL_IDLE)):
+                # on the ground these modes do not take off: PX4's takeoff handling keeps the
+                # motors at idle (and rtl_direct.cpp, RtlDirect::getActivationState: "For
+                # safety reasons don't go into Return if landed")
                 self.thrust_sp = 0.0
         self.rate_sp = attitude_rate_setpoint(self.att_gains, q, self.q_sp, yaw_ff)
 
@@ -408,7 +413,7 @@ class Autopilot:
             self._hold_pos = self._keep_hold
             self._keep_hold = None
         self._hold_yaw = self.yaw()
-        self._rtl_phase = 0
+        self._rtl_phase = _RTL_IDLE if mode is Mode.RTL and self.commander.landed else 0
         self._tko_z = pos[2]
         if mode is not Mode.OFFBOARD or not self.commander.armed:
             self.pos_ctrl.reset()
@@ -456,6 +461,8 @@ class Autopilot:
                 vx = dx / d * p["MPC_XY_CRUISE"] if d > step else 0.0
                 vy = dy / d * p["MPC_XY_CRUISE"] if d > step else 0.0
                 return self._hold_pos, (vx, vy, 0.0)
+            if self._rtl_phase == _RTL_IDLE:
+                return (hx, hy, hz), (0.0, 0.0, 0.0)
             return (0.0, 0.0, NAN), (0.0, 0.0, p["MPC_LAND_SPEED"])
         # HOLD, POSCTL, ALTCTL
         return (hx, hy, hz), (0.0, 0.0, 0.0)

@@ -22,9 +22,8 @@ SEV_WARNING = 4
 SEV_NOTICE = 5
 SEV_INFO = 6
 
-_STREAM_MIN_RATE_GAP_S = 0.5  # > 2 Hz
-_STREAM_MIN_DURATION_S = 1.0  # PX4 >= 1.14: for more than 1 s
 _LANDED_HOLD_S = 0.3
+_RC_IN_MODE_DISABLED = 4  # COM_RC_IN_MODE 4: RcInMode::DisableManualControl
 
 
 @dataclass(frozen=True)
@@ -46,8 +45,10 @@ class Commander:
         self.took_off = False
         self.failsafe: str | None = None
         self.last_setpoint_s = -math.inf
-        self.stream_start_s = math.inf
         self.last_manual_control_s = -math.inf
+        self.manual_control_lost_at_arming = True
+        """PX4's ``_manual_control_lost_at_arming`` (failsafe.cpp, updateArmingState): manual
+        control absent when armed, so its loss is ignored until it has been regained once."""
         self.last_gcs_heartbeat_s = -math.inf
         self._landed_since_s = 0.0
         self._ground_since_s: float | None = 0.0
@@ -55,13 +56,16 @@ class Commander:
     # --- inputs ------------------------------------------------------------------------------
 
     def setpoint_received(self, t: float) -> None:
-        if t - self.last_setpoint_s > _STREAM_MIN_RATE_GAP_S:
-            self.stream_start_s = t
         self.last_setpoint_s = t
 
-    def stream_ok(self, t: float) -> bool:
-        return (t - self.last_setpoint_s <= _STREAM_MIN_RATE_GAP_S
-                and t - self.stream_start_s >= _STREAM_MIN_DURATION_S)
+    def offboard_available(self, t: float) -> bool:
+        """PX4's offboardCheck.cpp (OffboardChecks::checkAndReport): offboard is available while
+        the latest offboard setpoint is younger than COM_OF_LOSS_T; no minimum stream length."""
+        return t < self.last_setpoint_s + self.params["COM_OF_LOSS_T"]
+
+    def manual_control_lost(self, t: float) -> bool:
+        """PX4's rcAndDataLinkCheck.cpp: no manual control input for COM_RC_LOSS_T."""
+        return t - self.last_manual_control_s > self.params["COM_RC_LOSS_T"]
 
     def announce(self, text: str, severity: int = SEV_INFO) -> None:
         """Queue a STATUSTEXT / console line."""
@@ -80,7 +84,7 @@ class Commander:
             return "Arming denied: attitude not level"
         if self.mode in (Mode.LAND, Mode.RTL):
             return f"Arming denied: {self.mode.label} mode not armable"
-        if self.mode is Mode.OFFBOARD and not self.stream_ok(t):
+        if self.mode is Mode.OFFBOARD and not self.offboard_available(t):
             return "Arming denied: offboard setpoints missing"
         return None
 
@@ -95,6 +99,7 @@ class Commander:
         self.arm_time_s = t
         self.took_off = False
         self.failsafe = None
+        self.manual_control_lost_at_arming = self.manual_control_lost(t)
         self._emit("arm", "Armed by external command")
         return True, ""
 
@@ -115,7 +120,7 @@ class Commander:
     def set_mode(self, t: float, mode: Mode, *, failsafe: str | None = None) -> tuple[bool, str]:
         if mode is self.mode:
             return True, ""
-        if mode is Mode.OFFBOARD and not self.stream_ok(t):
+        if mode is Mode.OFFBOARD and not self.offboard_available(t):
             why = "Switching to Offboard is currently not available"
             self._emit("text", why, SEV_CRITICAL)
             return False, why
@@ -137,7 +142,9 @@ class Commander:
         if on_ground and (thrust_low or not self.armed):
             if self._ground_since_s is None:
                 self._ground_since_s = t
-            landed = t - self._ground_since_s >= _LANDED_HOLD_S or not self.armed
+            # landed stays landed (arming does not make a takeoff); back on the ground, landed
+            # after _LANDED_HOLD_S
+            landed = self.landed or not self.armed or t - self._ground_since_s >= _LANDED_HOLD_S
         else:
             self._ground_since_s = None
             landed = False
@@ -150,30 +157,34 @@ class Commander:
             elif self.armed:
                 self.took_off = True
                 self._emit("text", "Takeoff detected")
+        rc_lost = self.manual_control_lost(t)
+        if not self.armed or not rc_lost:
+            # failsafe.cpp: updateArmingState (disarmed) and checkStateAndMode (regained)
+            self.manual_control_lost_at_arming = rc_lost
         if not self.armed:
             return
         p = self.params
-        # auto-disarm
+        # auto-disarm (Commander.cpp, Commander::handleAutoDisarm: enabled when > 0)
         if self.landed:
             if self.took_off:
                 lim = p["COM_DISARM_LAND"]
-                if lim >= 0 and t - self._landed_since_s >= lim:
+                if lim > 0 and t - self._landed_since_s >= lim:
                     self.disarm(t, True, "Disarmed by landing")
                     return
             else:
                 lim = p["COM_DISARM_PRFLT"]
-                if lim >= 0 and t - self.arm_time_s >= lim:
+                if lim > 0 and t - self.arm_time_s >= lim:
                     self.disarm(t, True, "Disarmed by auto preflight disarming")
                     return
         # offboard loss
-        if self.mode is Mode.OFFBOARD and t - self.last_setpoint_s > p["COM_OF_LOSS_T"]:
+        if self.mode is Mode.OFFBOARD and not self.offboard_available(t):
             self._failsafe(t, "Offboard signal lost",
                            OBL_ACTIONS.get(int(p["COM_OBL_RC_ACT"]), "hold"))
             return
         # manual control (RC) loss: never had RC here unless MANUAL_CONTROL arrives
         act = int(p["NAV_RCL_ACT"])
-        if act and self.failsafe is None and t - self.last_manual_control_s > p["COM_RC_LOSS_T"] \
-                and t - self.arm_time_s > p["COM_RC_LOSS_T"]:
+        if act and self.failsafe is None and rc_lost and not self.manual_control_lost_at_arming \
+                and int(p["COM_RC_IN_MODE"]) != _RC_IN_MODE_DISABLED:
             exc = int(p["COM_RCL_EXCEPT"])
             excepted = ((self.mode is Mode.MISSION and exc & 1)
                         or (self.mode is Mode.HOLD and exc & 2)

@@ -94,7 +94,8 @@ async def start(vehicle: str = "sih_quadx", **kwargs: Any) -> tuple[SimBridge, L
 
 
 async def arm_offboard(client: LockstepClient, thrust: float = 0.0) -> None:
-    """Stream > 1 s of setpoints, arm, switch to offboard (the PX4 >= 1.14 sequence)."""
+    """Stream ~1 s of setpoints, arm, switch to offboard (one setpoint would do: PX4's
+    offboardCheck.cpp; the stream settles the flight tests' figures as before)."""
     await client.rates(thrust=thrust, n=260)
     ack = await client.command(400, 1)
     assert ack.result == 0

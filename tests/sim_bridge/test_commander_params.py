@@ -60,19 +60,16 @@ def _streaming(c: Commander, t0: float, t1: float, hz: float = 50.0) -> None:
         t += 1.0 / hz
 
 
-def test_offboard_needs_more_than_one_second_of_stream() -> None:
-    c = Commander(ParamStore())
-    _streaming(c, 0.0, 0.9)
-    assert c.set_mode(0.9, Mode.OFFBOARD)[0] is False
-    _streaming(c, 0.92, 1.1)
-    assert c.set_mode(1.1, Mode.OFFBOARD)[0] is True
-
-
-def test_a_gap_longer_than_half_a_second_restarts_the_stream() -> None:
-    c = Commander(ParamStore())
-    _streaming(c, 0.0, 2.0)
-    _streaming(c, 2.6, 3.0)  # 0.6 s gap: < 2 Hz
-    assert not c.stream_ok(3.0)
+@pytest.mark.parametrize("loss_t", [0.5, 1.0, 3.0])
+def test_offboard_is_available_while_the_latest_setpoint_is_younger_than_com_of_loss_t(
+        loss_t: float) -> None:
+    """offboardCheck.cpp: no minimum stream length, one setpoint is enough."""
+    c = Commander(ParamStore({"COM_OF_LOSS_T": loss_t}))
+    assert not c.offboard_available(0.0)  # never a setpoint
+    c.setpoint_received(1.0)
+    assert c.offboard_available(1.0 + loss_t - 0.01)
+    assert not c.offboard_available(1.0 + loss_t)
+    assert c.set_mode(1.0 + loss_t - 0.01, Mode.OFFBOARD)[0] is True
 
 
 @pytest.mark.parametrize(("action", "mode", "armed"), [

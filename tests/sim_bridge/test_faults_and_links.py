@@ -206,19 +206,6 @@ async def test_takeoff_then_hold_then_rtl_land_and_auto_disarm(lockstep) -> None
     assert abs(sim.truth.position_ned_m[0]) < 0.3
 
 
-async def test_rc_loss_failsafe_fires_in_offboard_without_exception() -> None:
-    sim, client, tr = await start(px4_params=())  # PX4 defaults: NAV_RCL_ACT 2 (Return)
-    try:
-        text = client.expect("STATUSTEXT", lambda m: "Manual control lost" in m.text)
-        await arm_offboard(client, thrust=0.6)
-        await client.rates(thrust=0.6, n=250)
-        assert "Failsafe" in (await text).text
-        assert sim.mode.name == "RTL"
-    finally:
-        await sim.aclose()
-        tr.close()
-
-
 async def test_both_links_answer_and_stream_at_once() -> None:
     loop = asyncio.get_running_loop()
     clients = [LockstepClient(), LockstepClient()]

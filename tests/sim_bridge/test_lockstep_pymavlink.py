@@ -34,16 +34,6 @@ async def test_each_setpoint_grants_one_quantum_and_is_acknowledged(lockstep) ->
     assert sim.time_s * 1000 == pytest.approx(client.time_ms)
 
 
-async def test_offboard_is_refused_without_setpoint_stream(lockstep) -> None:
-    sim, client = lockstep
-    await client.rates(n=100)  # 0.4 s of stream: not enough (PX4 >= 1.14 needs > 1 s)
-    text = client.expect("STATUSTEXT", lambda m: "Offboard" in m.text)
-    ack = await client.command(176, 1, 6, 0)
-    assert ack.result == mavlink.MAV_RESULT_TEMPORARILY_REJECTED
-    assert "Switching to Offboard is currently not available" in (await text).text
-    assert sim.mode.name == "HOLD"
-
-
 async def test_arm_offboard_and_climb_on_rate_setpoints(lockstep) -> None:
     sim, client = lockstep
     await arm_offboard(client)

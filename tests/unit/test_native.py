@@ -288,7 +288,7 @@ def _commander_trace(cls: object) -> list[object]:
         on_ground = k < 700 or k > 3000
         cmd.update(t, on_ground, k > 3000)
         trace.append((cmd.mode, cmd.armed, cmd.landed, cmd.failsafe, cmd.took_off,
-                      cmd.stream_ok(t), cmd.prearm_failure(t, 0.1)))
+                      cmd.offboard_available(t), cmd.prearm_failure(t, 0.1)))
         trace.extend(cmd.events)
         cmd.events = []
     return trace
