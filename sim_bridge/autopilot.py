@@ -84,6 +84,7 @@ class Autopilot:
         self._mix_rows = self.mixer.mix_matrix
         self._mix_linear = vehicle.thrust_model_factor <= 1e-9
         self.commander = Commander(params)
+        self.commander.body = self.body  # the geofence reads the position
         self.dt_us = 1_000_000 // physics_rate_hz
         self.dt = self.dt_us * 1e-6
         self.outer_div = physics_rate_hz // outer_rate_hz

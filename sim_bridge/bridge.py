@@ -441,12 +441,12 @@ class SimBridge:
                                                        self.autopilot.tilt())
 
     def battery(self) -> tuple[int, int, int]:
-        """(voltage mV, current cA, remaining %): a 4S pack, linear discharge, sag with thrust."""
+        """(voltage mV, current cA, remaining %): PX4 SITL's simulated battery
+        (sim_bridge/battery.py), current from the thrust."""
         ap = self.autopilot
         thr = ap.thrust_sp if ap.commander.armed else 0.0
-        used = min(0.9, ap.time_s / 3600.0)  # linear: 90 % after an hour of simulated time
-        rem = round(100 * (1 - used))
-        return int(16800 - 2400 * used - 600 * thr), int(thr * 2500), rem
+        bat = ap.commander.battery
+        return int(bat.voltage_v() * 1000), int(thr * 2500), round(100 * bat.remaining)
 
     # --- clocks ----------------------------------------------------------------------------
 
@@ -553,7 +553,8 @@ class SimBridge:
             self._announce(ev)
             if ev.kind in ("mode", "arm", "disarm"):
                 hb = True
-            self.statustext(ev.text, ev.severity)
+            if ev.text:
+                self.statustext(ev.text, ev.severity)
         if hb:  # PX4 sends an extra heartbeat on arming and mode changes
             for link in self.links:
                 self.send(link, 0, self.telemetry.heartbeat())

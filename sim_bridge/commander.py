@@ -11,9 +11,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 from quadinv_mav import native
-from sim_bridge.modes import NAV_ACTIONS, OBL_ACTIONS, Mode
+from sim_bridge.battery import SimBattery
+from sim_bridge.failsafe import Action, FailsafeState, Flags
+from sim_bridge.modes import Mode
 from sim_bridge.params import ParamStore
 
 # MAV_SEVERITY
@@ -23,6 +26,10 @@ SEV_NOTICE = 5
 SEV_INFO = 6
 
 _LANDED_HOLD_S = 0.3
+_GEOFENCE_WARNING_S = 3.0  # geofence.cpp GEOFENCE_RANGE_WARNING_LIMIT
+_CAUSES = {"rc": "Manual control lost", "dl": "Data link lost", "gf": "Geofence breached",
+           "bat1": "Low battery", "bat2": "Critical battery", "bat3": "Emergency battery",
+           "fallback": "Offboard signal lost"}
 _RC_IN_MODE_DISABLED = 4  # COM_RC_IN_MODE 4: RcInMode::DisableManualControl
 
 
@@ -38,17 +45,24 @@ class Commander:
     def __init__(self, params: ParamStore) -> None:
         self.params = params
         self.mode = Mode.HOLD
+        """The mode flown and reported (PX4's nav_state)."""
+        self.user_mode = Mode.HOLD
+        """The mode the user asked for (PX4's user_intended_mode)."""
         self.armed = False
         self.landed = True
         self.events: list[Event] = []
         self.arm_time_s = 0.0
         self.took_off = False
         self.failsafe: str | None = None
+        """The cause of the failsafe action in force, None without one."""
+        self.fs = FailsafeState(params.live_values)
+        self.battery = SimBattery(params.live_values)
+        self.body: Any = None
+        """The rigid body (position for the geofence); set by the autopilot."""
+        self._intended_updated = False
+        self._gf_warned_s = -math.inf
         self.last_setpoint_s = -math.inf
         self.last_manual_control_s = -math.inf
-        self.manual_control_lost_at_arming = True
-        """PX4's ``_manual_control_lost_at_arming`` (failsafe.cpp, updateArmingState): manual
-        control absent when armed, so its loss is ignored until it has been regained once."""
         self.last_gcs_heartbeat_s = -math.inf
         self._landed_since_s = 0.0
         self._ground_since_s: float | None = 0.0
@@ -99,8 +113,8 @@ class Commander:
         self.arm_time_s = t
         self.took_off = False
         self.failsafe = None
-        self.manual_control_lost_at_arming = self.manual_control_lost(t)
         self._emit("arm", "Armed by external command")
+        self._evaluate(t)  # updateArmingState sees the arming now
         return True, ""
 
     def disarm(self, t: float, force: bool,
@@ -117,8 +131,8 @@ class Commander:
 
     # --- modes ---------------------------------------------------------------------------------
 
-    def set_mode(self, t: float, mode: Mode, *, failsafe: str | None = None) -> tuple[bool, str]:
-        if mode is self.mode:
+    def set_mode(self, t: float, mode: Mode) -> tuple[bool, str]:
+        if mode is self.mode and mode is self.user_mode:
             return True, ""
         if mode is Mode.OFFBOARD and not self.offboard_available(t):
             why = "Switching to Offboard is currently not available"
@@ -128,10 +142,12 @@ class Commander:
             why = f"Switching to {mode.label} is currently not available"
             self._emit("text", why, SEV_CRITICAL)
             return False, why
-        self.mode = mode
-        self.failsafe = failsafe
-        if failsafe is None:
+        self.user_mode = mode
+        self._intended_updated = True
+        if self.fs.selected <= Action.WARN:
+            self.mode = mode
             self._emit("mode", f"Mode: {mode.label}")
+        self._evaluate(t)  # a switch during a failsafe is a user takeover, where allowed
         return True, ""
 
     # --- periodic checks -----------------------------------------------------------------------
@@ -157,11 +173,9 @@ class Commander:
             elif self.armed:
                 self.took_off = True
                 self._emit("text", "Takeoff detected")
-        rc_lost = self.manual_control_lost(t)
-        if not self.armed or not rc_lost:
-            # failsafe.cpp: updateArmingState (disarmed) and checkStateAndMode (regained)
-            self.manual_control_lost_at_arming = rc_lost
+        self.battery.update(t, self.armed)
         if not self.armed:
+            self._evaluate(t)
             return
         p = self.params
         # auto-disarm (Commander.cpp, Commander::handleAutoDisarm: enabled when > 0)
@@ -170,46 +184,66 @@ class Commander:
                 lim = p["COM_DISARM_LAND"]
                 if lim > 0 and t - self._landed_since_s >= lim:
                     self.disarm(t, True, "Disarmed by landing")
+                    self._evaluate(t)
                     return
             else:
                 lim = p["COM_DISARM_PRFLT"]
                 if lim > 0 and t - self.arm_time_s >= lim:
                     self.disarm(t, True, "Disarmed by auto preflight disarming")
+                    self._evaluate(t)
                     return
-        # offboard loss
-        if self.mode is Mode.OFFBOARD and not self.offboard_available(t):
-            self._failsafe(t, "Offboard signal lost",
-                           OBL_ACTIONS.get(int(p["COM_OBL_RC_ACT"]), "hold"))
-            return
-        # manual control (RC) loss: never had RC here unless MANUAL_CONTROL arrives
-        act = int(p["NAV_RCL_ACT"])
-        if act and self.failsafe is None and rc_lost and not self.manual_control_lost_at_arming \
-                and int(p["COM_RC_IN_MODE"]) != _RC_IN_MODE_DISABLED:
-            exc = int(p["COM_RCL_EXCEPT"])
-            excepted = ((self.mode is Mode.MISSION and exc & 1)
-                        or (self.mode is Mode.HOLD and exc & 2)
-                        or (self.mode is Mode.OFFBOARD and exc & 4)
-                        or self.mode in (Mode.LAND, Mode.RTL, Mode.TAKEOFF))
-            if not excepted:
-                self._failsafe(t, "Manual control lost", NAV_ACTIONS.get(act, "hold"))
-                return
-        # data link loss: only after a GCS heartbeat was once seen
-        act = int(p["NAV_DLL_ACT"])
-        if act and self.failsafe is None and math.isfinite(self.last_gcs_heartbeat_s) \
-                and t - self.last_gcs_heartbeat_s > p["COM_DL_LOSS_T"] \
-                and self.mode not in (Mode.LAND, Mode.RTL):
-            self._failsafe(t, "Data link lost", NAV_ACTIONS.get(act, "hold"))
+        self._evaluate(t)
 
-    def _failsafe(self, t: float, why: str, action: str) -> None:
-        self._emit("failsafe", f"Failsafe activated: {why}, action: {action}", SEV_CRITICAL)
-        if action in ("disarm", "terminate"):
-            self.disarm(t, True, f"Disarmed by failsafe ({why})")
-            self.failsafe = action
+    def gcs_connection_lost(self, t: float) -> bool:
+        """Commander's data link check: a GCS heartbeat once seen, none for COM_DL_LOSS_T."""
+        return math.isfinite(self.last_gcs_heartbeat_s) \
+            and t - self.last_gcs_heartbeat_s > self.params["COM_DL_LOSS_T"]
+
+    def geofence_breached(self, t: float) -> bool:
+        """geofence.cpp, Geofence::isCloserThanMaxDistToHome / isBelowMaxAltitude (home: the
+        origin); warns at most every _GEOFENCE_WARNING_S."""
+        b = self.body
+        if b is None or not self.armed:
+            return False
+        p = self.params
+        hor, ver = p["GF_MAX_HOR_DIST"], p["GF_MAX_VER_DIST"]
+        text = ""
+        if hor > 0 and math.hypot(b.px, b.py) > hor:
+            text = f"Maximum distance from home reached ({hor:.5f})"
+        elif ver > 0 and -b.pz > ver:
+            text = f"Maximum altitude above home reached ({ver:.5f})"
+        if not text:
+            return False
+        if t - self._gf_warned_s > _GEOFENCE_WARNING_S:
+            self._gf_warned_s = t
+            self._emit("text", text, SEV_CRITICAL)
+        return True
+
+    def _evaluate(self, t: float) -> None:
+        """One pass of PX4's failsafe framework (sim_bridge/failsafe.py) and its outcome."""
+        fs = self.fs
+        flags = Flags(manual_control_lost=self.manual_control_lost(t),
+                      gcs_connection_lost=self.gcs_connection_lost(t),
+                      offboard_lost=not self.offboard_available(t),
+                      battery_warning=self.battery.warning,
+                      geofence_breached=self.geofence_breached(t))
+        self.user_mode = fs.update(t, self.armed, self.user_mode, self._intended_updated, flags)
+        self._intended_updated = False
+        for text, sev in fs.notifications:
+            self._emit("failsafe", text, sev)
+        fs.notifications.clear()
+        sel = fs.selected
+        if sel is Action.DISARM or sel is Action.TERMINATE:
+            if self.armed:
+                self.failsafe = _CAUSES.get(fs.selected_caller, "failsafe")
+                self.disarm(t, True, "Disarmed by failsafe")
             return
-        mode = {"hold": Mode.HOLD, "rtl": Mode.RTL, "land": Mode.LAND}[action]
-        self.mode = mode
-        self.failsafe = why
-        self._emit("mode", f"Mode: {mode.label} (failsafe)")
+        self.failsafe = _CAUSES.get(fs.selected_caller, "failsafe") if sel > Action.WARN \
+            else None
+        mode = fs.nav_mode(self.user_mode)
+        if mode is not self.mode:
+            self.mode = mode
+            self._emit("mode", f"Mode: {mode.label}")
 
 
 # The compiled twin (mypyc, built by setup.py from this very file) when it is present and

@@ -47,9 +47,3 @@ _LABELS = {
     Mode.RTL: "Return", Mode.LAND: "Land", Mode.ACRO: "Acro", Mode.OFFBOARD: "Offboard",
     Mode.STABILIZED: "Stabilized",
 }
-
-# Failsafe action parameters -> mode (None: disarm / terminate, handled by the commander).
-# Without RC the RC-dependent modes (Position, Altitude, Manual) fall back to Hold, as PX4 does.
-OBL_ACTIONS: dict[int, str] = {0: "hold", 1: "hold", 2: "hold", 3: "rtl", 4: "land", 5: "hold",
-                               6: "terminate", 7: "disarm"}
-NAV_ACTIONS: dict[int, str] = {1: "hold", 2: "rtl", 3: "land", 5: "terminate", 6: "disarm"}

@@ -59,7 +59,26 @@ DEFINITIONS: tuple[ParamDef, ...] = (
     _i("COM_DL_LOSS_T", 10, 5, 300, "data link loss timeout (s)"),
     _f("COM_DISARM_LAND", 2.0, -1.0, 20.0, "auto-disarm after landing (< 0 off)", "s"),
     _f("COM_DISARM_PRFLT", 10.0, -1.0, 20.0, "auto-disarm if no takeoff (< 0 off)", "s"),
-    _i("COM_RC_IN_MODE", 1, 0, 4, "RC input mode (1 joystick over MAVLink)"),
+    _i("COM_RC_IN_MODE", 1, 0, 4, "manual control input: 1 MAVLink joystick only (SITL rcS), "
+       "4 disabled"),
+    _i("COM_DLL_EXCEPT", 0, 0, 7, "data link loss exceptions bitmask: 1 mission 2 hold 4 offboard"),
+    _f("COM_FAIL_ACT_T", 5.0, 0.0, 25.0, "failsafe hold delay before the action", "s"),
+    _i("COM_LOW_BAT_ACT", 0, 0, 3, "low battery action: 0 warning 1 Return 2 Land "
+       "3 Return at critical, Land at emergency"),
+    _i("GF_ACTION", 2, 0, 5, "geofence action: 0 none 1 warning 2 Hold 3 Return 4 Terminate "
+       "5 Land"),
+    _f("GF_MAX_HOR_DIST", 0.0, 0.0, 10000.0, "geofence max horizontal distance from home "
+       "(0 off)", "m"),
+    _f("GF_MAX_VER_DIST", 0.0, 0.0, 10000.0, "geofence max altitude above home (0 off)", "m"),
+    # battery (PX4 SITL battery_simulator)
+    _f("BAT_LOW_THR", 0.15, 0.12, 0.5, "low battery threshold"),
+    _f("BAT_CRIT_THR", 0.07, 0.05, 0.5, "critical battery threshold"),
+    _f("BAT_EMERGEN_THR", 0.05, 0.03, 0.5, "emergency battery threshold"),
+    _i("BAT1_N_CELLS", 4, 1, 50, "battery cells (4 in SITL's rcS)"),
+    _f("BAT1_V_EMPTY", 3.6, 2.5, 4.5, "empty cell voltage", "V"),
+    _f("BAT1_V_CHARGED", 4.05, 3.0, 4.5, "full cell voltage", "V"),
+    _f("SIM_BAT_DRAIN", 60.0, 1.0, 86400.0, "simulated battery: full to empty while armed", "s"),
+    _f("SIM_BAT_MIN_PCT", 50.0, 0.0, 100.0, "simulated battery never below this", "%"),
     # navigator
     _f("MIS_TAKEOFF_ALT", 2.5, 0.0, 200.0, "takeoff altitude above home", "m"),
     _f("RTL_RETURN_ALT", 60.0, 0.0, 1000.0, "RTL return altitude above home", "m"),

@@ -75,9 +75,10 @@ async def test_every_flight_streams_setpoints_of_the_chosen_mode_and_records_bot
     assert f.result.landed and f.result.disarmed
 
 
-async def test_offboard_is_refused_without_a_setpoint_stream_of_a_second() -> None:
-    with pytest.raises(FlightError, match=r"switch to offboard refused: TEMPORARILY_REJECTED"):
-        await fly_lockstep("sih_quadx", mission("hover"), params=OffboardParams(prestream_s=0.0))
+async def test_offboard_is_accepted_without_a_prestream_as_on_px4() -> None:
+    """offboardCheck.cpp: a setpoint younger than COM_OF_LOSS_T is enough (no 1 s stream)."""
+    f = await fly_lockstep("sih_quadx", mission("hover"), params=OffboardParams(prestream_s=0.0))
+    assert f.result.mission_completed and f.result.landed and f.result.disarmed
 
 
 async def test_actuator_output_is_refused_on_px4_1_14() -> None:

@@ -76,18 +76,24 @@ def test_offboard_is_available_while_the_latest_setpoint_is_younger_than_com_of_
     (0, Mode.HOLD, True), (1, Mode.HOLD, True), (2, Mode.HOLD, True), (3, Mode.RTL, True),
     (4, Mode.LAND, True), (5, Mode.HOLD, True), (6, Mode.OFFBOARD, False),
     (7, Mode.OFFBOARD, False)])
-def test_offboard_loss_takes_com_obl_rc_act(action: int, mode: Mode, armed: bool) -> None:
+def test_offboard_loss_takes_com_obl_rc_act_at_once(action: int, mode: Mode,
+                                                     armed: bool) -> None:
+    """failsafe.cpp fromOffboardLossActParam; without manual control the Position, Altitude
+    and Stabilized fallbacks take NAV_RCL_ACT's action (0 here: Hold). No COM_FAIL_ACT_T hold
+    delay: the mode fallback's takeover is Always, not Auto (framework.cpp checkFailsafe
+    starts the delay for Auto only)."""
     p = ParamStore({"COM_OBL_RC_ACT": action, "NAV_RCL_ACT": 0})
     c = Commander(p)
-    _streaming(c, 0.0, 1.5)
+    c.setpoint_received(1.5)
     assert c.set_mode(1.5, Mode.OFFBOARD)[0]
     assert c.arm(1.5, 0.0, force=False)[0]
     c.update(1.6, on_ground=False, thrust_low=False)  # in the air
     c.update(1.5 + 0.99, on_ground=False, thrust_low=False)
     assert c.mode is Mode.OFFBOARD
     c.update(1.5 + 1.01, on_ground=False, thrust_low=False)  # COM_OF_LOSS_T = 1 s passed
+    assert "Failsafe activated" in [e.text for e in c.events]
     assert (c.mode, c.armed) == (mode, armed)
-    assert any("Offboard signal lost" in e.text for e in c.events)
+    assert c.failsafe == "Offboard signal lost" or not armed
 
 
 def test_arming_is_refused_in_the_air_and_when_tilted() -> None:

@@ -39,7 +39,7 @@ def idle(sim: SimBridge, seconds: float) -> None:
     """Advance simulated time with no setpoint (the vehicle's setpoints age)."""
     for _ in range(round(seconds * QUANTA_PER_S)):
         sim.run_quantum()
-    sim.flush()
+    sim.flush()  # the next command's round trip brings what was sent meanwhile
 
 
 def texts(client: LockstepClient) -> list[str]:

@@ -311,6 +311,7 @@ async def test_data_link_loss_triggers_nav_dll_act(lockstep) -> None:
     sim, client = lockstep
     sim.params.set("NAV_DLL_ACT", 3)  # Land
     sim.params.set("COM_DL_LOSS_T", 5)
+    sim.params.set("COM_FAIL_ACT_T", 0.0)  # no Hold delay first (test_failsafe_links.py)
     client.send(mavlink.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3))  # a GCS is there
     await arm_offboard(client)
     await client.position((0.0, 0.0, -3.0), n=250 * 3)  # no more GCS heartbeats
