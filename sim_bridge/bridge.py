@@ -37,6 +37,7 @@ from quadinv_mav.config.spec import ConfigError, read_toml
 from quadinv_mav.config.vehicle import VehicleParams, load_vehicle, vehicle_path
 from quadinv_mav.errors import LinkError
 from quadinv_mav.mavlink.codec import Codec, frame_length
+from sim_bridge import param_file
 from sim_bridge.autopilot import Autopilot, Setpoint, sih_params
 from sim_bridge.commander import SEV_CRITICAL, SEV_INFO, Event
 from sim_bridge.faults import FaultInjector
@@ -59,6 +60,7 @@ log = logging.getLogger(__name__)
 ACCEPTED, TEMP_REJECTED, DENIED, UNSUPPORTED, FAILED = 0, 1, 2, 3, 4
 FORCE_MAGIC = 21196
 SETPOINT_IDS = frozenset((82, 84, 86, 139))
+MAX_STATUSTEXT = 126
 _CAPABILITIES = 1 | 4 | 8 | 16 | 64 | 128 | 256 | 1024 | 8192  # no FTP: clients use PARAM_*
 
 
@@ -83,7 +85,14 @@ class SimConfig:
     bind_host: str = "127.0.0.1"
     px4_version: tuple[int, int, int] = (1, 14, 3)
     px4_params: tuple[tuple[str, float], ...] = ()
-    """PX4 parameter overrides applied at boot (e.g. the vehicle file's [px4_params])."""
+    """PX4 parameter overrides applied at boot, last (``sim --param``): they win over the
+    parameter file."""
+    airframe_params: tuple[tuple[str, float], ...] = ()
+    """The vehicle file's [px4_params]: PX4's airframe ``param set-default``, applied before
+    the parameter file (a saved value wins)."""
+    param_file: Path | None = None
+    """Saved parameters (PX4's parameter file): loaded at boot, written on PARAM_SET and on
+    MAV_CMD_PREFLIGHT_STORAGE (sim_bridge/param_file.py). None: nothing persists."""
     idle_grant_s: float = 0.02
     lockstep_spin_us: int = 0
     """Lockstep only: after a quantum, wait this long (us of wall time) for the client's next
@@ -127,8 +136,7 @@ class SimConfig:
         for k, _v in table.items():
             if k not in probe:
                 raise ConfigError(f"{path}: px4_params.{k}: unknown parameter")
-        extra = tuple(kwargs.pop("px4_params", ()))
-        return cls(vehicle=vehicle, px4_params=tuple(table.items()) + extra, **kwargs)
+        return cls(vehicle=vehicle, airframe_params=tuple(table.items()), **kwargs)
 
 
 class _Link(asyncio.DatagramProtocol):
@@ -148,6 +156,8 @@ class _Link(asyncio.DatagramProtocol):
         for mid, hz in rates_hz.items():
             self.set_interval(mid, int(1e6 / hz), 0)
         self.rx_frames = 0
+        self.statustext_id = 0
+        """STATUSTEXT id of the next text on this link (PX4: one counter per mavlink instance)."""
         self.out: dict[Any, list[bytes]] = {}
         self._spinning = False
         self._spin_sock: socket.socket | None = None
@@ -290,9 +300,6 @@ class SimBridge:
         self.config = config
         n = config.instance
         self.sysid = n + 1
-        overrides = dict(config.px4_params)
-        overrides.setdefault("MAV_SYS_ID", self.sysid)
-        overrides.setdefault("MPC_THR_HOVER", round(config.vehicle.hover_thrust_norm, 4))
         self.params = ParamStore()
         # vehicle-derived values first, then the overrides (through the autopilot's listener)
         self.params.set("THR_MDL_FAC", config.vehicle.thrust_model_factor)
@@ -300,11 +307,17 @@ class SimBridge:
             self.params.set(k, v)
         self.autopilot = Autopilot(config.vehicle, self.params, config.physics_rate_hz,
                                    config.lockstep_rate_hz, seed=int(self.params["SIM_FI_SEED"]))
-        for k, v in overrides.items():
-            try:
-                self.params.set(k, v)
-            except ConfigError as exc:
-                raise ConfigError(f"px4_params.{exc}") from None
+        # boot order as PX4 SITL: defaults and the vehicle's own values, the airframe's
+        # set-default (vehicle file), the saved file, then rcS's forced sets (--param, sysid)
+        self.params.set("MPC_THR_HOVER", round(config.vehicle.hover_thrust_norm, 4))
+        self._param_baseline = dict(self.params.live_values)
+        """Defaults + vehicle-derived values: what the parameter file stores changes from."""
+        self._apply_boot_params(config.airframe_params)
+        if config.param_file is not None:
+            n = param_file.load(config.param_file, self.params)
+            if n:
+                log.info("%d parameters loaded from %s", n, config.param_file)
+        self._apply_boot_params((("MAV_SYS_ID", self.sysid), *config.px4_params))
         self.autopilot.setpoint_accepted_actuator = config.px4_version < (1, 14, 0)
         self.faults = FaultInjector(self.params, lambda: self.autopilot.time_us)
         self.codec = Codec("common")
@@ -339,6 +352,19 @@ class SimBridge:
         self.fast_path: Lockstep | None = self.lockstep if config.lockstep else None
         """Lockstep: the compiled path of the client's setpoint datagram."""
         self.spin_s = config.lockstep_spin_us * 1e-6
+
+    def _apply_boot_params(self, items: tuple[tuple[str, float], ...]) -> None:
+        for k, v in items:
+            try:
+                self.params.set(k, v)
+            except ConfigError as exc:
+                raise ConfigError(f"px4_params.{exc}") from None
+
+    def save_params(self) -> int:
+        """Write the parameter file (PX4's param save); 0 without one."""
+        if self.config.param_file is None:
+            return 0
+        return param_file.save(self.config.param_file, self.params, self._param_baseline)
 
     # --- lifecycle -------------------------------------------------------------------------
 
@@ -542,8 +568,17 @@ class SimBridge:
         return self._framer.frame_on(link, msgid, values)
 
     def statustext(self, text: str, severity: int = SEV_INFO) -> None:
+        """Send ``text`` on every link as PX4's STATUSTEXT stream does
+        (src/modules/mavlink/streams/STATUSTEXT.hpp, MavlinkStreamStatustext::send): one id
+        per text, counted per link from 0 (also for a single chunk), and texts over 50
+        characters in 50-character chunks with chunk_seq 0, 1, ...; the text is at most
+        126 characters (uORB mavlink_log_s.text is char[127])."""
+        text = text[:MAX_STATUSTEXT]
         for link in self.links:
-            self.send(link, 253, [severity, text[:50], 0, 0])
+            tid = link.statustext_id
+            link.statustext_id = (tid + 1) & 0xFFFF
+            for seq, i in enumerate(range(0, len(text), 50)):
+                self.send(link, 253, [severity, text[i:i + 50], tid, seq])
 
     def _drain_events(self) -> None:
         events = self.autopilot.commander.events
@@ -760,6 +795,8 @@ class SimBridge:
         elif command == 185:  # DO_FLIGHTTERMINATION
             if p[0] >= 0.5:
                 cmd.disarm(t, True, "Flight termination")
+        elif command == 245:  # PREFLIGHT_STORAGE
+            result = self._preflight_storage(int(p[0]))
         elif command == 511:  # SET_MESSAGE_INTERVAL
             result = self._set_interval(link, int(p[0]), p[1])
         elif command == 512:  # REQUEST_MESSAGE
@@ -773,6 +810,31 @@ class SimBridge:
         self._ack(link, m, addr, command, result)
         if cmd.events:
             self._drain_events()
+
+    def _preflight_storage(self, action: int) -> int:
+        """MAV_CMD_PREFLIGHT_STORAGE param1: 0 read, 1 write, 2 reset to defaults (PX4's
+        Commander::handle_command: param load / save / reset_all)."""
+        path = self.config.param_file
+        if action not in (0, 1, 2):
+            return UNSUPPORTED
+        if path is None:
+            self.statustext("Parameter storage: none (sim --param-file)", 4)
+            return DENIED
+        try:
+            if action == 0:
+                param_file.load(path, self.params)
+            elif action == 1:
+                self.save_params()
+            else:
+                for name, value in self._param_baseline.items():
+                    self.params.set(name, value)
+                self._apply_boot_params(self.config.airframe_params)
+                self.save_params()
+        except (OSError, ConfigError) as exc:
+            log.warning("PREFLIGHT_STORAGE %d: %s", action, exc)
+            self.statustext(f"Parameter storage failed: {exc}", SEV_CRITICAL)
+            return FAILED
+        return ACCEPTED
 
     def _set_interval(self, link: _Link, msgid: int, interval_us: float) -> int:
         if msgid not in STREAMABLE:
@@ -839,10 +901,18 @@ class SimBridge:
         try:
             self.params.set(name, value)
             self._announce(Event("text", f"param set {name} = {value:g}"))
+            self._autosave()
         except ConfigError as exc:
-            self.statustext(str(exc)[:50], 4)
+            self.statustext(str(exc), 4)
             log.warning("PARAM_SET rejected: %s", exc)
         self._param_value(link, name, addr)  # echo the value in force, as PX4 does
+
+    def _autosave(self) -> None:
+        """PX4 saves a changed parameter by itself (param autosave)."""
+        try:
+            self.save_params()
+        except OSError as exc:
+            log.warning("parameter file %s not written: %s", self.config.param_file, exc)
 
     def _h_mission_request_list(self, link: _Link, m: Any, addr: Any) -> None:
         if self._for_us(m.target_system):

@@ -69,6 +69,9 @@ def register(sub: Any) -> None:
     p.add_argument("--no-gcs", action="store_true", help="do not open the GCS link")
     p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
                    help="set a PX4 parameter at boot (repeatable)")
+    p.add_argument("--param-file", default=None, metavar="PATH",
+                   help="saved parameters (as PX4's parameter file): loaded at boot, written on "
+                        "PARAM_SET and PREFLIGHT_STORAGE; --param still wins at boot")
     p.add_argument("--log", default=None, metavar="PATH",
                    help="record the API link both ways as a .tlog (as a client's log reads)")
     p.add_argument("--mqtt", default=None, metavar="URL",
@@ -114,6 +117,7 @@ async def _main(args: argparse.Namespace) -> int:
         px4_version=args.px4_version, api_port=args.api_port,
         api_target=_target(args.api_target), gcs_link=not args.no_gcs,
         px4_params=_params(args.param),
+        param_file=Path(args.param_file) if args.param_file else None,
     )
     if args.home is not None:
         kwargs["home"] = args.home

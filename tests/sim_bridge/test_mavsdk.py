@@ -102,14 +102,20 @@ async def test_mavsdk_flies_arm_offboard_climb_hold_land_disarm(drone) -> None:
     assert sim.truth.position_ned_m[2] == pytest.approx(0.0, abs=0.05)
 
 
-async def test_mavsdk_offboard_start_is_refused_until_setpoints_stream(drone) -> None:
+async def test_mavsdk_one_setpoint_then_offboard_start_is_accepted_at_stock_defaults(
+        drone) -> None:
+    """MAVSDK's canonical flow, as on PX4 (offboardCheck.cpp: the latest setpoint is recent);
+    no RC at arming, so no "Manual control lost" failsafe at NAV_RCL_ACT 2 either."""
     sim, d = drone
-    await d.param.set_param_int("NAV_RCL_ACT", 0)
     await d.action.arm()
-    await d.offboard.set_attitude_rate(AttitudeRate(0.0, 0.0, 0.0, 0.0))
-    with pytest.raises(OffboardError):
-        await d.offboard.start()  # the stream is only just starting: < 1 s
-    assert sim.mode.name != "OFFBOARD"
+    await d.offboard.set_attitude_rate(AttitudeRate(0.0, 0.0, 0.0, 0.6))
+    await d.offboard.start()
+    assert await d.until(d.telemetry.subscribe_flight_mode(),
+                         lambda m: m == FlightMode.OFFBOARD, 5.0)
+    t0 = sim.time_s
+    await d.until(d.telemetry.subscribe_position(), lambda p: sim.time_s - t0 > 2.0, 10.0)
+    assert sim.mode.name == "OFFBOARD" and sim.autopilot.commander.failsafe is None
+    assert sim.truth.position_ned_m[2] < -0.5  # it climbs on the client's thrust
 
 
 async def test_mavsdk_setpoint_loss_triggers_the_configured_failsafe(drone) -> None:
