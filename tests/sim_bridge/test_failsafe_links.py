@@ -113,6 +113,16 @@ async def test_rc_loss_with_nav_rcl_act_disabled_is_not_a_failsafe() -> None:
         await f.close()
 
 
+async def test_com_rc_in_mode_4_disables_the_rc_loss_failsafe() -> None:
+    f = await airborne(("COM_RC_IN_MODE", 4), ("COM_FAIL_ACT_T", 0.0), rc=True)
+    try:
+        f.rc = False
+        await f.step(500)
+        assert mode(f) == "OFFBOARD" and "Failsafe activated" not in f.texts()
+    finally:
+        await f.close()
+
+
 @pytest.mark.parametrize(("except_bits", "flight_mode", "failsafe"), [
     (4, "OFFBOARD", False), (2, "OFFBOARD", True), (2, "HOLD", False), (4, "HOLD", True)])
 async def test_com_rcl_except_bits_ignore_rc_loss_in_their_modes(
