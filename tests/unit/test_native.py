@@ -278,10 +278,10 @@ def _commander_trace(cls: object) -> list[object]:
     t = 0.0
     for k in range(4000):  # 16 s at 250 Hz
         t = k * 0.004
-        if k < 1500 or 1600 <= k < 2500:
+        if 20 <= k < 1500 or 1600 <= k < 2500:
             cmd.setpoint_received(t)
         if k == 10:
-            trace.append(cmd.set_mode(t, Mode.OFFBOARD))  # refused: stream too short
+            trace.append(cmd.set_mode(t, Mode.OFFBOARD))  # refused: no setpoint yet
         if k == 400:
             trace.append(cmd.arm(t, 0.0, False))
             trace.append(cmd.set_mode(t, Mode.OFFBOARD))
@@ -303,7 +303,8 @@ def test_compiled_and_pure_commanders_make_the_same_decisions() -> None:
     texts = [e.text for e in a if isinstance(e, Event)]  # one Event class for both builds
     assert "Switching to Offboard is currently not available" in texts
     assert "Armed by external command" in texts and "Mode: Offboard" in texts
-    assert any("Offboard signal lost" in x for x in texts), texts
+    assert "Failsafe activated" in texts, texts
+    assert any(isinstance(x, tuple) and len(x) == 7 and x[3] == "Offboard signal lost" for x in a)
     assert "Landing detected" in texts and "Disarmed by landing" in texts, texts
 
 
