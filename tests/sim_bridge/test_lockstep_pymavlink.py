@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import asyncio
 import math
 import struct
 
@@ -86,12 +87,15 @@ async def test_setpoint_loss_triggers_the_configured_failsafe(lockstep) -> None:
     await client.position((0.0, 0.0, -3.0), n=250 * 4)
     # incoming loss: setpoints still grant time but are not proof of life
     sim.faults.in_loss = 1.0
-    text = client.expect("STATUSTEXT", lambda m: "Offboard signal lost" in m.text)
+    text = client.expect("STATUSTEXT", lambda m: "Failsafe activated" in m.text)
     await client.rates(n=int(250 * 1.2))
-    assert "Failsafe activated" in (await text).text
+    assert (await asyncio.wait_for(text, 2.0)).text == "Failsafe activated"
     assert sim.mode.name == "LAND"
+    assert sim.autopilot.commander.failsafe == "Offboard signal lost"
     sim.faults.in_loss = 0.0
-    await client.rates(n=250 * 10)
+    await client.rates()  # setpoints are proof of life again: back in Offboard, as PX4
+    assert sim.mode.name == "OFFBOARD"
+    await client.rates(n=250 * 10)  # zero thrust: it falls, lands, disarms
     assert sim.landed and not sim.armed  # landed, then COM_DISARM_LAND
 
 
