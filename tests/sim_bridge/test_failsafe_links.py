@@ -168,6 +168,19 @@ async def test_regained_rc_keeps_return_until_a_mode_change() -> None:
         await f.close()
 
 
+@pytest.mark.parametrize(("command", "flying"), [(20, "RTL"), (21, "LAND")])
+async def test_rc_loss_while_returning_or_landing_starts_no_return(command: int,
+                                                                   flying: str) -> None:
+    f = await airborne(rc=True)  # NAV_RCL_ACT 2, COM_FAIL_ACT_T 5
+    try:
+        assert await f.command(command) == 0
+        f.rc = False
+        await f.step(250 * 6)  # beyond COM_RC_LOSS_T and the 5 s delay
+        assert mode(f) == flying and "Failsafe activated" not in " ".join(f.texts())
+    finally:
+        await f.close()
+
+
 # --- data link loss ---------------------------------------------------------------------------
 
 @pytest.mark.parametrize("loss_t", [5, 8])
