@@ -237,6 +237,11 @@ class FailsafeState:
             self._remove(a)
         return cur
 
+    def _due(self, caller: str, cur: bool) -> bool:
+        """Whether ``_check`` can do anything: a failing condition or an action to update
+        (skipping the rest only saves building its options; the outcome is the same)."""
+        return cur or caller in self.actions
+
     def _remove(self, a: ActionOptions) -> None:
         if a.clear is Clear.WHEN_CONDITION_CLEARS:
             self.actions.pop(a.caller, None)
@@ -264,32 +269,36 @@ class FailsafeState:
             self.manual_control_lost_at_arming = False
         ignored = (is_failsafe_ignored(intended, int(p["COM_RCL_EXCEPT"]))
                    or self.manual_control_lost_at_arming)
-        if int(p["COM_RC_IN_MODE"]) != 4 and not ignored:
+        if int(p["COM_RC_IN_MODE"]) != 4 and not ignored and self._due("rc", f.manual_control_lost):
             o = from_nav_dll_or_rcl_act(int(p["NAV_RCL_ACT"]))
             o.cause = Cause.MANUAL_CONTROL_LOSS
             self._check("rc", last.manual_control_lost, f.manual_control_lost, o)
         # data link loss
         dll_ignored = (is_failsafe_ignored(intended, int(p["COM_DLL_EXCEPT"]))
                        or intended is Mode.LAND or not armed)
-        if int(p["NAV_DLL_ACT"]) != 0 and not dll_ignored:
+        if int(p["NAV_DLL_ACT"]) != 0 and not dll_ignored \
+                and self._due("dl", f.gcs_connection_lost):
             o = from_nav_dll_or_rcl_act(int(p["NAV_DLL_ACT"]))
             o.cause = Cause.GCS_CONNECTION_LOSS
             self._check("dl", last.gcs_connection_lost, f.gcs_connection_lost, o)
         # geofence (cannot be deferred: no deferral here anyway)
-        self._check("gf", last.geofence_breached, f.geofence_breached,
-                    from_gf_action(int(p["GF_ACTION"])))
+        if self._due("gf", f.geofence_breached):
+            self._check("gf", last.geofence_breached, f.geofence_breached,
+                        from_gf_action(int(p["GF_ACTION"])))
         # low battery: the action only for a warning worse than at arming
         worse = f.battery_warning > self._battery_warning_at_arming
         act = int(p["COM_LOW_BAT_ACT"]) if worse else 0
         for level, name in ((BAT_WARNING_LOW, "bat1"), (BAT_WARNING_CRITICAL, "bat2"),
                             (BAT_WARNING_EMERGENCY, "bat3")):
             cur = f.battery_warning == level
-            self._check(name, last.battery_warning == level, cur,
-                        from_battery_warning(act, level))
+            if self._due(name, cur):
+                self._check(name, last.battery_warning == level, cur,
+                            from_battery_warning(act, level))
         # mode fallback (last): offboard signal
         fb = self._mode_fallback(f, intended)
-        o = ActionOptions(fb, takeover=Takeover.ALWAYS)
-        self._check("fallback", self._fallback_active, fb is not Action.NONE, o)
+        if self._due("fallback", fb is not Action.NONE):
+            self._check("fallback", self._fallback_active, fb is not Action.NONE,
+                        ActionOptions(fb, takeover=Takeover.ALWAYS))
         self._fallback_active = fb is not Action.NONE
 
     _fallback_active = False
