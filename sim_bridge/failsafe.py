@@ -311,8 +311,8 @@ class FailsafeState:
             if action is Action.DISARM:
                 return action
         if f.manual_control_lost and action in _FALLBACKS:
-            # manualControlLossFallbackAction(): NAV_RCL_ACT's action; NAV_RCL_ACT 0 there
-            # means Commander's plain switch to Hold (Commander::manualControlLossModeSwitch)
+            # manualControlLossFallbackAction(): NAV_RCL_ACT's action; for NAV_RCL_ACT 0 PX4
+            # main defers to Commander (manualControlLossModeSwitch, not read): Hold here
             action = from_nav_dll_or_rcl_act(int(self.params["NAV_RCL_ACT"])).action
             if action is Action.NONE:
                 action = Action.HOLD
