@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
+from typing import Any
 
 from quadinv_mav.config.spec import ConfigError
 from quadinv_mav.config.vehicle import VehicleParams
@@ -57,6 +58,12 @@ def parse_mismatch(text: str) -> dict[str, float]:
             raise ConfigError(f"--mismatch: {key} given twice")
         out[key] = v
     return out
+
+
+def boot_values(config: Any) -> dict[str, float]:
+    """The boot parameters a SimConfig sets on top of the defaults: the vehicle file's
+    ``[px4_params]`` (``airframe_params``), then ``px4_params``."""
+    return {**dict(getattr(config, "airframe_params", ())), **dict(config.px4_params)}
 
 
 def mismatch_params(mismatch: Mapping[str, float], vehicle: VehicleParams,

@@ -60,10 +60,11 @@ async def _fly(task: FlightTask) -> dict[str, Any]:
     from quadinv_mav.offboard.flight import Flight, FlightConfig
     from quadinv_mav.offboard.params import OffboardParams
     from sim_bridge.bridge import SimBridge, SimConfig
+    from sim_bridge.mismatch import boot_values
 
     veh = load_vehicle(vehicle_path(task.vehicle))
     base = SimConfig.from_vehicle_file(task.sim_vehicle)
-    extra = emulator_params(task, base.vehicle, dict(base.px4_params))
+    extra = emulator_params(task, base.vehicle, boot_values(base))
     port = _free_udp_port()
     version = (1, 13, 3) if task.output == "actuators" else (1, 14, 3)
     cfg = SimConfig.from_vehicle_file(task.sim_vehicle, api_port=0,

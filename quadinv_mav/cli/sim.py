@@ -78,6 +78,9 @@ def register(sub: Any) -> None:
                    help="what the telemetry reports as the estimate: the truth (ideal, the "
                         "default) or a PX4 EKF2-like estimate with delay, wander and noise "
                         "(px4; SIM_EST_* parameters, docs/SIM_BRIDGE.md)")
+    p.add_argument("--param-file", default=None, metavar="PATH",
+                   help="saved parameters (as PX4's parameter file): loaded at boot, written on "
+                        "PARAM_SET and PREFLIGHT_STORAGE; --param still wins at boot")
     p.add_argument("--log", default=None, metavar="PATH",
                    help="record the API link both ways as a .tlog (as a client's log reads)")
     p.add_argument("--mqtt", default=None, metavar="URL",
@@ -140,15 +143,16 @@ async def _main(args: argparse.Namespace) -> int:
         px4_version=args.px4_version, api_port=args.api_port,
         api_target=_target(args.api_target), gcs_link=not args.no_gcs,
         px4_params=_estimator_params(args.estimator) + _params(args.param),
+        param_file=Path(args.param_file) if args.param_file else None,
     )
     if args.home is not None:
         kwargs["home"] = args.home
     config = SimConfig.from_vehicle_file(args.vehicle, **kwargs)
     if args.mismatch:
-        from sim_bridge.mismatch import mismatch_params, parse_mismatch
+        from sim_bridge.mismatch import boot_values, mismatch_params, parse_mismatch
 
         perturbed = mismatch_params(parse_mismatch(args.mismatch), config.vehicle,
-                                    dict(config.px4_params))
+                                    boot_values(config))
         config = dataclasses.replace(config, px4_params=config.px4_params + perturbed)
     holder: list[Any] = []
     console = Console(lambda: holder[0].time_s if holder else 0.0)

@@ -14,14 +14,14 @@ from quadinv_mav.config.vehicle import load_vehicle
 from quadinv_mav.identify.vehicle_file import identify
 from quadinv_mav.logs.telemetry import load_telemetry
 from sim_bridge.bridge import SimConfig
-from sim_bridge.mismatch import mismatch_params
+from sim_bridge.mismatch import boot_values, mismatch_params
 
 pytestmark = [pytest.mark.io, pytest.mark.slow]
 
 
 async def _fly(tmp_path: Path, name: str, mismatch: dict[str, float]) -> Path:
     veh = SimConfig.from_vehicle_file("sih_quadx")
-    extra = mismatch_params(mismatch, veh.vehicle, dict(veh.px4_params))
+    extra = mismatch_params(mismatch, veh.vehicle, boot_values(veh))
     tlog = tmp_path / f"{name}.tlog"
     f = await fly_lockstep("sih_quadx", mission("figure_eight"), extra_px4_params=extra,
                            tlog_path=tlog)
@@ -46,12 +46,12 @@ async def test_an_emulated_vehicles_mass_and_drag_are_recovered_and_fly_better(
     assert veh.mass_kg == 1.25
     assert veh.motor_max_thrust_n == pytest.approx(5.0, rel=0.01)
     assert veh.linear_drag_n_s_m == pytest.approx(2.0, rel=0.02)
-    assert SimConfig.from_vehicle_file(out).px4_params == (
+    assert SimConfig.from_vehicle_file(out).airframe_params == (
         ("MPC_THR_HOVER", pytest.approx(0.6131, abs=0.001)),)
     # the identified file flies the heavy, draggy vehicle far better than the prior did
     # (measured 2026-12-18, figure-eight 3D RMS: prior 0.092 m, identified 0.003 m)
     veh_cfg = SimConfig.from_vehicle_file("sih_quadx")
-    extra = mismatch_params({"mass": 1.25, "drag": 2.0}, veh_cfg.vehicle, dict(veh_cfg.px4_params))
+    extra = mismatch_params({"mass": 1.25, "drag": 2.0}, veh_cfg.vehicle, boot_values(veh_cfg))
     prior = await fly_lockstep("sih_quadx", mission("figure_eight"), extra_px4_params=extra)
     tuned = await fly_lockstep(str(out), mission("figure_eight"), extra_px4_params=extra,
                                gains="sih_quadx", sim_vehicle="sih_quadx")

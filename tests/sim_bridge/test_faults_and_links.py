@@ -206,19 +206,6 @@ async def test_takeoff_then_hold_then_rtl_land_and_auto_disarm(lockstep) -> None
     assert abs(sim.truth.position_ned_m[0]) < 0.3
 
 
-async def test_rc_loss_failsafe_fires_in_offboard_without_exception() -> None:
-    sim, client, tr = await start(px4_params=())  # PX4 defaults: NAV_RCL_ACT 2 (Return)
-    try:
-        text = client.expect("STATUSTEXT", lambda m: "Manual control lost" in m.text)
-        await arm_offboard(client, thrust=0.6)
-        await client.rates(thrust=0.6, n=250)
-        assert "Failsafe" in (await text).text
-        assert sim.mode.name == "RTL"
-    finally:
-        await sim.aclose()
-        tr.close()
-
-
 async def test_both_links_answer_and_stream_at_once() -> None:
     loop = asyncio.get_running_loop()
     clients = [LockstepClient(), LockstepClient()]
@@ -324,6 +311,7 @@ async def test_data_link_loss_triggers_nav_dll_act(lockstep) -> None:
     sim, client = lockstep
     sim.params.set("NAV_DLL_ACT", 3)  # Land
     sim.params.set("COM_DL_LOSS_T", 5)
+    sim.params.set("COM_FAIL_ACT_T", 0.0)  # no Hold delay first (test_failsafe_links.py)
     client.send(mavlink.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3))  # a GCS is there
     await arm_offboard(client)
     await client.position((0.0, 0.0, -3.0), n=250 * 3)  # no more GCS heartbeats

@@ -11,7 +11,7 @@ from quadinv_mav.config.mixer import Mixer
 from quadinv_mav.config.spec import ConfigError
 from quadinv_mav.config.vehicle import load_vehicle, vehicle_path
 from sim_bridge.bridge import SimBridge, SimConfig
-from sim_bridge.mismatch import mismatch_params, parse_mismatch
+from sim_bridge.mismatch import boot_values, mismatch_params, parse_mismatch
 from sim_bridge.physics import RigidBody
 
 
@@ -49,7 +49,7 @@ def test_factors_apply_to_the_vehicle_and_its_px4_params() -> None:
 async def test_the_emulator_flies_the_perturbed_vehicle() -> None:
     cfg = SimConfig.from_vehicle_file("sih_quadx", api_port=0, gcs_link=False, lockstep=True)
     extra = mismatch_params({"mass": 0.75, "quadratic_drag": 0.03}, cfg.vehicle,
-                            dict(cfg.px4_params))
+                            boot_values(cfg))
     cfg = dataclasses.replace(cfg, px4_params=cfg.px4_params + extra)
     async with SimBridge(cfg) as sim:
         v = sim.autopilot.vehicle
