@@ -9,6 +9,7 @@ field (``vehicle.mass_kg``) and the file it came from.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import sys
 import tomllib
@@ -142,6 +143,13 @@ def _convert(path: str, tp: Any, value: Any, info: ParamInfo | None) -> Any:
     raise ConfigError(f"{path}: unsupported value {value!r} for type {tp!r}")
 
 
+@functools.cache
+def _type_hints(cls: type) -> dict[str, Any]:
+    """``typing.get_type_hints`` once per class: it evaluates the string annotations
+    (``compile`` per field) and was 3/4 of the time of loading a mission segment."""
+    return typing.get_type_hints(cls)
+
+
 def load_dataclass(cls: type[T], data: Mapping[str, Any], *, path: str = "") -> T:
     """Build a frozen dataclass from a TOML-like mapping, validating every field.
 
@@ -149,7 +157,7 @@ def load_dataclass(cls: type[T], data: Mapping[str, Any], *, path: str = "") -> 
     """
     if not dataclasses.is_dataclass(cls):
         raise TypeError(f"{cls!r} is not a dataclass")
-    hints = typing.get_type_hints(cls)
+    hints = _type_hints(cls)
     prefix = f"{path}." if path else ""
     fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
     unknown = sorted(set(data) - set(fields))

@@ -13,8 +13,12 @@ from dataclasses import dataclass
 from typing import Any
 
 from quadinv_mav.config.spec import ConfigError, load_dataclass, param
-from quadinv_mav.mqtt.jsonio import PayloadError, decode_json, encode_json
-from quadinv_mav.mqtt.limits import MAX_COMMAND_DURATION_S, MIN_MOVE_SPEED_M_S
+from quadinv_mav.mqtt.jsonio import MAX_PAYLOAD_BYTES, PayloadError, decode_json, encode_json
+from quadinv_mav.mqtt.limits import (
+    MAX_COMMAND_DURATION_S,
+    MAX_COMMAND_SEGMENTS,
+    MIN_MOVE_SPEED_M_S,
+)
 from quadinv_mav.mqtt.mission_schema import validate_mission
 from quadinv_mav.offboard.interfaces import (
     AbortCommand,
@@ -78,7 +82,7 @@ def _read_id(doc: Mapping[str, Any]) -> CommandId:
     return cid
 
 
-def _build(name: str, args: Mapping[str, Any]) -> Command:
+def _build(name: str, args: Mapping[str, Any], max_segments: int) -> Command:
     if name == "goto":
         g = load_dataclass(GotoSpec, args)
         return GotoCommand(g.position_ned_m, g.yaw_deg, g.speed_m_s, g.duration_s)
@@ -88,7 +92,7 @@ def _build(name: str, args: Mapping[str, Any]) -> Command:
         unknown = sorted(set(args) - {"mission"})
         if unknown:
             raise ConfigError(f"{unknown[0]}: unknown key (known: mission)")
-        return MissionCommand(validate_mission(args["mission"]))
+        return MissionCommand(validate_mission(args["mission"], max_segments))
     if args:
         raise ConfigError(f"{sorted(args)[0]}: unknown key ({name} takes no arguments)")
     if name == "hold":
@@ -98,10 +102,11 @@ def _build(name: str, args: Mapping[str, Any]) -> Command:
     return AbortCommand()
 
 
-def parse_command(payload: bytes | bytearray | str) -> ParsedCommand:
+def parse_command(payload: bytes | bytearray | str, *, max_bytes: int = MAX_PAYLOAD_BYTES,
+                  max_mission_segments: int = MAX_COMMAND_SEGMENTS) -> ParsedCommand:
     """Validate one command payload; raise CommandRejected with the reason otherwise."""
     try:
-        doc = decode_json(payload)
+        doc = decode_json(payload, max_bytes=max_bytes)
     except PayloadError as exc:
         raise CommandRejected(None, str(exc)) from None
     if not isinstance(doc, dict):
@@ -116,7 +121,7 @@ def parse_command(payload: bytes | bytearray | str) -> ParsedCommand:
         )
     args = {k: v for k, v in doc.items() if k not in ("id", "command")}
     try:
-        command = _build(name, args)
+        command = _build(name, args, max_mission_segments)
     except ConfigError as exc:
         text = str(exc)
         raise CommandRejected(cid, text if text.startswith(name) else f"{name}: {text}") from None

@@ -6,6 +6,10 @@ its retained ``online`` status, and runs three named tasks: receive (hands each 
 owner's callback), telemetry (drains :class:`LatestSlots` at their rates, QoS 0) and outbox
 (QoS 1 messages, removed only once the broker acknowledged them, so they survive an outage).
 The owner never waits on the broker: ``put_latest`` and ``enqueue`` return at once.
+``put_latest`` may be called from another thread than the link's (the flight's, when the link
+runs in the adapter's own thread); everything else belongs to the link's event loop.
+The outbox keeps up to ``OUTBOX_WINDOW`` QoS 1 messages in flight at once (one broker round
+trip per window, not per message), in order.
 
 Sessions: the first connection of a link starts clean (a previous process's queued commands
 must not reach this flight); later reconnects resume the session, so commands sent to a
@@ -16,6 +20,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import itertools
 import logging
 import math
 import socket
@@ -38,6 +43,8 @@ from quadinv_mav.mqtt.slots import LatestSlots
 log = logging.getLogger(__name__)
 
 PUBLISH_TIMEOUT_S = 5.0
+OUTBOX_WINDOW = 64
+"""QoS 1 messages of the outbox in flight at once (paho sends them in order)."""
 STABLE_CONNECTION_S = 5.0
 """A connection that lasted this long resets the reconnect backoff."""
 
@@ -104,6 +111,8 @@ class LinkStats:
     publish_errors: int = 0
     encode_errors: int = 0
     received: int = 0
+    delivered: int = 0
+    """Outbox messages the broker acknowledged (PUBACK)."""
     last_error: str = ""
 
 
@@ -170,11 +179,17 @@ class MqttLink:
         self._slots.put(topic, payload)
 
     def enqueue(self, topic: str, payload: bytes, *, retain: bool = False) -> asyncio.Event:
-        """Queue a QoS 1 message; the returned event is set once the broker acknowledged it."""
+        """Queue a QoS 1 message; the returned event is set once the broker acknowledged it.
+        Call from the link's event loop."""
         item = _Outgoing(topic, payload, retain)
         self._outbox.append(item)
         self._outbox_wake.set()
         return item.done
+
+    @property
+    def outbox_size(self) -> int:
+        """Messages queued and not yet acknowledged by the broker."""
+        return len(self._outbox)
 
     @property
     def slot_counts(self) -> dict[str, dict[str, int]]:
@@ -189,7 +204,7 @@ class MqttLink:
         will = None
         if self._will is not None and (session_expiry_s > 0 or not self._persistent):
             will = aiomqtt.Will(self._will.topic, self._will.payload, qos=1, retain=True)
-        return aiomqtt.Client(
+        client = aiomqtt.Client(
             b.host, b.port, username=b.username, password=b.password,
             identifier=self.client_id, protocol=aiomqtt.ProtocolVersion.V5,
             clean_start=clean_start, properties=props, will=will,
@@ -200,6 +215,9 @@ class MqttLink:
             # broker's delayed TCP ACK (Nagle): 40-90 ms per command instead of ~1 ms.
             socket_options=((socket.IPPROTO_TCP, socket.TCP_NODELAY, 1),),
         )
+        # the outbox keeps a window of QoS 1 publishes pending on purpose
+        client.pending_calls_threshold = OUTBOX_WINDOW + 8
+        return client
 
     async def run(self) -> None:
         """Connect, serve, reconnect after any broker failure; returns only when cancelled."""
@@ -207,6 +225,16 @@ class MqttLink:
         # incoming queue (messages the broker already delivered) survives a reconnect.
         # Stale sessions of an earlier process are cleared once by a throwaway clean connect.
         self._track(asyncio.current_task())
+        loop = asyncio.get_running_loop()
+        wake = self._slots.wake.set
+
+        def notify() -> None:
+            try:
+                loop.call_soon_threadsafe(wake)
+            except RuntimeError:  # the link's loop is closed: nothing left to wake
+                pass
+
+        self._slots.notify = notify
         client = self._make_client(clean_start=not self._persistent,
                                    session_expiry_s=self._session_expiry_s)
         session_cleared = not self._persistent
@@ -321,14 +349,21 @@ class MqttLink:
                         await slots.wake.wait()
 
     async def _drain_outbox(self, client: aiomqtt.Client) -> None:
+        outbox = self._outbox
         while True:
-            while self._outbox:
-                item = self._outbox[0]
-                await client.publish(item.topic, item.payload, qos=1, retain=item.retain,
-                                     timeout=PUBLISH_TIMEOUT_S)
-                self._outbox.popleft()
-                self.stats.published += 1
-                item.done.set()
+            while outbox:
+                # The front of the outbox, in flight at once; removed only when all of it was
+                # acknowledged (after a lost connection the whole window is sent again: QoS 1
+                # is at least once, and acks carry their command's id).
+                window = list(itertools.islice(outbox, OUTBOX_WINDOW))
+                await asyncio.gather(*(
+                    client.publish(item.topic, item.payload, qos=1, retain=item.retain,
+                                   timeout=PUBLISH_TIMEOUT_S) for item in window))
+                for item in window:
+                    outbox.popleft()  # only appended to meanwhile: the front is the window
+                    item.done.set()
+                self.stats.published += len(window)
+                self.stats.delivered += len(window)
             self._outbox_wake.clear()
             await self._outbox_wake.wait()
 

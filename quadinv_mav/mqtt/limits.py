@@ -13,3 +13,7 @@ MIN_MOVE_SPEED_M_S = 0.1
 """Slowest mean speed of a goto or of a mission's move segment given by speed, m/s."""
 MAX_COMMAND_DURATION_S = 3600.0
 """Longest trajectory one command may describe (a goto's duration, a mission's total), s."""
+MAX_COMMAND_SEGMENTS = 100
+"""Most segments of a commanded mission (default of ``intake.IntakeLimits``): the flight
+builds and checks the trajectory in its control loop when it takes the command, ~20 us a
+segment here (docs/MQTT.md)."""

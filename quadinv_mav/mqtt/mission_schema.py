@@ -3,7 +3,8 @@
 A ``mission`` command carries the ``[mission]`` table of the TOML mission schema
 (docs/ARCHITECTURE.md). It is checked with ``quadinv_mav.control.mission.mission_from_mapping``
 (the same code that loads mission files, so a mission valid on disk is valid over MQTT and
-vice versa); its ConfigError names the field. On top of it, the bounds of ``limits.py``: move
+vice versa); its ConfigError names the field. On top of it, the bounds of ``limits.py``: at most
+``MAX_COMMAND_SEGMENTS`` segments (counted first), move
 segments given by speed at least 0.1 m/s, and the whole mission (its trajectory computed from
 its ``start_position_ned_m``, else from its first move's target) at most an hour; a segment
 too short to compute (``hover_s: 1e-300``) is a rejection with a reason, not a
@@ -18,13 +19,23 @@ from typing import Any
 from quadinv_mav.config.spec import ConfigError
 from quadinv_mav.control.mission import MoveSegment, mission_from_mapping
 from quadinv_mav.frames import Vec3
-from quadinv_mav.mqtt.limits import MAX_COMMAND_DURATION_S, MIN_MOVE_SPEED_M_S
+from quadinv_mav.mqtt.limits import (
+    MAX_COMMAND_DURATION_S,
+    MAX_COMMAND_SEGMENTS,
+    MIN_MOVE_SPEED_M_S,
+)
 
 
-def validate_mission(table: Any) -> Mapping[str, Any]:
+def validate_mission(table: Any, max_segments: int = MAX_COMMAND_SEGMENTS) -> Mapping[str, Any]:
     """Check a ``[mission]`` table; return it, or raise ConfigError naming the field."""
     if not isinstance(table, Mapping):
         raise ConfigError(f"mission: expected a table, got {type(table).__name__}")
+    segs = table.get("segment")
+    if isinstance(segs, list) and len(segs) > max_segments:
+        # counted before any segment is validated: the flight computes the trajectory of
+        # every segment in its own loop when it takes the command
+        raise ConfigError(f"mission.segment: {len(segs)} segments > {max_segments} in a "
+                          "command")
     try:
         mission = mission_from_mapping({"mission": table})
     except ConfigError:

@@ -3,13 +3,17 @@
 ``put`` stores the newest payload for a slot and returns at once (latest value wins; a value
 replaced before it was sent is counted in ``superseded``). The publisher takes each slot at
 most at its rate: ``take_due(now)`` yields the slots whose value is new and whose due time has
-come. Single-threaded: call from the event loop that runs the publisher.
+come. ``put`` may be called from any thread (the flight's), the rest from the publisher's
+event loop: the slots are guarded by a lock, and the publisher is woken through ``notify``
+(``loop.call_soon_threadsafe(wake.set)``, set by the link when it runs), only when a slot
+turns fresh, so a put costs a dict store and, a few times a second, one wake-up.
 """
 
 from __future__ import annotations
 
 import asyncio
-from collections.abc import Mapping
+import threading
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -33,38 +37,45 @@ class LatestSlots:
                 raise ValueError(f"{name}: rate must be > 0 Hz, got {hz!r}")
             self._slots[name] = _Slot(1.0 / hz, retain.get(name, False))
         self.wake = asyncio.Event()
+        self.notify: Callable[[], None] = self.wake.set
+        """Wakes the publisher; the link replaces it with a thread-safe call into its loop."""
         self.unknown = 0
+        self._lock = threading.Lock()
 
     def put(self, name: str, value: Mapping[str, Any]) -> None:
         slot = self._slots.get(name)
         if slot is None:
             self.unknown += 1
             return
-        if slot.fresh:
-            slot.superseded += 1
-        else:
+        with self._lock:
+            was_fresh = slot.fresh
+            if was_fresh:
+                slot.superseded += 1
             slot.fresh = True
-            self.wake.set()
-        slot.value = value
+            slot.value = value
+        if not was_fresh:
+            self.notify()
 
     def take_due(self, now_s: float) -> list[tuple[str, Mapping[str, Any], bool]]:
         """``(name, value, retain)`` for every new value that may go out now."""
         out = []
-        for name, slot in self._slots.items():
-            if slot.fresh and slot.value is not None and now_s >= slot.next_due_s:
-                out.append((name, slot.value, slot.retain))
-                slot.fresh = False
-                slot.taken += 1
-                # Keep the rate's grid while on time; after a gap start a new grid from now.
-                if now_s - slot.next_due_s < slot.period_s:
-                    slot.next_due_s += slot.period_s
-                else:
-                    slot.next_due_s = now_s + slot.period_s
+        with self._lock:
+            for name, slot in self._slots.items():
+                if slot.fresh and slot.value is not None and now_s >= slot.next_due_s:
+                    out.append((name, slot.value, slot.retain))
+                    slot.fresh = False
+                    slot.taken += 1
+                    # Keep the rate's grid while on time; after a gap start a new grid.
+                    if now_s - slot.next_due_s < slot.period_s:
+                        slot.next_due_s += slot.period_s
+                    else:
+                        slot.next_due_s = now_s + slot.period_s
         return out
 
     def delay_s(self, now_s: float) -> float | None:
         """Seconds until the next new value may go out, or None if no value is waiting."""
-        waits = [max(0.0, s.next_due_s - now_s) for s in self._slots.values() if s.fresh]
+        with self._lock:
+            waits = [max(0.0, s.next_due_s - now_s) for s in self._slots.values() if s.fresh]
         return min(waits) if waits else None
 
     def counts(self) -> dict[str, dict[str, int]]:

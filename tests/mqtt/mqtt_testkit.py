@@ -15,6 +15,7 @@ import shutil
 import socket
 import ssl
 import subprocess
+import threading
 import time
 from collections.abc import AsyncIterator
 from dataclasses import dataclass, field
@@ -69,18 +70,28 @@ def make_client_certificate(workdir: Path) -> tuple[Path, Path]:
 
 
 class GatedBackoff(Backoff):
-    """Retries only once the test opens the gate, so events happen in a known order."""
+    """Retries only once the test opens the gate, so events happen in a known order.
+
+    The link runs in the adapter's own thread and event loop, the test in its own: ``gate``
+    and ``waiting`` are thread-safe events the test sets, clears and waits for with
+    ``await backoff.wait_waiting()``."""
 
     def __init__(self) -> None:
         super().__init__(initial_s=0.01, max_s=0.05)
-        self.gate = asyncio.Event()
+        self.gate = threading.Event()
         self.gate.set()
-        self.waiting = asyncio.Event()
+        self.waiting = threading.Event()
 
     async def sleep(self, delay_s: float) -> None:
         self.waiting.set()
-        await self.gate.wait()
+        # in bounded waits, so a link stopped while the gate is shut leaves no thread behind
+        while not await asyncio.to_thread(self.gate.wait, 0.1):
+            pass
         await asyncio.sleep(delay_s)
+
+    async def wait_waiting(self, timeout_s: float = 10.0) -> None:
+        if not await asyncio.to_thread(self.waiting.wait, timeout_s):
+            raise TimeoutError("the link did not start waiting to reconnect")
 
 
 class Broker:

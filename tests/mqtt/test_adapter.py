@@ -21,6 +21,7 @@ from mqtt_testkit import (
 from quadinv_mav.mqtt.adapter import MAX_QUEUED_COMMANDS, MqttAdapter
 from quadinv_mav.mqtt.backoff import Backoff
 from quadinv_mav.mqtt.connection import MqttConnectError
+from quadinv_mav.mqtt.intake import IntakeLimits
 from quadinv_mav.offboard.interfaces import (
     Command,
     CommandResult,
@@ -44,9 +45,9 @@ def state(i: int) -> dict[str, object]:
             "armed": True}
 
 
-async def send(client: aiomqtt.Client, doc: object) -> None:
+async def send(client: aiomqtt.Client, doc: object, topic: str = CMD) -> None:
     payload = doc if isinstance(doc, bytes | str) else json.dumps(doc)
-    await client.publish(CMD, payload, qos=1)
+    await client.publish(topic, payload, qos=1)
 
 
 async def test_telemetry_arrives_at_the_configured_rates_and_state_is_retained(
@@ -196,8 +197,10 @@ async def test_a_command_flood_is_bounded_and_the_excess_rejected_as_busy(
         broker: Broker) -> None:
     commander = GatedCommander()
     n = MAX_QUEUED_COMMANDS + 1 + 40  # one in the commander, a full queue, 40 too many
+    unlimited = IntakeLimits(client_rate_hz=1e6, client_burst=10**6, total_rate_hz=1e6,
+                             total_burst=10**6)
     async with observer(broker, ACK) as (client, obs), \
-            MqttAdapter(broker.url, "sys1", commander):
+            MqttAdapter(broker.url, "sys1", commander, limits=unlimited):
         await send(client, {"id": 0, "command": "hold"})
         async with asyncio.timeout(10):
             await commander.entered.wait()  # the first one is in the commander, stuck
@@ -206,10 +209,56 @@ async def test_a_command_flood_is_bounded_and_the_excess_rejected_as_busy(
         await obs.wait_for(lambda m: len(obs.acks(ACK)) == 40)
         commander.gate.set()
         await obs.wait_for(lambda m: len(obs.acks(ACK)) == n)
-    busy = [a for a in obs.acks(ACK) if a["id"] is None]
-    assert len(busy) == 40 and all(a["reason"].startswith("busy") for a in busy)
-    assert [a["id"] for a in obs.acks(ACK) if a["id"] is not None] == list(range(n - 40))
+    # validated before they queue, so even the busy ones are answered with their id
+    busy = [a for a in obs.acks(ACK) if a["reason"].startswith("busy")]
+    assert [a["id"] for a in busy] == list(range(n - 40, n))
+    assert [a["id"] for a in obs.acks(ACK) if a not in busy] == list(range(n - 40))
     assert len(commander.applied) == n - 40
+
+
+async def test_a_flood_from_one_client_is_rate_limited_before_parsing_and_others_get_through(
+        broker: Broker, commander: FencedCommander) -> None:
+    limits = IntakeLimits(client_rate_hz=0.01, client_burst=5, total_rate_hz=0.01,
+                          total_burst=50)  # ~no refill within the test: the bursts decide
+    async with observer(broker, ACK) as (client, obs), \
+            MqttAdapter(broker.url, "sys1", commander, limits=limits) as adapter:
+        for i in range(30):
+            await send(client, {"id": i, "command": "hold"}, topic=CMD + "/flooder")
+        await send(client, {"id": "op", "command": "land"}, topic=CMD + "/operator")
+        op = await obs.ack_for(ACK, "op")
+        await obs.wait_for(lambda m: len(obs.acks(ACK)) == 31)
+    acks = obs.acks(ACK)
+    assert op == {"id": "op", "status": "accepted", "reason": ""}
+    assert [a["id"] for a in acks if a["status"] == "accepted"][:5] == [0, 1, 2, 3, 4]
+    limited = [a for a in acks if a["reason"].startswith("rate limited")]
+    assert len(limited) == 25 and all(a["id"] is None for a in limited)
+    assert "from client 'flooder' (burst 5)" in limited[0]["reason"]
+    assert commander.submitted == 6  # 5 of the flood and the operator's
+    s = adapter.summary()
+    assert s.commands_received == 31 and s.acks_sent == 31 and s.acks_undelivered == 0
+    assert s.acks_delivered == 31 and s.rejected_before_parsing["rate_limited"] == 25
+
+
+async def test_a_mission_of_too_many_waypoints_is_refused_before_parsing_with_a_reason(
+        broker: Broker, commander: FencedCommander) -> None:
+    seg = {"to_position_ned_m": [1.0, 0.0, -5.0], "duration_s": 1.0}
+    # 3000 hovers fit in 40 kB, under the size limit: the object count refuses them
+    many = {"id": "m", "command": "mission", "mission": {"name": "m",
+                                                          "segment": [{"hover_s": 1}] * 3000}}
+    just = {"id": "j", "command": "mission", "mission": {"name": "j", "segment": [seg] * 101}}
+    ok = {"id": "k", "command": "mission", "mission": {"name": "k", "segment": [seg] * 100}}
+    async with observer(broker, ACK) as (client, obs), \
+            MqttAdapter(broker.url, "sys1", commander) as adapter:
+        for doc in (many, just, ok):
+            await send(client, doc)
+        await obs.wait_for(lambda m: len(obs.acks(ACK)) == 3)
+    a_many, a_just, a_ok = obs.acks(ACK)
+    assert a_many == {"id": None, "status": "rejected", "reason": "too many JSON objects: "
+                      "3002 > 102 (a mission has at most 100 segments)"}
+    assert a_just == {"id": None, "status": "rejected", "reason": "too many JSON objects: "
+                      "103 > 102 (a mission has at most 100 segments)"}
+    assert a_ok == {"id": "k", "status": "accepted", "reason": ""}
+    assert adapter.gate.counts.too_many_objects == 2 and commander.submitted == 1
 
 
 async def test_commands_still_queued_at_exit_are_answered_and_acks_flushed(
@@ -231,11 +280,16 @@ async def test_commands_still_queued_at_exit_are_answered_and_acks_flushed(
             for i in range(3):
                 await send(client, {"id": i, "command": "land"})
             async with asyncio.timeout(10):
-                while adapter._inbox.qsize() < 3:  # noqa: ASYNC110 - no message to await
+                while adapter.queued_commands < 3:  # noqa: ASYNC110 - no message to await
                     await asyncio.sleep(0.01)
-        await obs.wait_for(lambda m: len(obs.acks(ACK)) == 3)
-    assert obs.acks(ACK) == [{"id": None, "status": "rejected",
-                              "reason": "not applied: the flight has ended"}] * 3
+        await obs.wait_for(lambda m: len(obs.acks(ACK)) == 4)
+    # the one the flight never answered, then the three waiting, each with its id
+    assert obs.acks(ACK) == [{"id": cid, "status": "rejected",
+                              "reason": "not applied: the flight has ended"}
+                             for cid in ("first", 0, 1, 2)]
+    s = adapter.summary()
+    assert s.acks_sent == 4 and s.acks_delivered == 4 and s.acks_undelivered == 0
+    assert s.rejected_before_parsing["ended"] == 4
 
 
 async def test_mission_within_the_fence_is_accepted_and_one_leaving_it_is_refused(
@@ -282,8 +336,7 @@ async def test_broker_restart_is_survived_and_no_acknowledged_command_is_lost(
             adapter.publish("state", state(i))
             worst = max(worst, time.perf_counter() - t)
             await asyncio.sleep(0.002)
-        async with asyncio.timeout(10):
-            await backoff.waiting.wait()
+        await backoff.wait_waiting(10)
         assert not adapter.link.connected.is_set()
         broker.start()
         # Commands the broker acknowledged while the adapter was still away are kept for its
@@ -317,8 +370,7 @@ async def test_an_ack_made_while_the_broker_is_away_is_delivered_when_it_is_back
                 await commander.entered.wait()  # taken from the broker, being applied
         backoff.gate.clear()
         broker.stop()
-        async with asyncio.timeout(10):
-            await backoff.waiting.wait()
+        await backoff.wait_waiting(10)
         commander.gate.set()  # the flight accepts it while the broker is away
         async with asyncio.timeout(10):
             while adapter.acks_sent == 0:  # noqa: ASYNC110 - no broker, no message to await

@@ -286,8 +286,7 @@ async def test_broker_restart_mid_flight_is_survived_and_no_acknowledged_command
     async with flying(broker, backoff=backoff) as f:
         backoff.gate.clear()
         broker.stop()
-        async with asyncio.timeout(10):
-            await backoff.waiting.wait()
+        await backoff.wait_waiting(10)
         # The flight goes on in simulated time while the broker is away, undisturbed: it
         # holds its hover all along, no deadline is missed, nothing happens to it.
         t0 = f.sim.time_s
