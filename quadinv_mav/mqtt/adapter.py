@@ -1,88 +1,77 @@
 """The flight's MQTT adapter: telemetry out, validated commands in, acks back (docs/MQTT.md).
 
-``MqttAdapter`` is an async context manager and a ``TelemetrySink``. Its broker client runs in
-a thread of its own, with its own event loop (:class:`~quadinv_mav.mqtt.loop_thread.
-LoopThread`): the flight's loop never reads a socket, decodes a payload or validates a command
-for MQTT. ``publish(kind, payload)`` only stores the newest payload; the link's publisher
-sends ``state``, ``control`` and ``stats`` at their own rates (``state`` and ``stats``
-retained). Commands arrive on ``<prefix>/<vehicle>/cmd`` (or ``cmd/<client>``, QoS 1) and are
-refused before parsing when retained, too large, holding too many objects or over their
-client's rate (``intake.Gate``), else parsed and validated in the thread; valid ones wait in
-a bounded queue and are handed to the flight one at a time in arrival order
-(``commander.submit`` runs in the flight's loop, which decides). Every command gets one ack on
-``<prefix>/<vehicle>/ack`` (QoS 1, kept in an outbox until the broker has it); a redelivered id
-gets its first ack again and is never re-applied. On exit the acks still queued are flushed
-for at most ``flush_timeout_s``; those left are counted (``summary()``).
+``MqttAdapter`` is an async context manager and a ``TelemetrySink``. The broker client and
+the command intake (:class:`~quadinv_mav.mqtt.core.AdapterCore`: limits before parsing,
+parsing and validation, the bounded queue into the flight, acks) run outside the flight's
+event loop, so the broker can never delay the control loop:
+
+* ``isolation="process"`` (the default, what ``fly --mqtt`` uses): in a process of its own
+  (``quadinv_mav.mqtt.worker``), which shares neither the CPU time nor the interpreter lock
+  of the flight; the two talk over a pipe (``pipe`` frames).
+* ``isolation="thread"``: in a thread of the flight's process with its own event loop
+  (``loop_thread``): the flight's loop does no MQTT work, but a busy intake holds the
+  interpreter lock the flight needs (docs/MQTT.md, "Isolation", has the figures). For tests
+  that drive the link from inside the process (a gated reconnect backoff).
+
+``publish(kind, payload)`` returns at once (a pipe write of the pickled payload, or a slot
+store). A validated command is handed to the flight one at a time, in arrival order:
+``commander.submit`` runs in the flight's loop and decides. Every command gets one ack; on
+exit the acks still queued are flushed for at most ``flush_timeout_s``, and ``summary()``
+counts those left undelivered.
 """
 
 from __future__ import annotations
 
 import asyncio
 import logging
-import time
+import sys
 from collections.abc import Mapping
-from dataclasses import dataclass
-from typing import Any
+from typing import Any, Literal
 
-import aiomqtt
-
+from quadinv_mav.config.spec import ConfigError
 from quadinv_mav.mqtt.backoff import Backoff
-from quadinv_mav.mqtt.commands import CommandId, CommandRejected, ParsedCommand, parse_command
-from quadinv_mav.mqtt.connection import MqttLink, Retained, cancel_and_wait
-from quadinv_mav.mqtt.intake import Gate, IntakeLimits, client_of
-from quadinv_mav.mqtt.jsonio import encode_json
-from quadinv_mav.mqtt.ledger import AckLedger
+from quadinv_mav.mqtt.commands import ParsedCommand
+from quadinv_mav.mqtt.connection import LinkStats, MqttConnectError
+from quadinv_mav.mqtt.core import ENDED, AdapterCore, CoreSettings, MqttSummary
+from quadinv_mav.mqtt.intake import IntakeLimits
 from quadinv_mav.mqtt.loop_thread import LoopThread
+from quadinv_mav.mqtt.pipe import PipeClosed, frame, read_frame
 from quadinv_mav.mqtt.settings import TlsOptions, check_positive, parse_broker_url
-from quadinv_mav.mqtt.topics import DEFAULT_PREFIX, TELEMETRY_KINDS, VehicleTopics
-from quadinv_mav.offboard.interfaces import CommandResult, TopicKind, VehicleCommander
+from quadinv_mav.mqtt.topics import DEFAULT_PREFIX, VehicleTopics
+from quadinv_mav.offboard.interfaces import Command, CommandResult, TopicKind, VehicleCommander
 
 log = logging.getLogger(__name__)
 
-_RETAINED_KINDS = {"state": True, "control": False, "stats": True}
 MAX_QUEUED_COMMANDS = IntakeLimits().queue_into_flight
 DEFAULT_RATES_HZ = {"state": 10.0, "control": 10.0, "stats": 1.0}
-ENDED = "not applied: the flight has ended"
+PIPE_BACKLOG_BYTES = 4 << 20
+"""Telemetry is dropped (counted) while this much is waiting in the pipe to the MQTT process
+(it is stuck): the flight never waits for it."""
+START_TIMEOUT_S = 20.0
+"""Time for the MQTT process to start (Python, imports), on top of connect_timeout_s."""
+
+Isolation = Literal["process", "thread"]
 
 
-def status_payload(vehicle_id: str, online: bool) -> bytes:
-    return encode_json({"vehicle_id": vehicle_id, "status": "online" if online else "offline",
-                        "time_unix_s": round(time.time(), 3)})
-
-
-def ack_payload(command_id: CommandId | None, accepted: bool, reason: str) -> dict[str, Any]:
-    return {"id": command_id, "status": "accepted" if accepted else "rejected", "reason": reason}
-
-
-@dataclass(frozen=True)
-class MqttSummary:
-    """What the MQTT side did in a flight (``fly --json``'s ``mqtt`` object)."""
-
-    commands_received: int
-    commands_applied: int
-    acks_sent: int
-    """Acks made (one per command received, accepted or rejected)."""
-    acks_delivered: int
-    """Acks the broker acknowledged (PUBACK) before the adapter closed."""
-    acks_undelivered: int
-    """Acks still in the outbox when the flush time ran out (lost with the process)."""
-    rejected_before_parsing: dict[str, int]
-    """By reason: retained, too_large, too_many_objects, rate_limited, busy, ended."""
-
-    def to_json(self) -> dict[str, Any]:
-        return dict(self.__dict__)
-
-
-class _Throttled:
-    """Warnings that a flood could repeat: the 1st, 10th, 100th and every 1000th of each."""
+class _Flag:
+    """``is_set()`` of the MQTT process's connection, as last reported."""
 
     def __init__(self) -> None:
-        self.counts: dict[str, int] = {}
+        self.value = False
 
-    def warn(self, key: str, msg: str, *args: Any) -> None:
-        n = self.counts[key] = self.counts.get(key, 0) + 1
-        if n in (1, 10, 100) or n % 1000 == 0:
-            log.warning(msg + " (%d so far)", *args, n)
+    def is_set(self) -> bool:
+        return self.value
+
+
+class LinkView:
+    """The MQTT process's link as last reported (``stats``, ``connected``, ``slot_counts``,
+    ``outbox_size``): what an in-process ``MqttLink`` offers to read."""
+
+    def __init__(self) -> None:
+        self.stats = LinkStats()
+        self.connected = _Flag()
+        self.slot_counts: dict[str, dict[str, int]] = {}
+        self.outbox_size = 0
 
 
 class MqttAdapter:
@@ -93,8 +82,8 @@ class MqttAdapter:
     ``prefix`` and the rates not given (None) come from the URL's query (``?prefix=lab&
     state_hz=20``), else the defaults: ``quadinv``, state 10 Hz, control 10 Hz, stats 1 Hz.
     ``limits``: what the intake takes in (sizes, rates, queue); ``flush_timeout_s``: how long
-    the exit waits for the broker to take the acks still queued.
-    Enter it from the event loop that runs ``commander`` (the flight's).
+    the exit waits for the broker to take the acks still queued. Enter it from the event
+    loop that runs ``commander`` (the flight's).
     """
 
     def __init__(
@@ -115,6 +104,7 @@ class MqttAdapter:
         backoff: Backoff | None = None,
         limits: IntakeLimits | None = None,
         flush_timeout_s: float = 2.0,
+        isolation: Isolation = "process",
     ) -> None:
         self.broker = parse_broker_url(url, username=username, password=password, tls=tls)
         opts = self.broker.options
@@ -133,233 +123,244 @@ class MqttAdapter:
         check_positive("connect_timeout_s", connect_timeout_s, "s", 3600.0)
         check_positive("keepalive_s", keepalive_s, "s", 65535.0)
         check_positive("flush_timeout_s", flush_timeout_s, "s", 3600.0)
+        if isolation not in ("process", "thread"):
+            raise ValueError(f"isolation: {isolation!r} is not 'process' or 'thread'")
+        self.isolation = isolation
         self.limits = limits or IntakeLimits()
+        self._settings = CoreSettings(
+            broker=self.broker, vehicle_id=vehicle_id, prefix=prefix, rates_hz=rates,
+            limits=self.limits, connect_timeout_s=connect_timeout_s, keepalive_s=keepalive_s,
+            flush_timeout_s=flush_timeout_s, backoff=backoff)
         self._commander = commander
-        self._connect_timeout_s = connect_timeout_s
-        self._flush_timeout_s = flush_timeout_s
-        self._offline = Retained(self.topics.status, status_payload(vehicle_id, False))
-        self._topic_of = {k: self.topics.topic(k) for k in TELEMETRY_KINDS}
-        self.link = MqttLink(
-            self.broker,
-            client_id=f"quadinv-{prefix.replace('/', '-')}-{vehicle_id}",
-            latest={self._topic_of[k]: (rates[k], _RETAINED_KINDS[k]) for k in TELEMETRY_KINDS},
-            subscriptions=(self.topics.cmd, self.topics.cmd + "/+"),
-            on_message=self._on_message,
-            online=Retained(self.topics.status, status_payload(vehicle_id, True)),
-            will=self._offline,
-            stamp=self._stamp,
-            keepalive_s=keepalive_s,
-            backoff=backoff,
-        )
-        self.gate = Gate(self.limits)
-        self.ledger = AckLedger()
-        self.acks_sent = 0
-        self.commands_applied = 0
-        self.busy = 0
-        self.ended = 0
-        self.acks_undelivered = 0
-        self._warn = _Throttled()
-        self._thread: LoopThread | None = None
         self._owner: asyncio.AbstractEventLoop | None = None
-        self._queue: asyncio.Queue[ParsedCommand] | None = None
-        """Validated commands waiting for the flight (the thread's loop)."""
-        self._in_flight: ParsedCommand | None = None
-        self._closing = False
-        self._runner: asyncio.Task[None] | None = None
-        """The link and the command server, in the thread's loop."""
-        self._server: asyncio.Task[None] | None = None
+        # thread: the core itself (its link is real); process: what the process reports
+        self._core: AdapterCore | None = None
+        self._view = LinkView()
+        self._status: dict[str, Any] = {}
+        if isolation == "thread":
+            self._core = AdapterCore(self._settings, self._submit_from_thread)
+        elif self.broker.tls is not None:
+            self.broker.tls.context()  # a bad certificate file is an error here, not later
+        self._thread: LoopThread | None = None
+        self._proc: asyncio.subprocess.Process | None = None
+        self._reader_task: asyncio.Task[None] | None = None
+        self._started: asyncio.Future[None] | None = None
+        self._bye: asyncio.Future[dict[str, Any]] | None = None
+        self._submits: set[asyncio.Task[None]] = set()
+        self.telemetry_dropped = 0
+        """Process isolation: payloads not handed over (the pipe backed up, or not picklable)."""
 
-    # --- TelemetrySink (the flight's thread) ------------------------------------------
+    # --- what the flight and its tools read --------------------------------------------
 
-    def publish(self, kind: TopicKind, payload: Mapping[str, Any]) -> None:
-        """Hand over the newest payload of ``kind``; returns at once, never raises."""
-        topic = self._topic_of.get(kind)
-        if topic is not None:
-            self.link.put_latest(topic, payload)
+    @property
+    def link(self) -> Any:
+        """The link (thread) or its last reported view (process): ``stats``,
+        ``connected.is_set()``, ``slot_counts``, ``outbox_size``."""
+        return self._core.link if self._core is not None else self._view
 
-    def _stamp(self, payload: Mapping[str, Any]) -> Mapping[str, Any]:
-        return {**payload, "vehicle_id": self.vehicle_id, "sent_unix_s": round(time.time(), 3)}
+    @property
+    def acks_sent(self) -> int:
+        return self._core.acks_sent if self._core is not None \
+            else int(self._status.get("acks_sent", 0))
+
+    @property
+    def commands_applied(self) -> int:
+        return self._core.commands_applied if self._core is not None \
+            else int(self._status.get("commands_applied", 0))
 
     @property
     def queued_commands(self) -> int:
         """Validated commands waiting for the flight."""
-        return self._queue.qsize() if self._queue is not None else 0
+        return self._core.queued_commands if self._core is not None \
+            else int(self._status.get("queued_commands", 0))
 
     def summary(self) -> MqttSummary:
-        c = self.gate.counts
-        return MqttSummary(
-            commands_received=c.received, commands_applied=self.commands_applied,
-            acks_sent=self.acks_sent, acks_delivered=self.link.stats.delivered,
-            acks_undelivered=self.acks_undelivered,
-            rejected_before_parsing={"retained": c.retained, "too_large": c.too_large,
-                                     "too_many_objects": c.too_many_objects,
-                                     "rate_limited": c.rate_limited, "busy": self.busy,
-                                     "ended": self.ended})
+        """Counts of commands and acks (final once the adapter has exited)."""
+        if self._core is not None:
+            return self._core.summary()
+        s = self._status.get("summary")
+        if isinstance(s, MqttSummary):
+            return s
+        return MqttSummary(0, 0, 0, 0, 0, {})
 
-    # --- lifecycle (the flight's loop) ------------------------------------------------
+    # --- TelemetrySink (the flight's loop) ----------------------------------------------
+
+    def publish(self, kind: TopicKind, payload: Mapping[str, Any]) -> None:
+        """Hand over the newest payload of ``kind``; returns at once, never raises."""
+        if self._core is not None:
+            self._core.publish(kind, payload)
+            return
+        proc = self._proc
+        if proc is None or proc.stdin is None or proc.stdin.is_closing():
+            return
+        try:
+            if proc.stdin.transport.get_write_buffer_size() > PIPE_BACKLOG_BYTES:
+                self.telemetry_dropped += 1
+                return
+            proc.stdin.write(frame(("publish", kind, dict(payload))))
+        except Exception:  # not picklable, or the pipe just broke: never into the loop
+            self.telemetry_dropped += 1
+
+    # --- lifecycle ---------------------------------------------------------------------
 
     async def __aenter__(self) -> MqttAdapter:
         self._owner = asyncio.get_running_loop()
-        self._thread = LoopThread(f"mqtt-{self.vehicle_id}")
-        self._thread.start()
+        if self._core is not None:
+            self._thread = LoopThread(f"mqtt-{self.vehicle_id}")
+            self._thread.start()
+            try:
+                await self._thread.call(self._core.start())
+            except BaseException:
+                await self._stop_thread()
+                raise
+            return self
         try:
-            await self._thread.call(self._start())
+            await self._start_process()
         except BaseException:
-            await self._stop_thread()
+            await self._stop_process()
             raise
         return self
 
     async def __aexit__(self, *exc: object) -> None:
-        await self._stop_thread()
+        if self._core is not None:
+            await self._stop_thread()
+        else:
+            await self._stop_process()
+
+    # --- thread isolation ----------------------------------------------------------------
+
+    async def _submit_from_thread(self, parsed: ParsedCommand) -> CommandResult:
+        """Called in the adapter's thread: the flight decides, in its own loop."""
+        assert self._owner is not None
+        return await asyncio.wrap_future(asyncio.run_coroutine_threadsafe(
+            self._apply(parsed.command), self._owner))
 
     async def _stop_thread(self) -> None:
-        thread = self._thread
-        if thread is None:
+        thread, self._thread = self._thread, None
+        if thread is None or self._core is None:
             return
-        self._thread = None
         try:
             if thread.is_alive:
-                await thread.call(self._shutdown())
+                await thread.call(self._core.shutdown())
         finally:
             await thread.stop()
 
-    # --- the thread's loop ------------------------------------------------------------
+    # --- process isolation ---------------------------------------------------------------
 
-    async def _start(self) -> None:
-        self._queue = asyncio.Queue(maxsize=self.limits.queue_into_flight)
-        self._runner = asyncio.create_task(self._run(), name=f"mqtt-adapter-{self.vehicle_id}")
-        await self.link.wait_connected(self._connect_timeout_s)
+    async def _start_process(self) -> None:
+        loop = asyncio.get_running_loop()
+        self._started = loop.create_future()
+        self._bye = loop.create_future()
+        self._proc = await asyncio.create_subprocess_exec(
+            sys.executable, "-m", "quadinv_mav.mqtt.worker", stdin=asyncio.subprocess.PIPE,
+            stdout=asyncio.subprocess.PIPE, limit=1 << 25)
+        assert self._proc.stdin is not None
+        level = logging.getLogger("quadinv_mav").getEffectiveLevel()
+        self._proc.stdin.write(frame(("config", self._settings, level)))
+        self._reader_task = asyncio.create_task(self._read_process(), name="mqtt-process-pipe")
+        async with asyncio.timeout(self._settings.connect_timeout_s + START_TIMEOUT_S):
+            await self._started
 
-    async def _run(self) -> None:
-        async with asyncio.TaskGroup() as tg:
-            tg.create_task(self.link.run(), name="mqtt-link")
-            self._server = tg.create_task(self._serve_commands(), name="mqtt-commands")
-
-    async def _shutdown(self) -> None:
-        """Answer what was not handled, flush the acks (bounded), say offline, stop."""
-        self._closing = True
-        runner, self._runner = self._runner, None
-        if self._server is not None:
-            await cancel_and_wait(self._server)  # a command being applied is answered below
-        # Commands taken from the broker but not handled are answered, not dropped.
-        pending = [self._in_flight] if self._in_flight is not None else []
-        self._in_flight = None
-        while self._queue is not None and not self._queue.empty():
-            pending.append(self._queue.get_nowait())
-        for parsed in pending:
-            self.ended += 1
-            self._send_ack(ack_payload(parsed.command_id, False, ENDED))
-        if self.link.connected.is_set() or self.link.outbox_size:
-            await self.link.flush(timeout_s=self._flush_timeout_s)
-        self.acks_undelivered = self.link.outbox_size
-        if self.acks_undelivered:
-            log.warning("mqtt %s: %d ack(s) not delivered within %.1f s at exit",
-                        self.vehicle_id, self.acks_undelivered, self._flush_timeout_s)
-        await self.link.say_goodbye(self._offline)
-        await self.link.stop()
-        if runner is not None:
-            await cancel_and_wait(runner)  # lets our own cancellation through
-            if not runner.cancelled() and runner.exception() is not None:
-                log.error("mqtt %s: adapter stopped with an error", self.vehicle_id,
-                          exc_info=runner.exception())
-
-    def _send_ack(self, ack: Mapping[str, Any]) -> None:
-        self.link.enqueue(self.topics.ack, encode_json(ack))
-        self.acks_sent += 1
-
-    def _reject(self, command_id: CommandId | None, reason: str) -> None:
-        self._send_ack(ack_payload(command_id, False, reason))
-
-    def _on_message(self, message: aiomqtt.Message) -> None:
-        client = client_of(self.topics.cmd, str(message.topic))
-        if client is None:  # not a command topic (deeper levels under cmd/)
-            return
-        payload = message.payload
-        if isinstance(payload, bytes | bytearray):
-            raw = bytes(payload)
-        elif isinstance(payload, str):
-            raw = payload.encode()
-        else:  # paho gives bytes; anything else is treated as an empty payload
-            raw = b""
-        if self._closing:
-            self.ended += 1
-            self._reject(None, ENDED)
-            return
-        refused = self.gate.check(client, raw, bool(message.retain), time.monotonic())
-        if refused:
-            self._warn.warn(refused.split(":")[0], "mqtt %s: command refused before parsing: "
-                            "%s", self.vehicle_id, refused)
-            self._reject(None, refused)
-            return
-        lim = self.limits
+    async def _read_process(self) -> None:
+        proc = self._proc
+        assert proc is not None and proc.stdout is not None
         try:
-            parsed = parse_command(raw, max_bytes=lim.max_payload_bytes,
-                                   max_mission_segments=lim.max_mission_segments)
-        except CommandRejected as rej:
-            # A bad payload changes nothing, so it is not remembered (a corrected payload may
-            # reuse its id), but an id that already has an outcome keeps it.
-            seen = None if rej.command_id is None else self.ledger.lookup(rej.command_id)
-            if seen is not None:
-                log.warning("mqtt %s: id %r reused by an invalid command; repeating its first "
-                            "ack", self.vehicle_id, rej.command_id)
-                self._send_ack(seen[1])
-                return
-            log.info("mqtt %s: command %r rejected: %s", self.vehicle_id, rej.command_id,
-                     rej.reason)
-            self._reject(rej.command_id, rej.reason)
+            while True:
+                msg = await read_frame(proc.stdout)
+                self._dispatch(msg)
+        except PipeClosed:
+            pass
+        finally:
+            if self._started is not None and not self._started.done():
+                self._started.set_exception(MqttConnectError(
+                    f"the MQTT process for {self.vehicle_id} ended before it connected to "
+                    f"{self.broker.describe()} (exit code {await proc.wait()})"))
+            if self._bye is not None and not self._bye.done():
+                self._bye.set_result({})
+
+    def _dispatch(self, msg: tuple[Any, ...]) -> None:
+        kind = msg[0]
+        if kind == "status" or kind == "bye":
+            self._take_status(msg[1])
+            if kind == "bye" and self._bye is not None and not self._bye.done():
+                self._bye.set_result(msg[1])
+        elif kind == "submit":
+            task = asyncio.create_task(self._answer(msg[1], msg[2]), name="mqtt-submit")
+            self._submits.add(task)
+            task.add_done_callback(self._submits.discard)
+        elif kind == "log":
+            logging.getLogger(str(msg[2])).log(int(msg[1]), "%s", msg[3])
+        elif kind == "connected":
+            if self._started is not None and not self._started.done():
+                self._view.connected.value = True
+                self._started.set_result(None)
+        elif kind == "error" and self._started is not None and not self._started.done():
+            err = MqttConnectError if msg[1] == "connect" else _config_error
+            self._started.set_exception(err(str(msg[2])))
+
+    def _take_status(self, status: dict[str, Any]) -> None:
+        self._status = status
+        v = self._view
+        v.stats = LinkStats(**status["stats"])
+        v.connected.value = bool(status["connected"])
+        v.slot_counts = status["slot_counts"]
+        v.outbox_size = int(status["outbox_size"])
+
+    async def _answer(self, seq: int, command: Command) -> None:
+        result = await self._apply(command)
+        proc = self._proc
+        if proc is not None and proc.stdin is not None and not proc.stdin.is_closing():
+            proc.stdin.write(frame(("result", seq, result.accepted, result.reason)))
+
+    async def _stop_process(self) -> None:
+        proc, self._proc = self._proc, None
+        if proc is None:
             return
-        assert self._queue is not None
         try:
-            self._queue.put_nowait(parsed)
-        except asyncio.QueueFull:
-            self.busy += 1
-            self._warn.warn("busy", "mqtt %s: command queue full, rejecting a command",
-                            self.vehicle_id)
-            self._reject(parsed.command_id,
-                         f"busy: {lim.queue_into_flight} commands already waiting")
+            if proc.returncode is None and proc.stdin is not None \
+                    and not proc.stdin.is_closing():
+                proc.stdin.write(frame(("shutdown",)))
+                assert self._bye is not None
+                try:
+                    async with asyncio.timeout(self._settings.flush_timeout_s + 10.0):
+                        await self._bye
+                except TimeoutError:
+                    log.error("mqtt %s: the MQTT process did not stop in time; killing it",
+                              self.vehicle_id)
+            if proc.stdin is not None:
+                proc.stdin.close()
+            try:
+                async with asyncio.timeout(5.0):
+                    await proc.wait()
+            except TimeoutError:
+                proc.kill()
+                await proc.wait()
+        finally:
+            if proc.returncode is None:
+                proc.kill()
+                await proc.wait()
+            if self._reader_task is not None:
+                self._reader_task.cancel()
+                await asyncio.gather(self._reader_task, return_exceptions=True)
+            for task in list(self._submits):
+                task.cancel()
+            self._view.connected.value = False
 
-    async def _serve_commands(self) -> None:
-        assert self._queue is not None
-        while True:
-            parsed = await self._queue.get()
-            self._in_flight = parsed
-            ack = await self._apply(parsed)
-            self._in_flight = None
-            self._send_ack(ack)
+    # --- the flight's loop ---------------------------------------------------------------
 
-    async def _apply(self, parsed: ParsedCommand) -> Mapping[str, Any]:
-        """The ack of a valid command: its first one for a known id, else the flight's
-        answer (``commander.submit``, run in the flight's loop)."""
-        seen = self.ledger.lookup(parsed.command_id)
-        if seen is not None:
-            fingerprint, ack = seen
-            if fingerprint != parsed.fingerprint:
-                log.warning("mqtt %s: id %r reused with a different command; not applied, "
-                            "repeating its first ack", self.vehicle_id, parsed.command_id)
-            return ack
-        assert self._owner is not None
+    async def _apply(self, command: Command) -> CommandResult:
         try:
-            result = await asyncio.wrap_future(asyncio.run_coroutine_threadsafe(
-                self._submit(parsed), self._owner))
-        except RuntimeError as exc:  # the flight's loop is closed
-            result = CommandResult(False, f"{ENDED} ({exc})")
-        if result.accepted:
-            self.commands_applied += 1
-        ack = ack_payload(parsed.command_id, result.accepted,
-                          result.reason if result.reason or result.accepted else "refused")
-        self.ledger.record(parsed.command_id, parsed.fingerprint, ack)
-        log.info("mqtt %s: command %r %s %s", self.vehicle_id, parsed.command_id, ack["status"],
-                 ack["reason"])
-        return ack
-
-    # --- the flight's loop --------------------------------------------------------------
-
-    async def _submit(self, parsed: ParsedCommand) -> CommandResult:
-        try:
-            result = await self._commander.submit(parsed.command)
+            result = await self._commander.submit(command)
             if not isinstance(result, CommandResult):
                 raise TypeError(f"submit returned {type(result).__name__}, not CommandResult")
         except Exception as exc:
-            log.exception("mqtt %s: commander failed on %r", self.vehicle_id, parsed.command)
+            log.exception("mqtt %s: commander failed on %r", self.vehicle_id, command)
             result = CommandResult(False, f"internal error in the flight: {exc}")
         return result
+
+
+def _config_error(message: str) -> Exception:
+    return ConfigError(message)
+
+
+__all__ = ["ENDED", "MAX_QUEUED_COMMANDS", "MqttAdapter", "MqttSummary"]

@@ -229,10 +229,8 @@ class MqttLink:
         wake = self._slots.wake.set
 
         def notify() -> None:
-            try:
+            with contextlib.suppress(RuntimeError):  # the link's loop closed: none to wake
                 loop.call_soon_threadsafe(wake)
-            except RuntimeError:  # the link's loop is closed: nothing left to wake
-                pass
 
         self._slots.notify = notify
         client = self._make_client(clean_start=not self._persistent,
@@ -336,7 +334,9 @@ class MqttLink:
                         log.warning("mqtt: dropping %s payload that is not JSON (%d so far): %s",
                                     topic, n, exc)
                     continue
-                await client.publish(topic, data, qos=0, retain=retain)
+                # no timeout: a slow socket is not a lost connection (keepalive tells that,
+                # and the receive task then ends this connection)
+                await client.publish(topic, data, qos=0, retain=retain, timeout=math.inf)
                 self.stats.published += 1
             # Sleep until the next waiting value is due, or until a slot gets a new value.
             slots.wake.clear()
@@ -352,13 +352,15 @@ class MqttLink:
         outbox = self._outbox
         while True:
             while outbox:
-                # The front of the outbox, in flight at once; removed only when all of it was
+                # The front of the outbox, in flight at once, each waiting for its PUBACK as
+                # long as the connection lives (a busy broker is not a lost connection: the
+                # keepalive tells that, and ends the connection); removed only when all was
                 # acknowledged (after a lost connection the whole window is sent again: QoS 1
                 # is at least once, and acks carry their command's id).
                 window = list(itertools.islice(outbox, OUTBOX_WINDOW))
                 await asyncio.gather(*(
                     client.publish(item.topic, item.payload, qos=1, retain=item.retain,
-                                   timeout=PUBLISH_TIMEOUT_S) for item in window))
+                                   timeout=math.inf) for item in window))
                 for item in window:
                     outbox.popleft()  # only appended to meanwhile: the front is the window
                     item.done.set()

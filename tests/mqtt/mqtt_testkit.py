@@ -98,7 +98,8 @@ class Broker:
     """A mosquitto process we start, stop and restart on the same port and data directory."""
 
     def __init__(self, workdir: Path, *, users: dict[str, str] | None = None,
-                 tls: bool = False, require_certificate: bool = False) -> None:
+                 tls: bool = False, require_certificate: bool = False,
+                 extra_conf: tuple[str, ...] = ()) -> None:
         self.workdir = workdir
         self.port = free_port()
         self.proc: subprocess.Popen[bytes] | None = None
@@ -116,6 +117,7 @@ class Broker:
             f"log_dest file {self.log}",
             "log_type all",
             "set_tcp_nodelay true",
+            *extra_conf,
         ]
         if self.users:
             pwfile = workdir / "passwd"

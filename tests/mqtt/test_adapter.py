@@ -72,7 +72,10 @@ async def test_telemetry_arrives_at_the_configured_rates_and_state_is_retained(
     assert 0.6 * 20 * elapsed <= n["state"] <= 20 * (elapsed + 0.2) + 1
     assert 0.6 * 5 * elapsed <= n["control"] <= 5 * (elapsed + 0.2) + 1
     assert 1 <= n["stats"] <= 2 * (elapsed + 0.2) + 1
-    assert i > 10 * n["state"]  # the loop offered far more than was sent: latest value wins
+    # latest value wins: every offer was sent or superseded by a newer one, none queued
+    counts = adapter.link.slot_counts["quadinv/sys1/state"]
+    assert counts["taken"] == n["state"] and counts["superseded"] > 0
+    assert counts["taken"] + counts["superseded"] == i
     last = [b for t, b, _ in obs.messages if t == "quadinv/sys1/state"][-1]
     assert last["vehicle_id"] == "sys1" and last["mode"] == "OFFBOARD"
     assert abs(last["sent_unix_s"] - time.time()) < 5.0
@@ -258,7 +261,8 @@ async def test_a_mission_of_too_many_waypoints_is_refused_before_parsing_with_a_
     assert a_just == {"id": None, "status": "rejected", "reason": "too many JSON objects: "
                       "103 > 102 (a mission has at most 100 segments)"}
     assert a_ok == {"id": "k", "status": "accepted", "reason": ""}
-    assert adapter.gate.counts.too_many_objects == 2 and commander.submitted == 1
+    assert adapter.summary().rejected_before_parsing["too_many_objects"] == 2
+    assert commander.submitted == 1
 
 
 async def test_commands_still_queued_at_exit_are_answered_and_acks_flushed(
@@ -323,7 +327,7 @@ async def test_broker_restart_is_survived_and_no_acknowledged_command_is_lost(
         broker: Broker, commander: FencedCommander) -> None:
     backoff = GatedBackoff()
     async with MqttAdapter(broker.url, "sys1", commander, state_hz=50.0,
-                           backoff=backoff) as adapter:
+                           backoff=backoff, isolation="thread") as adapter:
         async with observer(broker, ACK) as (client, obs):
             await send(client, {"id": 1, "command": "goto", "position_ned_m": [1, 0, -5]})
             assert (await obs.ack_for(ACK, 1))["status"] == "accepted"
@@ -363,7 +367,8 @@ async def test_an_ack_made_while_the_broker_is_away_is_delivered_when_it_is_back
         broker: Broker) -> None:
     commander = GatedCommander()
     backoff = GatedBackoff()
-    async with MqttAdapter(broker.url, "sys1", commander, backoff=backoff) as adapter:
+    async with MqttAdapter(broker.url, "sys1", commander, backoff=backoff,
+                           isolation="thread") as adapter:
         async with observer(broker, ACK) as (client, _):
             await send(client, {"id": "slow", "command": "goto", "position_ned_m": [2, 0, -5]})
             async with asyncio.timeout(10):

@@ -84,8 +84,10 @@ async def flying(broker: Broker, *, state_hz: float = 5.0, backoff: Backoff | No
         flight = Flight(link, FlightConfig(vehicle=vehicle, gains=load_gains(gains),
                                            limits=load_limits(gains), mission=mission),
                         clock, vehicle_id=vehicle_id)
+        # a gated backoff is driven from this process: the link runs in a thread of it then
+        isolation = "thread" if isinstance(backoff, GatedBackoff) else "process"
         async with MqttAdapter(broker.url, vehicle_id, flight, state_hz=state_hz,
-                               backoff=backoff) as adapter, \
+                               backoff=backoff, isolation=isolation) as adapter, \
                 observer(broker, f"quadinv/{vehicle_id}/+") as (client, obs):
             flight.sinks = (adapter,)
             task = asyncio.create_task(flight.run(), name="flight")
