@@ -99,7 +99,7 @@ class FloodReport:
 
 
 def flood(host: str, port: int, cmd_topic: str, ack_topic: str, n: int, *, seed: int = 13,
-          window: int = 256, ack_timeout_s: float = 120.0) -> FloodReport:
+          window: int = 256, ack_timeout_s: float = 300.0) -> FloodReport:
     """Publish ``n`` hostile payloads (QoS 1, at most ``window`` unacknowledged) and wait for
     ``n`` acks on ``ack_topic``."""
     import paho.mqtt.client as mqtt

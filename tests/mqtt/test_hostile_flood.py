@@ -50,8 +50,9 @@ MISSION = {"name": "moves then hover", "segment": [
 @dataclass
 class Run:
     window_s: tuple[float, float]
-    """Simulated time (flight clock since its start) the comparison covers."""
+    """Mission time (simulated, since the mission's first tick) the comparison covers."""
     rows: np.ndarray
+    """The flight record, its time column in mission time."""
     missed_in_window: int
     events_in_window: list[tuple[float, str]]
     result: FlightResult
@@ -85,7 +86,7 @@ async def run_flood(broker: Broker, n: int) -> dict[str, Any]:
 
 async def fly(broker: Broker, *, flood_n: int, until_s: float | None) -> Run:
     """One flight; the window starts 1 s into the mission, with the flood (if any), and ends
-    ``until_s`` (else 1 s after the flood's last ack) into the flight (simulated time)."""
+    ``until_s`` (else 1 s after the flood's last ack) into the mission (simulated time)."""
     port = free_udp_port()
     vehicle = load_vehicle(vehicle_path("sih_quadx"))
     # idle_grant_s: before arming the emulator grants quanta itself when no setpoint came for
@@ -107,8 +108,11 @@ async def fly(broker: Broker, *, flood_n: int, until_s: float | None) -> Run:
             flight.sinks = (adapter,)
             task = asyncio.create_task(flight.run(), name="flight")
 
-            def t_flight() -> float:
-                return clock.now() - flight._t_start
+            def t_mission() -> float:
+                # when the mission starts after arming depends on how the sequence's
+                # commands interleave with the ticks: the same flight is the same in
+                # mission time
+                return clock.now() - flight._mission_clock0
 
             async def until(pred: Any) -> None:
                 await obs.wait_for(lambda m: task.done() or bool(pred()), timeout_s=300)
@@ -117,17 +121,16 @@ async def fly(broker: Broker, *, flood_n: int, until_s: float | None) -> Run:
                     raise AssertionError("the flight ended before the test was over")
 
             try:
-                await until(lambda: flight.phase == "mission")
-                t0 = t_flight()
-                await until(lambda: t_flight() > t0 + 1.0)
-                start_s, missed0, n_events = t_flight(), flight.monitor.missed, len(flight.events)
+                await until(lambda: flight.phase == "mission" and t_mission() > 1.0)
+                start_s, missed0, n_events = t_mission(), flight.monitor.missed, len(flight.events)
                 if flood_n:
                     flood = await run_flood(broker, flood_n)
-                end_s = until_s if until_s is not None else t_flight() + 1.0
-                await until(lambda: t_flight() >= end_s)
+                end_s = until_s if until_s is not None else t_mission() + 1.0
+                await until(lambda: t_mission() >= end_s)
                 missed = flight.monitor.missed - missed0
                 events = flight.events[n_events:]
                 rows = flight.record.array()
+                rows[:, 0] -= flight._mission_clock0 - flight._t_start
             finally:
                 if not task.done():
                     flight.request_land("test over")
@@ -144,11 +147,19 @@ def errors_m(rows: np.ndarray, window_s: tuple[float, float]) -> tuple[np.ndarra
     return np.sqrt(np.mean(err * err, axis=0)), np.max(np.abs(err), axis=0)
 
 
+def in_window(rows: np.ndarray, window_s: tuple[float, float]) -> dict[int, np.ndarray]:
+    """The rows of ``window_s`` by control tick (mission time / 4 ms, rounded)."""
+    m = rows[(rows[:, 0] >= window_s[0]) & (rows[:, 0] <= window_s[1])]
+    return {round(r[0] / 0.004): r for r in m}
+
+
 async def test_a_hostile_flood_during_a_lockstep_flight_changes_nothing_and_is_all_acked(
         roomy_broker: Broker) -> None:
     hostile = await fly(roomy_broker, flood_n=FLOOD_N, until_s=None)
     quiet = await fly(roomy_broker, flood_n=0, until_s=hostile.window_s[1])
-    window = (hostile.window_s[0], hostile.window_s[1])
+    # the quiet one's window starts a tick or two later (polled on telemetry): it covers the
+    # hostile one's from its second second on
+    window = (max(hostile.window_s[0], quiet.window_s[0]), hostile.window_s[1])
     assert hostile.flood is not None
     rms_h, max_h = errors_m(hostile.rows, window)
     rms_q, max_q = errors_m(quiet.rows, window)
@@ -156,6 +167,12 @@ async def test_a_hostile_flood_during_a_lockstep_flight_changes_nothing_and_is_a
           f"({hostile.flood['payloads_per_s']:.0f}/s), window {window[0]:.2f}-{window[1]:.2f}"
           f" s; missed {hostile.missed_in_window} vs {quiet.missed_in_window}; rms "
           f"{rms_h} vs {rms_q} m; max {max_h} vs {max_q} m; {hostile.summary}")
+    ticks_h, ticks_q = in_window(hostile.rows, window), in_window(quiet.rows, window)
+    common = sorted(set(ticks_h) & set(ticks_q))
+    # reference and position NED (columns 2-7), tick by tick
+    worst_m = max(float(np.max(np.abs(ticks_h[k][2:8] - ticks_q[k][2:8]))) for k in common)
+    print(f"{len(common)} common ticks of {len(ticks_h)}, {len(ticks_q)}; "
+          f"largest difference {worst_m:.3g} m")
     # every payload answered, none accepted, and the adapter agrees
     assert hostile.flood["sent"] == FLOOD_N and hostile.flood["acked"] == FLOOD_N
     assert hostile.flood["statuses"] == {"rejected": FLOOD_N}
@@ -168,6 +185,8 @@ async def test_a_hostile_flood_during_a_lockstep_flight_changes_nothing_and_is_a
     assert window[1] - window[0] > 1.0
     # the same flight: same tracking errors over the window, to the micrometre, the same
     # missed deadlines (none) and no event (no stale-telemetry hold, no failsafe)
+    assert len(common) >= len(ticks_h) - 2  # the same ticks, but for the window's edges
+    assert worst_m == 0.0  # the very same flight, tick by tick
     np.testing.assert_allclose(rms_h, rms_q, rtol=0, atol=1e-6)
     np.testing.assert_allclose(max_h, max_q, rtol=0, atol=1e-6)
     assert max(max_h) < 0.3  # it did fly its hover well, both times
