@@ -1,10 +1,22 @@
 """MQTT adapter costs against a local mosquitto started for the run (docs/MQTT.md).
 
 Keys: ``mqtt_publish_us`` (median ``MqttAdapter.publish()``: what the control loop pays per
-sample), ``mqtt_direct_publish_us`` (reference, same run: encode the same payload and await an
+sample, a slot store), ``mqtt_pipe_send_us`` (what the flight's loop pays once per turn to hand
+the newest state, control and stats to the MQTT process: three pickled frames),
+``mqtt_direct_publish_us`` (reference, same run: encode the same payload and await an
 aiomqtt QoS 0 publish, what a loop publishing inline would pay), ``mqtt_publish_speedup``
 (their ratio), ``mqtt_cmd_ack_p50_ms`` / ``mqtt_cmd_ack_p99_ms`` (a ``hold`` command published
 with QoS 1 until its ack arrives, through the broker both ways), ``mqtt_broker`` (version).
+The flood keys (``mqtt_flood_*``) measure the isolation of the MQTT side (docs/MQTT.md,
+"Isolation"): a 250 Hz loop on the wall clock in this process (what the flight's control loop
+is on a real vehicle: sleep to the next period, step) runs while another process publishes
+``mqtt_flood_n`` hostile payloads (``quadinv_mav.mqtt.flood``, 10,000; 2,000 with --quick) to
+an adapter, once per isolation (``process``, ``thread``), and once as long without a flood
+(``quiet``, the adapter connected): ``mqtt_flood_<case>_missed`` (periods later than 1.5
+periods), ``_worst_gap_ms``, ``_gap_p99_ms``, and for the floods ``_acks`` (acks the flood
+received), ``_undelivered`` (the adapter's count at exit), ``_payloads_per_s`` (absorbed:
+acks over the flood's wall time) and ``_s`` (that time); ``_flight_cpu_s`` is the CPU time
+this process (the flight's) used meanwhile, its MQTT thread included.
 Without a mosquitto binary the section reports ``mqtt_error`` instead.
 """
 
@@ -14,6 +26,7 @@ import asyncio
 import contextlib
 import json
 import os
+import resource
 import shutil
 import socket
 import statistics
@@ -25,6 +38,16 @@ from pathlib import Path
 from typing import Any
 
 from quadinv_mav.offboard.interfaces import Command, CommandResult
+
+
+class _Refusing:
+    """The flood's commander: refuses what reaches it (a flight refusing a goto outside its
+    fence), at the cost of a call into this loop."""
+
+    vehicle_id = "flood"
+
+    async def submit(self, command: Command) -> CommandResult:
+        return CommandResult(False, "outside the geofence")
 
 
 class _Accepting:
@@ -46,8 +69,9 @@ def _broker() -> Iterator[int]:
         port = int(s.getsockname()[1])
         s.close()
         conf = Path(tmp) / "mosquitto.conf"
+        # max_queued_messages 0: the flood counts every ack; a slow reader must not lose any
         conf.write_text(f"listener {port} 127.0.0.1\nallow_anonymous true\n"
-                        "set_tcp_nodelay true\n")
+                        "set_tcp_nodelay true\nmax_queued_messages 0\n")
         proc = subprocess.Popen([exe, "-c", str(conf)], stdout=subprocess.DEVNULL,
                                 stderr=subprocess.DEVNULL)
         try:
@@ -70,6 +94,7 @@ async def _measure(port: int, quick: bool) -> dict[str, Any]:
     import aiomqtt
 
     from quadinv_mav.mqtt.adapter import MqttAdapter
+    from quadinv_mav.mqtt.intake import IntakeLimits
     from quadinv_mav.mqtt.jsonio import encode_json
     from quadinv_mav.mqtt.payloads import state_payload
 
@@ -82,7 +107,11 @@ async def _measure(port: int, quick: bool) -> dict[str, Any]:
     slot_us: list[float] = []
     direct_us: list[float] = []
     rtt_ms: list[float] = []
-    async with MqttAdapter(url, "bench", _Accepting(), state_hz=50.0) as adapter, \
+    # the round trip of one command at a time, not the rate limits (10/s a client by default)
+    unlimited = IntakeLimits(client_rate_hz=1e6, client_burst=10**6, total_rate_hz=1e6,
+                             total_burst=10**6)
+    async with MqttAdapter(url, "bench", _Accepting(), state_hz=50.0,
+                           limits=unlimited) as adapter, \
             aiomqtt.Client("127.0.0.1", port, socket_options=nodelay) as ref:
         for _ in range(rounds):  # interleaved, so both see the same machine load
             t = time.perf_counter()
@@ -93,6 +122,15 @@ async def _measure(port: int, quick: bool) -> dict[str, Any]:
             for _ in range(n_direct // rounds):
                 await ref.publish("quadinv/reference/state", encode_json(payload), qos=0)
             direct_us.append((time.perf_counter() - t) / (n_direct // rounds) * 1e6)
+        # what the flight's loop pays once per turn, for the newest state, control and stats:
+        # pickling them down the pipe to the MQTT process
+        n_send = 100 if quick else 300
+        t = time.perf_counter()
+        for _ in range(n_send):
+            for kind in ("state", "control", "stats"):
+                adapter.publish(kind, payload)
+            adapter._send_latest()
+        send_us = (time.perf_counter() - t) / n_send * 1e6
         await ref.subscribe(adapter.topics.ack, qos=1)
         for i in range(n_cmd):
             t = time.perf_counter()
@@ -109,9 +147,80 @@ async def _measure(port: int, quick: bool) -> dict[str, Any]:
         "mqtt_publish_us": round(slot, 3),
         "mqtt_direct_publish_us": round(direct, 1),
         "mqtt_publish_speedup": round(direct / slot, 1),
+        "mqtt_pipe_send_us": round(send_us, 1),
         "mqtt_cmd_ack_p50_ms": round(rtt_ms[len(rtt_ms) // 2], 2),
         "mqtt_cmd_ack_p99_ms": round(rtt_ms[min(len(rtt_ms) - 1, int(len(rtt_ms) * 0.99))], 2),
     }
+
+
+async def _ticker(stop: asyncio.Event, period_s: float = 0.004) -> list[float]:
+    """A 250 Hz loop on the wall clock until ``stop``: the gaps between its steps, s."""
+    gaps: list[float] = []
+    last = time.monotonic()
+    due = last + period_s
+    while not stop.is_set():
+        await asyncio.sleep(max(0.0, due - time.monotonic()))
+        now = time.monotonic()
+        gaps.append(now - last)
+        last = now
+        due = max(due + period_s, now)
+    return gaps
+
+
+def _gap_figures(case: str, gaps: list[float], period_s: float = 0.004) -> dict[str, Any]:
+    missed = sum(max(1, int(g / period_s) - 1) for g in gaps if g > 1.5 * period_s)
+    ordered = sorted(gaps) or [0.0]
+    return {f"mqtt_flood_{case}_missed": missed,
+            f"mqtt_flood_{case}_worst_gap_ms": round(ordered[-1] * 1e3, 2),
+            f"mqtt_flood_{case}_gap_p99_ms": round(ordered[int(0.99 * (len(ordered) - 1))]
+                                                   * 1e3, 2)}
+
+
+async def _flood_case(port: int, case: str, n: int, quiet_s: float) -> dict[str, Any]:
+    import sys
+
+    from quadinv_mav.mqtt.adapter import Isolation, MqttAdapter
+
+    url = f"mqtt://127.0.0.1:{port}"
+    isolation: Isolation = "thread" if case == "thread" else "process"
+    vid = f"flood-{case}"
+    stop = asyncio.Event()
+    out: dict[str, Any] = {}
+    adapter = MqttAdapter(url, vid, _Refusing(), isolation=isolation)
+    async with adapter:
+        cpu0 = resource.getrusage(resource.RUSAGE_SELF)
+        ticker = asyncio.create_task(_ticker(stop))
+        if case == "quiet":
+            await asyncio.sleep(quiet_s)
+        else:
+            t0 = time.monotonic()
+            proc = await asyncio.create_subprocess_exec(
+                sys.executable, "-m", "quadinv_mav.mqtt.flood", "--port", str(port),
+                "--cmd-topic", adapter.topics.cmd, "--ack-topic", adapter.topics.ack,
+                "-n", str(n), stdout=subprocess.PIPE)
+            raw, _ = await proc.communicate()
+            report = json.loads(raw)
+            out[f"mqtt_flood_{case}_s"] = round(time.monotonic() - t0, 2)
+            out[f"mqtt_flood_{case}_acks"] = report["acked"]
+            out[f"mqtt_flood_{case}_payloads_per_s"] = round(report["payloads_per_s"])
+        stop.set()
+        gaps = await ticker
+        cpu1 = resource.getrusage(resource.RUSAGE_SELF)
+    out[f"mqtt_flood_{case}_flight_cpu_s"] = round(
+        cpu1.ru_utime - cpu0.ru_utime + cpu1.ru_stime - cpu0.ru_stime, 2)
+    out.update(_gap_figures(case, gaps))
+    if case != "quiet":
+        out[f"mqtt_flood_{case}_undelivered"] = adapter.summary().acks_undelivered
+    return out
+
+
+async def _flood(port: int, quick: bool) -> dict[str, Any]:
+    n = 2_000 if quick else 10_000
+    result: dict[str, Any] = {"mqtt_flood_n": n}
+    result.update(await _flood_case(port, "process", n, 0.0))
+    result.update(await _flood_case(port, "thread", n, 0.0))
+    result.update(await _flood_case(port, "quiet", n, result["mqtt_flood_process_s"]))
+    return result
 
 
 def _version() -> str:
@@ -127,6 +236,8 @@ def run(quick: bool) -> dict[str, Any]:
     try:
         with _broker() as port:
             result = asyncio.run(_measure(port, quick))
+        with _broker() as port:
+            result.update(asyncio.run(_flood(port, quick)))
     except (FileNotFoundError, RuntimeError) as exc:
         return {"mqtt_error": str(exc)}
     result["mqtt_broker"] = _version()

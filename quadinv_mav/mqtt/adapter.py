@@ -147,6 +147,8 @@ class MqttAdapter:
         self._started: asyncio.Future[None] | None = None
         self._bye: asyncio.Future[dict[str, Any]] | None = None
         self._submits: set[asyncio.Task[None]] = set()
+        self._latest: dict[str, Mapping[str, Any]] = {}
+        self._send_scheduled = False
         self.telemetry_dropped = 0
         """Process isolation: payloads not handed over (the pipe backed up, or not picklable)."""
 
@@ -186,20 +188,35 @@ class MqttAdapter:
     # --- TelemetrySink (the flight's loop) ----------------------------------------------
 
     def publish(self, kind: TopicKind, payload: Mapping[str, Any]) -> None:
-        """Hand over the newest payload of ``kind``; returns at once, never raises."""
+        """Hand over the newest payload of ``kind``; returns at once, never raises.
+
+        Process isolation: a slot store here too; the newest payload of each kind goes down
+        the pipe once per turn of the flight's loop (``_send_latest``), so the pipe carries
+        at most what the flight offers (20 Hz a kind), never a backlog."""
         if self._core is not None:
             self._core.publish(kind, payload)
             return
+        if self._proc is None or self._owner is None:
+            return
+        self._latest[kind] = payload
+        if not self._send_scheduled:
+            self._send_scheduled = True
+            self._owner.call_soon(self._send_latest)
+
+    def _send_latest(self) -> None:
+        self._send_scheduled = False
+        latest, self._latest = self._latest, {}
         proc = self._proc
         if proc is None or proc.stdin is None or proc.stdin.is_closing():
             return
-        try:
-            if proc.stdin.transport.get_write_buffer_size() > PIPE_BACKLOG_BYTES:
+        for kind, payload in latest.items():
+            try:
+                if proc.stdin.transport.get_write_buffer_size() > PIPE_BACKLOG_BYTES:
+                    self.telemetry_dropped += 1  # the MQTT process is stuck
+                    continue
+                proc.stdin.write(frame(("publish", kind, dict(payload))))
+            except Exception:  # not picklable, or the pipe just broke: never into the loop
                 self.telemetry_dropped += 1
-                return
-            proc.stdin.write(frame(("publish", kind, dict(payload))))
-        except Exception:  # not picklable, or the pipe just broke: never into the loop
-            self.telemetry_dropped += 1
 
     # --- lifecycle ---------------------------------------------------------------------
 
