@@ -127,6 +127,11 @@ def print_summary(res: FlightResult, log_dir: Path | None, figure: Path | None) 
                                                   for k, v in res.telemetry_rates_hz.items()))
     print(f"  landed {res.landed}, disarmed {res.disarmed}"
           + (f", failsafe: {res.failsafe}" if res.failsafe else ""))
+    mq = res.remote.get("mqtt")
+    if mq:
+        print(f"  mqtt: {mq['commands_received']} commands ({mq['commands_applied']} applied), "
+              f"{mq['acks_delivered']} of {mq['acks_sent']} acks delivered"
+              + (f", {mq['acks_undelivered']} NOT delivered" if mq["acks_undelivered"] else ""))
     if log_dir is not None:
         print(f"  logs in {log_dir}" + (f" (figure {figure.name})" if figure else ""))
 
@@ -268,10 +273,13 @@ async def _with_mqtt(flight: Any, url: str) -> FlightResult:
     from quadinv_mav.mqtt.adapter import MqttAdapter
 
     await flight.connect()  # the default MQTT id is sys<the vehicle's sysid>
-    async with MqttAdapter(url, flight.vehicle_id, flight) as mqtt:
+    mqtt = MqttAdapter(url, flight.vehicle_id, flight)
+    async with mqtt:
         flight.sinks = (mqtt,)
         result: FlightResult = await flight.run()
-        return result
+    # after the adapter's exit: the acks it flushed, and those it could not (docs/MQTT.md)
+    result.remote["mqtt"] = mqtt.summary().to_json()
+    return result
 
 
 def run(args: argparse.Namespace) -> int:

@@ -25,12 +25,14 @@ import contextlib
 import logging
 import os
 import sys
+import time
 from typing import Any
 
 from quadinv_mav.errors import QuadinvError
 from quadinv_mav.mqtt.commands import ParsedCommand
 from quadinv_mav.mqtt.connection import MqttConnectError
 from quadinv_mav.mqtt.core import AdapterCore, CoreSettings
+from quadinv_mav.mqtt.intake import TokenBucket
 from quadinv_mav.mqtt.pipe import PipeClosed, frame, read_frame
 from quadinv_mav.offboard.interfaces import CommandResult
 
@@ -38,6 +40,8 @@ log = logging.getLogger(__name__)
 
 STATUS_PERIOD_S = 0.05
 NICE = 5
+LOG_RATE_HZ = 20.0
+LOG_BURST = 100
 
 
 def status_of(core: AdapterCore) -> dict[str, Any]:
@@ -49,15 +53,25 @@ def status_of(core: AdapterCore) -> dict[str, Any]:
 
 
 class _Forward(logging.Handler):
-    """Log records to the flight's process, which logs them under the same logger name."""
+    """Log records to the flight's process, which logs them under the same logger name; at
+    most LOG_RATE_HZ a second (a flood logged at INFO must not become work for the flight's
+    loop): the records over it are counted and said in the next one that goes."""
 
     def __init__(self, send: Any, level: int) -> None:
         super().__init__(level)
         self._send = send
+        self._bucket = TokenBucket(LOG_RATE_HZ, LOG_BURST, time.monotonic())
+        self.suppressed = 0
 
     def emit(self, record: logging.LogRecord) -> None:
+        if not self._bucket.take(time.monotonic()):
+            self.suppressed += 1
+            return
         try:
             msg = record.getMessage()
+            if self.suppressed:
+                msg += f" [{self.suppressed} MQTT log records suppressed before this one]"
+                self.suppressed = 0
             if record.exc_info:
                 msg += "\n" + logging.Formatter().formatException(record.exc_info)
             self._send(("log", record.levelno, record.name, msg))

@@ -175,6 +175,7 @@ class FlightResult:
     telemetry_rates_hz: dict[str, float]
     autopilot_version: str
     events: list[tuple[float, str]] = field(default_factory=list)
+    remote: dict[str, Any] = field(default_factory=dict)  # adapters' summaries (mqtt: acks)
 
     def to_json(self) -> dict[str, Any]:
         """Plain JSON values; a figure that does not exist (no mission sample: the errors
