@@ -16,7 +16,10 @@ an adapter, once per isolation (``process``, ``thread``), and once as long witho
 periods), ``_worst_gap_ms``, ``_gap_p99_ms``, and for the floods ``_acks`` (acks the flood
 received), ``_undelivered`` (the adapter's count at exit), ``_payloads_per_s`` (absorbed:
 acks over the flood's wall time) and ``_s`` (that time); ``_flight_cpu_s`` is the CPU time
-this process (the flight's) used meanwhile, its MQTT thread included.
+this process (the flight's) used meanwhile, its MQTT thread included. ``external`` is the
+control case: the same flood against an adapter in an unrelated process, so that what the
+loop here still sees is the machine's share (the flood's publisher, mosquitto and that
+process on the same cores), not the adapter's.
 Without a mosquitto binary the section reports ``mqtt_error`` instead.
 """
 
@@ -214,12 +217,64 @@ async def _flood_case(port: int, case: str, n: int, quiet_s: float) -> dict[str,
     return out
 
 
+_EXTERNAL = """
+import asyncio, sys
+from quadinv_mav.bench.mqtt import _Refusing
+from quadinv_mav.mqtt.adapter import MqttAdapter
+
+async def main():
+    async with MqttAdapter(sys.argv[1], "flood-external", _Refusing(), isolation="thread"):
+        print("ready", flush=True)
+        await asyncio.get_running_loop().run_in_executor(None, sys.stdin.read)
+
+asyncio.run(main())
+"""
+
+
+async def _flood_external(port: int, n: int) -> dict[str, Any]:
+    """The control case: the flood served by an adapter in another process that this one
+    does not talk to at all; what is left in this process's loop is the machine's share."""
+    import sys
+
+    url = f"mqtt://127.0.0.1:{port}"
+    host = await asyncio.create_subprocess_exec(
+        sys.executable, "-c", _EXTERNAL, url, stdin=subprocess.PIPE, stdout=subprocess.PIPE)
+    assert host.stdin is not None and host.stdout is not None
+    try:
+        async with asyncio.timeout(60):
+            await host.stdout.readline()
+        stop = asyncio.Event()
+        cpu0 = resource.getrusage(resource.RUSAGE_SELF)
+        ticker = asyncio.create_task(_ticker(stop))
+        t0 = time.monotonic()
+        proc = await asyncio.create_subprocess_exec(
+            sys.executable, "-m", "quadinv_mav.mqtt.flood", "--port", str(port),
+            "--cmd-topic", "quadinv/flood-external/cmd", "--ack-topic",
+            "quadinv/flood-external/ack", "-n", str(n), stdout=subprocess.PIPE)
+        raw, _ = await proc.communicate()
+        report = json.loads(raw)
+        out: dict[str, Any] = {"mqtt_flood_external_s": round(time.monotonic() - t0, 2),
+                               "mqtt_flood_external_acks": report["acked"]}
+        stop.set()
+        gaps = await ticker
+        cpu1 = resource.getrusage(resource.RUSAGE_SELF)
+    finally:
+        host.stdin.close()
+        async with asyncio.timeout(30):
+            await host.wait()
+    out["mqtt_flood_external_flight_cpu_s"] = round(
+        cpu1.ru_utime - cpu0.ru_utime + cpu1.ru_stime - cpu0.ru_stime, 2)
+    out.update(_gap_figures("external", gaps))
+    return out
+
+
 async def _flood(port: int, quick: bool) -> dict[str, Any]:
     n = 2_000 if quick else 10_000
     result: dict[str, Any] = {"mqtt_flood_n": n}
     result.update(await _flood_case(port, "process", n, 0.0))
     result.update(await _flood_case(port, "thread", n, 0.0))
     result.update(await _flood_case(port, "quiet", n, result["mqtt_flood_process_s"]))
+    result.update(await _flood_external(port, n))
     return result
 
 
