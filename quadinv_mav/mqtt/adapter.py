@@ -23,6 +23,7 @@ counts those left undelivered.
 from __future__ import annotations
 
 import asyncio
+import dataclasses
 import logging
 import sys
 from collections.abc import Mapping
@@ -344,6 +345,12 @@ class MqttAdapter:
                 except TimeoutError:
                     log.error("mqtt %s: the MQTT process did not stop in time; killing it",
                               self.vehicle_id)
+            if not (self._bye is not None and self._bye.done() and self._bye.result()):
+                # no final count from the MQTT process (it died, or was killed): every
+                # command it reported, whose ack it had not reported delivered, counts
+                s = self.summary()
+                self._status["summary"] = dataclasses.replace(s, acks_undelivered=max(
+                    s.commands_received, s.acks_sent) - s.acks_delivered)
             if proc.stdin is not None:
                 proc.stdin.close()
             try:

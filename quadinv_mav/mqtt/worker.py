@@ -13,7 +13,8 @@ flight's CPU time or its interpreter lock. It talks to the flight over its stdin
   change), ``("log", levelno, logger, message)`` (records at the flight's level), and last
   ``("bye", dict)``.
 
-The process runs at nice +5 (the flight's never waits for it), and ends when told to or when
+The process runs at nice +5 (the flight's never waits for it), ignores SIGINT (a Ctrl-C meant
+for the flight), and ends when told to or when
 its stdin closes (the flight's process is gone): it then answers what was pending, flushes
 its acks for at most the configured time and says offline.
 """
@@ -24,6 +25,7 @@ import asyncio
 import contextlib
 import logging
 import os
+import signal
 import sys
 import time
 from typing import Any
@@ -184,6 +186,9 @@ async def _main() -> int:
 
 
 def main() -> int:
+    # Ctrl-C in a terminal reaches the whole process group: the flight decides what it means
+    # (the first one lands), and ends this process over the pipe when it is done with it.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     with contextlib.suppress(OSError):
         os.nice(NICE)
     return asyncio.run(_main())
