@@ -99,7 +99,7 @@ class Broker:
 
     def __init__(self, workdir: Path, *, users: dict[str, str] | None = None,
                  tls: bool = False, require_certificate: bool = False,
-                 extra_conf: tuple[str, ...] = ()) -> None:
+                 extra_conf: tuple[str, ...] = (), nice: int = 0) -> None:
         self.workdir = workdir
         self.port = free_port()
         self.proc: subprocess.Popen[bytes] | None = None
@@ -107,6 +107,8 @@ class Broker:
         self.log = workdir / "mosquitto.log"
         self.users = dict(users or {})
         self.tls = tls
+        self.nice = nice
+        """Niceness added to the broker process (a broker that stands for another machine)."""
         (workdir / "data").mkdir(exist_ok=True)
         lines = [
             f"listener {self.port} 127.0.0.1",
@@ -154,8 +156,11 @@ class Broker:
 
     def start(self) -> None:
         assert self.proc is None
+        nice = self.nice
         self.proc = subprocess.Popen([MOSQUITTO, "-c", str(self.conf)],
-                                     stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+                                     stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                                     preexec_fn=(lambda: os.nice(nice) and None) if nice
+                                     else None)
         deadline = time.monotonic() + 10.0
         while True:
             if self.proc.poll() is not None:

@@ -6,6 +6,7 @@ on a real mosquitto) is flown twice in this test: once while another process pub
 3000-5000 waypoints, garbage, NaN, nesting, commands the flight refuses, over eleven client
 topics) and once without. Over the same window of simulated time both flights have the same
 tracking errors and the same missed deadlines, no event, and every payload got its ack.
+The flood's publisher and the broker run at +10 niceness: they stand for other machines.
 Waits are on messages and on the flood process, not on wall-clock sleeps.
 """
 
@@ -13,6 +14,7 @@ from __future__ import annotations
 
 import asyncio
 import json
+import os
 import subprocess
 import sys
 from dataclasses import dataclass
@@ -39,6 +41,10 @@ pytestmark = [pytest.mark.io, pytest.mark.mqtt, pytest.mark.slow]
 sim_bridge = pytest.importorskip("sim_bridge")
 
 FLOOD_N = 10_000
+ATTACKER_NICE = 10
+"""Niceness added to the flood's publisher and the broker: on a vehicle they are other
+machines; here they would otherwise take CPU time from the flight that no MQTT client of it
+costs (docs/BENCHMARKS.md, "MQTT isolation", has the wall-clock figures without it)."""
 CMD, ACK, STATE = "quadinv/sys1/cmd", "quadinv/sys1/ack", "quadinv/sys1/state"
 MISSION = {"name": "moves then hover", "segment": [
     {"to_position_ned_m": [0.0, 0.0, -3.0], "duration_s": 3.0},
@@ -65,7 +71,9 @@ class Run:
 def roomy_broker(tmp_path: Path) -> Any:
     # The flood process counts 10k acks; the broker must not drop any for a slow reader
     # (mosquitto keeps 1000 QoS 1 messages per client by default).
-    b = Broker(tmp_path, extra_conf=("max_queued_messages 0",))
+    # nice: the broker, like the attacker, stands for another machine (they share this one's
+    # two cores with the flight only because the test runs everything here)
+    b = Broker(tmp_path, extra_conf=("max_queued_messages 0",), nice=ATTACKER_NICE)
     b.start()
     try:
         yield b
@@ -77,7 +85,8 @@ async def run_flood(broker: Broker, n: int) -> dict[str, Any]:
     proc = await asyncio.create_subprocess_exec(
         sys.executable, "-m", "quadinv_mav.mqtt.flood", "--port", str(broker.port),
         "--cmd-topic", CMD, "--ack-topic", ACK, "-n", str(n),
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+        preexec_fn=lambda: os.nice(ATTACKER_NICE) and None)
     out, err = await proc.communicate()
     assert proc.returncode == 0, err.decode()[-2000:]
     report: dict[str, Any] = json.loads(out)
