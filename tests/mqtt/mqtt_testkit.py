@@ -15,6 +15,7 @@ import shutil
 import socket
 import ssl
 import subprocess
+import threading
 import time
 from collections.abc import AsyncIterator
 from dataclasses import dataclass, field
@@ -69,25 +70,36 @@ def make_client_certificate(workdir: Path) -> tuple[Path, Path]:
 
 
 class GatedBackoff(Backoff):
-    """Retries only once the test opens the gate, so events happen in a known order."""
+    """Retries only once the test opens the gate, so events happen in a known order.
+
+    The link runs in the adapter's own thread and event loop, the test in its own: ``gate``
+    and ``waiting`` are thread-safe events the test sets, clears and waits for with
+    ``await backoff.wait_waiting()``."""
 
     def __init__(self) -> None:
         super().__init__(initial_s=0.01, max_s=0.05)
-        self.gate = asyncio.Event()
+        self.gate = threading.Event()
         self.gate.set()
-        self.waiting = asyncio.Event()
+        self.waiting = threading.Event()
 
     async def sleep(self, delay_s: float) -> None:
         self.waiting.set()
-        await self.gate.wait()
+        # in bounded waits, so a link stopped while the gate is shut leaves no thread behind
+        while not await asyncio.to_thread(self.gate.wait, 0.1):
+            pass
         await asyncio.sleep(delay_s)
+
+    async def wait_waiting(self, timeout_s: float = 10.0) -> None:
+        if not await asyncio.to_thread(self.waiting.wait, timeout_s):
+            raise TimeoutError("the link did not start waiting to reconnect")
 
 
 class Broker:
     """A mosquitto process we start, stop and restart on the same port and data directory."""
 
     def __init__(self, workdir: Path, *, users: dict[str, str] | None = None,
-                 tls: bool = False, require_certificate: bool = False) -> None:
+                 tls: bool = False, require_certificate: bool = False,
+                 extra_conf: tuple[str, ...] = (), nice: int = 0) -> None:
         self.workdir = workdir
         self.port = free_port()
         self.proc: subprocess.Popen[bytes] | None = None
@@ -95,6 +107,8 @@ class Broker:
         self.log = workdir / "mosquitto.log"
         self.users = dict(users or {})
         self.tls = tls
+        self.nice = nice
+        """Niceness added to the broker process (a broker that stands for another machine)."""
         (workdir / "data").mkdir(exist_ok=True)
         lines = [
             f"listener {self.port} 127.0.0.1",
@@ -105,6 +119,7 @@ class Broker:
             f"log_dest file {self.log}",
             "log_type all",
             "set_tcp_nodelay true",
+            *extra_conf,
         ]
         if self.users:
             pwfile = workdir / "passwd"
@@ -141,8 +156,11 @@ class Broker:
 
     def start(self) -> None:
         assert self.proc is None
+        nice = self.nice
         self.proc = subprocess.Popen([MOSQUITTO, "-c", str(self.conf)],
-                                     stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+                                     stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                                     preexec_fn=(lambda: os.nice(nice) and None) if nice
+                                     else None)
         deadline = time.monotonic() + 10.0
         while True:
             if self.proc.poll() is not None:

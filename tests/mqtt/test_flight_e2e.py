@@ -84,8 +84,10 @@ async def flying(broker: Broker, *, state_hz: float = 5.0, backoff: Backoff | No
         flight = Flight(link, FlightConfig(vehicle=vehicle, gains=load_gains(gains),
                                            limits=load_limits(gains), mission=mission),
                         clock, vehicle_id=vehicle_id)
+        # a gated backoff is driven from this process: the link runs in a thread of it then
+        isolation = "thread" if isinstance(backoff, GatedBackoff) else "process"
         async with MqttAdapter(broker.url, vehicle_id, flight, state_hz=state_hz,
-                               backoff=backoff) as adapter, \
+                               backoff=backoff, isolation=isolation) as adapter, \
                 observer(broker, f"quadinv/{vehicle_id}/+") as (client, obs):
             flight.sinks = (adapter,)
             task = asyncio.create_task(flight.run(), name="flight")
@@ -286,8 +288,7 @@ async def test_broker_restart_mid_flight_is_survived_and_no_acknowledged_command
     async with flying(broker, backoff=backoff) as f:
         backoff.gate.clear()
         broker.stop()
-        async with asyncio.timeout(10):
-            await backoff.waiting.wait()
+        await backoff.wait_waiting(10)
         # The flight goes on in simulated time while the broker is away, undisturbed: it
         # holds its hover all along, no deadline is missed, nothing happens to it.
         t0 = f.sim.time_s
