@@ -70,6 +70,9 @@ def register(sub: Any) -> None:
     p.add_argument("--compid", type=int, default=DEFAULT_COMPID, help="own component id (191)")
     p.add_argument("--target-sysid", type=int, default=None,
                    help="autopilot system id (default: the first autopilot heard)")
+    p.add_argument("--force", action="store_true",
+                   help="fly even when a preflight finding (`quadinv-mav doctor`) says the "
+                        "flight would end in a PX4 failsafe")
     add_flight_arguments(p, mission_default=None)
     p.set_defaults(func=run)
 
@@ -100,7 +103,8 @@ def flight_config(args: argparse.Namespace) -> FlightConfig:
         raise QuadinvError(f"--target-sysid: {target_sysid} must be a MAVLink system id, 1..255")
     return FlightConfig(vehicle=vehicle, gains=load_gains(gp), limits=load_limits(gp),
                         mission=load_mission(mission_path(args.mission)), params=params,
-                        output=args.output, target_sysid=target_sysid)
+                        output=args.output, target_sysid=target_sysid,
+                        preflight_force=bool(getattr(args, "force", False)))
 
 
 def print_progress(d: Mapping[str, Any]) -> None:

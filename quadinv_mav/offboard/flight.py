@@ -62,7 +62,8 @@ from quadinv_mav.offboard.interfaces import (
 )
 from quadinv_mav.offboard.output import RatesMapper, Setpoint, finite_output, make_mapper
 from quadinv_mav.offboard.params import OffboardParams
-from quadinv_mav.offboard.preflight import Finding, check_params, read_preflight_params
+from quadinv_mav.offboard.preflight import Finding
+from quadinv_mav.offboard.preflight_link import flight_preflight
 from quadinv_mav.offboard.rate_loop import read_rate_loop_bandwidth
 from quadinv_mav.offboard.record import FlightRecord
 from quadinv_mav.offboard.safety import SafetySupervisor
@@ -148,6 +149,8 @@ class FlightConfig:
     output: str = "rates"
     target_sysid: int | None = None
     discover_timeout_s: float = 10.0
+    preflight_force: bool = False
+    """Fly despite a preflight finding that ends the flight in a failsafe (``fly --force``)."""
 
 
 @dataclass
@@ -436,13 +439,11 @@ class Flight:
         return self._result()
 
     async def _preflight(self) -> None:
-        """Warn about failsafe parameters; apply the mission's emulator disturbance."""
+        """Refuse a failsafe finding (unless forced); apply the mission's disturbance."""
         assert self.target is not None
-        self.preflight = check_params(await read_preflight_params(self.link, self.target))
-        for f in self.preflight:
-            if f.verdict in ("fail", "warn"):
-                log.warning("%s = %s: %s (see `quadinv-mav doctor`)", f.name, f.value,
-                            f.explanation)
+        self.preflight = await flight_preflight(self.link, self.target, self.version,
+                                                self.tracker.health,
+                                                force=self.cfg.preflight_force)
         # The emulator's input disturbance: off now, switched on when the mission starts so
         # that sin(5 t) is in mission time (as in the paper) and lockstep runs repeat exactly.
         dist = self.cfg.mission.disturbance
