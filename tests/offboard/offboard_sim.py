@@ -38,6 +38,7 @@ async def fly_lockstep(vehicle: str, mission_: Mission, *, output: str = "rates"
                        params: OffboardParams | None = None,
                        px4_version: tuple[int, int, int] | None = None,
                        extra_px4_params: tuple[tuple[str, float], ...] = (),
+                       preflight_force: bool = False,
                        during: Callable[[Flight, SimBridge], Any] | None = None) -> Flown:
     """Start sim_bridge (lockstep, free port) and fly ``mission_`` with the real flight code."""
     port = free_udp_port()
@@ -48,7 +49,8 @@ async def fly_lockstep(vehicle: str, mission_: Mission, *, output: str = "rates"
                                       px4_params=emulator_params(veh.name) + extra_px4_params)
     gp = gains_path(vehicle)
     fc = FlightConfig(vehicle=veh, gains=load_gains(gp), limits=load_limits(gp),
-                      mission=mission_, params=params or OffboardParams(), output=output)
+                      mission=mission_, params=params or OffboardParams(), output=output,
+                      preflight_force=preflight_force)
     clock = LockstepClock()
     frames: list[tuple[str, bytes]] = []
     async with SimBridge(cfg) as sim, MavLink(f"udpin://127.0.0.1:{port}", clock=clock,
