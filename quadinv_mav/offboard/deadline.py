@@ -6,6 +6,10 @@ two sends longer than ``deadline_factor`` periods on the flight's clock counts a
 ``|interval - period|`` is measured on the wall clock when the flight runs on it
 (``wall_jitter``), on the flight clock in lockstep (where wall intervals only say how fast the
 simulation runs); the telemetry-to-setpoint latency is wall time.
+
+:meth:`DeadlineMonitor.late_note` says when to log missed deadlines (:class:`LateLog`): the first
+at once, then one line with the count at growing intervals (2, 4, ... up to 60 s of wall time),
+not a line every second; the flight's summary has the total.
 """
 
 from __future__ import annotations
@@ -29,6 +33,38 @@ class DeadlineStats:
     watchdog_sends: int
 
 
+class LateLog:
+    """Rate limit of the missed-deadline warning: the first miss at once, then at most one
+    line per interval, the interval doubling from ``first_s`` to ``max_s`` (wall seconds)."""
+
+    def __init__(self, first_s: float = 2.0, max_s: float = 60.0) -> None:
+        self.first_s = first_s
+        self.max_s = max_s
+        self.reported = 0
+        self.lines = 0
+        self._last_wall = -math.inf
+        self._interval_s = first_s
+
+    def note(self, missed: int, deadline_s: float, wall_s: float) -> str | None:
+        """The line to log now, or None (nothing new, or too soon after the last one)."""
+        if missed <= self.reported:
+            return None
+        if self.lines == 0:
+            text = (f"setpoint stream late: {missed} missed deadline{'s' if missed > 1 else ''}"
+                    f" (deadline {deadline_s * 1e3:.1f} ms); further misses are counted and "
+                    "reported at growing intervals")
+        elif wall_s - self._last_wall >= self._interval_s:
+            text = (f"setpoint stream late: {missed - self.reported} more missed deadlines in "
+                    f"the last {wall_s - self._last_wall:.0f} s ({missed} in total)")
+            self._interval_s = min(self._interval_s * 2.0, self.max_s)
+        else:
+            return None
+        self.reported = missed
+        self.lines += 1
+        self._last_wall = wall_s
+        return text
+
+
 class DeadlineMonitor:
     def __init__(self, period_s: float, deadline_factor: float, capacity: int = 1 << 20,
                  *, wall_jitter: bool = True) -> None:
@@ -44,6 +80,7 @@ class DeadlineMonitor:
         self.watchdog_sends = 0
         self._intervals: list[float] = []
         self._latency: list[float] = []
+        self.late_log = LateLog()
 
     def record_send(self, t_clock: float, t_wall: float, latency_s: float | None = None,
                     *, pace: bool = True) -> None:
@@ -65,6 +102,10 @@ class DeadlineMonitor:
             self.t_first = t_clock
         self.t_last = t_clock
         self.wall_last = t_wall
+
+    def late_note(self, wall_s: float) -> str | None:
+        """The missed-deadline line to log after a send at ``wall_s``, if one is due."""
+        return self.late_log.note(self.missed, self.deadline_s, wall_s)
 
     def overdue(self, t_clock: float) -> bool:
         return self.t_last is not None and t_clock - self.t_last > self.deadline_s

@@ -244,8 +244,6 @@ class Flight:
         self._px4_lands = False
         self._grounded = False
         self._disturbance_case = 0
-        self._missed_logged = 0
-        self._missed_log_wall = -math.inf
         self.events: list[tuple[float, str]] = []
         """(flight clock s, what): failsafe and sequence events, for the summary and tests."""
         self._stop = False
@@ -834,11 +832,9 @@ class Flight:
         latency = now_wall - self.tracker.t_pacing_mono if fresh else None
         mon = self.monitor
         mon.record_send(t, now_wall, latency, pace=pace)
-        if mon.missed > self._missed_logged and now_wall - self._missed_log_wall >= 1.0:
-            log.warning("setpoint stream late: %d missed deadlines so far (deadline %.1f ms)",
-                        mon.missed, mon.deadline_s * 1e3)
-            self._missed_logged = mon.missed
-            self._missed_log_wall = now_wall
+        note = mon.late_note(now_wall)
+        if note is not None:
+            log.warning("%s", note)
         self._last_sp = sp
         self._last_send_wall = now_wall
 
