@@ -37,6 +37,7 @@ from quadinv_mav.config.spec import ConfigError, read_toml
 from quadinv_mav.config.vehicle import VehicleParams, load_vehicle, vehicle_path
 from quadinv_mav.errors import LinkError
 from quadinv_mav.mavlink.codec import Codec, frame_length
+from quadinv_mav.mavlink.transport import os_error_text
 from sim_bridge.autopilot import Autopilot, Setpoint, sih_params
 from sim_bridge.commander import SEV_CRITICAL, SEV_INFO, Event
 from sim_bridge.faults import FaultInjector
@@ -361,7 +362,8 @@ class SimBridge:
                 self.links.append(link)
         except OSError as exc:
             self._close_links()
-            raise LinkError(f"sim: cannot bind UDP port {port} on {c.bind_host}: {exc.strerror}"
+            raise LinkError(f"sim: cannot bind UDP port {port} on {c.bind_host}: "
+                            f"{os_error_text(exc)}"
                             " (another simulator or PX4 SITL running? use --instance N)"
                             ) from None
         self.api = self.links[0]

@@ -15,14 +15,17 @@ pymavlink                MAVSDK                      meaning
 =======================  ==========================  ===================================
 
 :func:`parse_connection` raises :class:`~quadinv_mav.errors.LinkError` with the accepted forms
-on anything else. ``str(spec)`` is the normalized MAVSDK-style form;
+on anything else, quoting the scheme the user typed (``udp``, not the ``udpin`` it means).
+``str(spec)`` is the normalized MAVSDK-style form, ``spec.label()`` the text as given (what
+error messages quote);
 :meth:`ConnectionSpec.pymavlink` and :meth:`ConnectionSpec.mavsdk` give each library's string.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import re
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Literal
 
 from quadinv_mav.errors import LinkError
@@ -53,6 +56,12 @@ class ConnectionSpec:
     port: int = 0
     device: str = ""
     baud: int = DEFAULT_BAUD
+    given: str = field(default="", compare=False, repr=False)
+    """The connection string as the user typed it ("" when built in code)."""
+
+    def label(self) -> str:
+        """The connection as the user wrote it, for messages (else the normalized form)."""
+        return self.given or str(self)
 
     @property
     def listens(self) -> bool:
@@ -86,13 +95,19 @@ def _port(text: str, url: str) -> int:
     return int(text)
 
 
-def _host_port(rest: str, url: str, kind: Kind) -> ConnectionSpec:
-    host, sep, port = rest.rpartition(":")
-    if not sep:
-        raise LinkError(f"connection {url!r}: expected HOST:PORT after {kind}")
+def _host_port(rest: str, url: str, kind: Kind, scheme: str, sep: str) -> ConnectionSpec:
+    """``HOST:PORT`` after ``scheme`` + ``sep`` (``:`` or ``://``); messages quote what the user
+    typed."""
+    host, colon, port = rest.rpartition(":")
+    if not colon:
+        hint = ""
+        if rest.isdigit() and kind in ("udpin", "tcpin"):
+            example = f"{scheme}://:{rest}" if sep == "://" else f"{scheme}:0.0.0.0:{rest}"
+            hint = f" (to listen on every interface: {example})"
+        raise LinkError(f"connection {url!r}: expected HOST:PORT after {scheme}{sep}{hint}")
     host = host.strip("[]")
     if not host and kind in ("udpout", "tcpout"):
-        raise LinkError(f"connection {url!r}: {kind} needs a host to send to")
+        raise LinkError(f"connection {url!r}: {scheme} needs a host to send to")
     return ConnectionSpec(kind, host=host, port=_port(port, url))
 
 
@@ -124,7 +139,8 @@ def parse_connection(url: str, *, baud: int | None = None) -> ConnectionSpec:
         if kind is None:
             raise LinkError(
                 f"connection {url!r}: unknown scheme {scheme!r}; expected one of: {_FORMS}")
-        spec = _serial(rest, url, ":") if kind == "serial" else _host_port(rest, url, kind)
+        spec = (_serial(rest, url, ":") if kind == "serial"
+                else _host_port(rest, url, kind, scheme, "://"))
     elif _SERIAL_RE.match(text):
         spec = _serial(text, url, ",:")
     else:
@@ -132,7 +148,7 @@ def parse_connection(url: str, *, baud: int | None = None) -> ConnectionSpec:
         kind = _ALIASES.get(scheme.lower())
         if not sep or kind is None or kind == "serial":
             raise LinkError(f"connection {url!r} not understood; expected one of: {_FORMS}")
-        spec = _host_port(rest, url, kind)
+        spec = _host_port(rest, url, kind, scheme, ":")
     if baud is not None:
         if spec.kind != "serial":
             raise LinkError(f"connection {url!r}: a baud rate only applies to a serial device")
@@ -140,4 +156,4 @@ def parse_connection(url: str, *, baud: int | None = None) -> ConnectionSpec:
             raise LinkError(f"connection {url!r}: baud {baud} out of range "
                             f"{MIN_BAUD}..{MAX_BAUD}")
         spec = ConnectionSpec("serial", device=spec.device, baud=baud)
-    return spec
+    return dataclasses.replace(spec, given=text)

@@ -39,22 +39,29 @@ def backoff_delays(initial_s: float = BACKOFF_INITIAL_S, max_s: float = BACKOFF_
         d = min(d * 2.0, max_s)
 
 
+def os_error_text(exc: OSError) -> str:
+    """What went wrong, never "None": asyncio raises some OSErrors with a message only (no
+    errno, ``strerror`` None), e.g. "getaddrinfo() returned empty list"."""
+    return exc.strerror or str(exc) or type(exc).__name__
+
+
 def explain_bind_error(spec: ConnectionSpec, exc: OSError) -> LinkError:
     """A clear message for a failed bind, naming the usual culprits of EADDRINUSE."""
     where = f"{spec.bind_host()}:{spec.port}"
+    name = spec.label()
     if exc.errno == errno.EADDRINUSE:
         proto = "u" if spec.kind.startswith("udp") else "t"
         return LinkError(
-            f"{spec}: address {where} is already in use. Another program is bound to it - "
+            f"{name}: address {where} is already in use. Another program is bound to it - "
             f"usually QGroundControl (it listens on 14550 and can grab 14540), MAVROS or "
             f"mavlink-router, MAVProxy, a PX4 SITL of another instance, or a second quadinv-mav. "
             f"Find it with `ss -{proto}lpn 'sport = :{spec.port}'`, stop it or pick another port."
         )
     if exc.errno == errno.EACCES:
-        return LinkError(f"{spec}: no permission to bind {where} (ports below 1024 need root)")
+        return LinkError(f"{name}: no permission to bind {where} (ports below 1024 need root)")
     if exc.errno == errno.EADDRNOTAVAIL:
-        return LinkError(f"{spec}: {spec.bind_host()} is not an address of this machine")
-    return LinkError(f"{spec}: cannot bind {where}: {exc.strerror or exc}")
+        return LinkError(f"{name}: {spec.bind_host()} is not an address of this machine")
+    return LinkError(f"{name}: cannot bind {where}: {os_error_text(exc)}")
 
 
 class Transport:
@@ -229,8 +236,9 @@ class StreamTransport(Transport):
         try:
             await self._connect_once()
         except OSError as exc:
-            raise LinkError(f"{self.spec}: cannot connect to {self.spec.host}:{self.spec.port}: "
-                            f"{exc.strerror or exc} (is the autopilot or simulator running?)"
+            raise LinkError(f"{self.spec.label()}: cannot connect to {self.spec.host}:"
+                            f"{self.spec.port}: {os_error_text(exc)} (is the autopilot or "
+                            "simulator running?)"
                             ) from None
 
     def write(self, data: bytes) -> None:
@@ -271,7 +279,7 @@ class SerialTransport(Transport):
 
     def _open_fd(self) -> int:
         if self.spec.baud not in _BAUDS:
-            raise LinkError(f"{self.spec}: unsupported baud {self.spec.baud} "
+            raise LinkError(f"{self.spec.label()}: unsupported baud {self.spec.baud} "
                             f"(supported: {', '.join(map(str, sorted(_BAUDS)))})")
         fd = os.open(self.spec.device, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
         try:
@@ -291,7 +299,7 @@ class SerialTransport(Transport):
         try:
             self._fd = self._open_fd()
         except OSError as exc:
-            raise LinkError(f"{self.spec}: cannot open {self.spec.device}: "
+            raise LinkError(f"{self.spec.label()}: cannot open {self.spec.device}: "
                             f"{exc.strerror or exc}") from None
         asyncio.get_running_loop().add_reader(self._fd, self._readable)
 
