@@ -76,9 +76,10 @@ def refusal_text(found: list[Finding]) -> str:
 
 
 def gate(findings: list[Finding], *, force: bool) -> None:
-    """Log every warn/fail finding; raise PreflightRefused on a failing one unless ``force``."""
+    """Raise PreflightRefused on a failing finding unless ``force``; log the warnings (and,
+    forced, the failures)."""
     for f in findings:
-        if f.verdict in ("fail", "warn"):
+        if f.verdict == "warn" or (f.verdict == "fail" and force):
             log.warning("%s = %s: %s%s (see `quadinv-mav doctor`)", f.name, f.value,
                         f.explanation, f"; fix: `{f.fix_command}`" if f.fix else "")
     found = blocking(findings)
