@@ -29,6 +29,8 @@ from quadinv_mav.offboard.clock import WallClock
 from quadinv_mav.offboard.deadline import DeadlineMonitor
 from quadinv_mav.offboard.flight import FlightConfig, FlightResult
 from quadinv_mav.offboard.output import RatesMapper, Setpoint, finite_output
+from quadinv_mav.offboard.preflight import FLOAT_PARAMS, check_params, params_for, parse_version
+from quadinv_mav.offboard.preflight_link import gate
 from quadinv_mav.offboard.rate_loop import rate_loop_bandwidth
 from quadinv_mav.offboard.record import FlightRecord
 from quadinv_mav.offboard.safety import SafetySupervisor
@@ -108,6 +110,21 @@ async def _version(info: Any) -> str:
     if not (v.flight_sw_major or v.flight_sw_minor or v.flight_sw_patch):
         return "unknown"
     return f"{v.flight_sw_major}.{v.flight_sw_minor}.{v.flight_sw_patch}"
+
+
+async def _preflight(param: Any, version: str, *, force: bool) -> None:
+    """fly's preflight through MAVSDK's Param plugin (preflight.py's rules; the radio counts as
+    not reported): a failing finding refuses the flight before it arms, unless ``force``."""
+    v = parse_version(version)
+    values: dict[str, float | int | None] = {}
+    for name in params_for(v):
+        try:  # no timeout of ours: a cancelled MAVSDK call leaves its worker thread blocked
+            values[name] = (await param.get_param_float(name) if name in FLOAT_PARAMS
+                            else await param.get_param_int(name))
+        except Exception as exc:  # MAVSDK's ParamError (unknown name: its own timeout)
+            log.info("MAVSDK get_param %s: %s", name, exc)
+            values[name] = None
+    gate(check_params(values, v), force=force)
 
 
 async def _bandwidth(param: Any, cfg: FlightConfig) -> tuple[float, float, float]:
@@ -237,6 +254,7 @@ async def _fly_mavsdk(spec: ConnectionSpec, cfg: FlightConfig, progress: Progres
         act, prm = ActionAsync(system), ParamAsync(system)
         mapper.set_bandwidth(await _bandwidth(prm, cfg))
         version = await _version(InfoAsync(system))
+        await _preflight(prm, version, force=cfg.preflight_force)
         for setter in (tel.set_rate_position_velocity_ned, tel.set_rate_attitude_quaternion):
             try:
                 await setter(min(p.rate_hz, 250.0))

@@ -29,6 +29,10 @@ Version = tuple[int, int, int]
 
 PARAMS = ("COM_RCL_EXCEPT", "NAV_RCL_ACT", "COM_RC_IN_MODE", "NAV_DLL_ACT", "COM_OF_LOSS_T",
           "COM_OBL_RC_ACT", "COM_OBL_ACT")
+FLOAT_PARAMS = frozenset({"COM_OF_LOSS_T"})
+"""The REAL32 ones (the others are INT32)."""
+LEGACY_ONLY = frozenset({"COM_OBL_ACT"})
+"""Gone since 1.14 (not asked for there: an unknown name costs a read timeout)."""
 
 FRAMEWORK_VERSION: Version = (1, 14, 0)
 """First PX4 release with the failsafe framework (failsafe/failsafe.cpp)."""
@@ -80,6 +84,20 @@ def _num(v: float | int) -> str:
 
 def is_framework(version: Version | None) -> bool:
     return version is None or tuple(version) >= FRAMEWORK_VERSION
+
+
+def params_for(version: Version | None) -> tuple[str, ...]:
+    """The parameters the rules of ``version`` need."""
+    return PARAMS if not is_framework(version) else tuple(
+        n for n in PARAMS if n not in LEGACY_ONLY)
+
+
+def parse_version(text: str | None) -> Version | None:
+    """``"1.14.3"`` -> (1, 14, 3); None for anything else ("unknown", "")."""
+    parts = (text or "").split(".")
+    if len(parts) != 3 or not all(p.isdigit() for p in parts):
+        return None
+    return int(parts[0]), int(parts[1]), int(parts[2])
 
 
 def version_text(version: Version | None) -> str:

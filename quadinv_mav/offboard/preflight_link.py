@@ -1,10 +1,11 @@
 """The preflight findings over MAVLink: read what the rules need, refuse a flight, apply fixes.
 
-``read_preflight(link, target, version)`` reads the parameters of :data:`preflight.PARAMS`
-(PARAM_REQUEST_READ) and whether a radio is connected (one SYS_STATUS: PX4 sets the
-RC_RECEIVER bit from its remote_control health component, ``src/modules/mavlink/streams/
-SYS_STATUS.hpp``) and returns the findings. ``gate(findings, force=...)`` raises
-:class:`PreflightRefused` with the one-line fix when one would end the flight in a failsafe.
+``read_preflight(link, target, version, rc_present)`` reads the parameters the version's rules
+need (PARAM_REQUEST_READ) and returns the findings; whether a radio is connected comes from a
+SYS_STATUS (``read_rc_present``, or a tracker's health map: PX4 sets the RC_RECEIVER bit from
+its remote_control health component, ``src/modules/mavlink/streams/SYS_STATUS.hpp``).
+``gate(findings, force=...)`` raises :class:`PreflightRefused` with the one-line fix when one
+would end the flight in a failsafe.
 ``apply_fixes`` sets the recommended parameters with PARAM_SET and reports each as confirmed
 only when the autopilot's PARAM_VALUE echoes the new value.
 """
@@ -21,7 +22,13 @@ from quadinv_mav.mavlink.dialect import mavlink2
 from quadinv_mav.mavlink.discovery import Target
 from quadinv_mav.mavlink.link import MavLink
 from quadinv_mav.mavlink.params import read_param, set_param
-from quadinv_mav.offboard.preflight import PARAMS, Finding, Version, blocking, check_params
+from quadinv_mav.offboard.preflight import (
+    Finding,
+    Version,
+    blocking,
+    check_params,
+    params_for,
+)
 
 log = logging.getLogger(__name__)
 
@@ -32,8 +39,9 @@ class PreflightRefused(FlightError):
     """A preflight finding would end the flight in a failsafe (``fly --force`` flies anyway)."""
 
 
-async def read_preflight_params(link: MavLink, target: Target) -> dict[str, float | int | None]:
-    return {name: await read_param(link, target, name) for name in PARAMS}
+async def read_preflight_params(link: MavLink, target: Target, version: Version | None = None
+                                ) -> dict[str, float | int | None]:
+    return {name: await read_param(link, target, name) for name in params_for(version)}
 
 
 async def read_rc_present(link: MavLink, target: Target, timeout_s: float = 1.5) -> bool | None:
@@ -55,7 +63,7 @@ def rc_present_from_health(health: Mapping[str, bool] | None) -> bool | None:
 
 async def read_preflight(link: MavLink, target: Target, version: Version | None,
                          rc_present: bool | None) -> list[Finding]:
-    return check_params(await read_preflight_params(link, target), version,
+    return check_params(await read_preflight_params(link, target, version), version,
                         rc_present=rc_present)
 
 

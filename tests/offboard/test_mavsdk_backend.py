@@ -18,6 +18,7 @@ from quadinv_mav.mavlink.connection import parse_connection
 from quadinv_mav.offboard.flight import FlightConfig
 from quadinv_mav.offboard.mavsdk_backend import fly_mavsdk
 from quadinv_mav.offboard.params import OffboardParams
+from quadinv_mav.offboard.preflight_link import PreflightRefused
 from sim_bridge.bridge import SimBridge, SimConfig
 
 pytestmark = [pytest.mark.io, pytest.mark.mavsdk, pytest.mark.slow]
@@ -115,3 +116,14 @@ async def test_mavsdk_backend_lands_when_the_autopilot_leaves_offboard() -> None
     land = [t for t, what in res.events if what.startswith("land:")]
     assert land and 0.0 < land[0] - switched[0] <= 1.2  # the next 1 Hz heartbeat
     assert not res.mission_completed and res.landed and res.disarmed
+
+
+async def test_mavsdk_backend_refuses_a_failsafe_finding_before_arming() -> None:
+    """PX4 1.13 without the offboard RC exception: the same preflight as the pymavlink fly."""
+    port = free_udp_port()
+    cfg = SimConfig.from_vehicle_file("sih_quadx", api_port=0, api_target=("127.0.0.1", port),
+                                      gcs_link=False, px4_version=(1, 13, 3))
+    async with SimBridge(cfg) as sim:
+        with pytest.raises(PreflightRefused, match="`param set COM_RCL_EXCEPT 6`"):
+            await fly_mavsdk(parse_connection(f"udpin://127.0.0.1:{port}"), _config())
+        assert not sim.autopilot.commander.armed
