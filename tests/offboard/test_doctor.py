@@ -2,17 +2,20 @@
 
 Pure rule tests first (the values PX4 would report), then the findings against the emulator:
 `doctor` reads them over MAVLink, `doctor --fix` sets what it recommends, and `fly` in lockstep
-refuses a failing finding before it arms, or (forced) ends in the failsafe the finding names.
+refuses a failing finding before it arms, and the emulator (PX4's failsafe framework) shows
+the rules of PX4 >= 1.14 the findings rest on.
 """
 
 from __future__ import annotations
 
 import logging
+from collections.abc import Callable
 
 import pytest
 from offboard_sim import fly_lockstep, free_udp_port, mission
 
 from quadinv_mav.cli.doctor import diagnose
+from quadinv_mav.offboard.flight import Flight
 from quadinv_mav.offboard.preflight import Finding, blocking, check_params
 from quadinv_mav.offboard.preflight_link import ParamChange, PreflightRefused, gate, refusal_text
 from sim_bridge.bridge import SimBridge, SimConfig
@@ -203,19 +206,63 @@ async def test_fly_refuses_px4_1_13_without_the_offboard_exception_before_arming
 
 
 @pytest.mark.io
-async def test_forced_flight_ends_in_the_rc_loss_failsafe_the_finding_names() -> None:
-    modes: list[str] = []
-    f = await fly_lockstep("sih_quadx", mission(SHORT_HOP), px4_version=PX4_1_13,
-                           extra_px4_params=(("COM_RCL_EXCEPT", 0),), preflight_force=True,
-                           during=lambda fl, sim: modes.append(sim.autopilot.commander.failsafe
-                                                               or ""))
-    assert not f.result.mission_completed
-    assert "Manual control lost" in modes
-    assert [x.name for x in f.flight.preflight if x.verdict == "fail"] == ["COM_RCL_EXCEPT"]
+async def test_px4_1_16_without_a_radio_flies_with_com_rcl_except_0() -> None:
+    """The issue's case against the emulator (PX4's failsafe framework): no finding, no
+    failsafe, the mission completes."""
+    failsafes: list[str | None] = []
+    f = await fly_lockstep("sih_quadx", mission(SHORT_HOP), px4_version=PX4_1_16,
+                           extra_px4_params=(("COM_RCL_EXCEPT", 0),),
+                           during=lambda fl, sim: failsafes.append(
+                               sim.autopilot.commander.failsafe))
+    rcl = {x.name: x for x in f.flight.preflight}["COM_RCL_EXCEPT"]
+    assert rcl.value == 0 and rcl.verdict == "ok"
+    assert f.result.mission_completed and not f.result.failsafe
+    assert failsafes and set(failsafes) == {None}
+
+
+def _radio_until_mission_s(t_s: float) -> Callable[[Flight, SimBridge], None]:
+    """A `during` hook: MANUAL_CONTROL at 20 Hz (simulated) from before arming until ``t_s``
+    into the mission, then none (the radio is lost)."""
+    last, mission_t0 = [-1.0], [-1.0]
+
+    def hook(fl: Flight, sim: SimBridge) -> None:
+        t = sim.autopilot.time_s
+        if fl.phase == "mission" and mission_t0[0] < 0:
+            mission_t0[0] = t
+        if (mission_t0[0] >= 0 and t - mission_t0[0] > t_s) or t - last[0] < 0.05:
+            return
+        last[0] = t
+        fl.link.send(fl.link.mav.manual_control_encode(1, 0, 0, 500, 0, 0))
+
+    return hook
+
+
+@pytest.mark.io
+@pytest.mark.parametrize(("rcl_except", "lost"), [(0, True), (6, False)])
+async def test_a_radio_lost_in_offboard_is_the_failsafe_the_warning_names(
+        rcl_except: int, lost: bool) -> None:
+    """COM_RCL_EXCEPT 0 with a radio connected at arming warns; the emulator, following PX4,
+    fails safe when that radio goes in offboard. With the fix (6) the flight completes."""
+    hop = {"mission": {**SHORT_HOP["mission"], "segment": [
+        SHORT_HOP["mission"]["segment"][0], {"hover_s": 4.0}, SHORT_HOP["mission"]["segment"][2]]}}
+    finding = _by({**SITL, "COM_RCL_EXCEPT": rcl_except}, PX4_1_14, rc_present=True)
+    assert finding["COM_RCL_EXCEPT"].verdict == ("warn" if lost else "ok")
+    failsafes: list[str | None] = []
+    radio = _radio_until_mission_s(1.0)
+
+    def during(fl: Flight, sim: SimBridge) -> None:
+        radio(fl, sim)
+        failsafes.append(sim.autopilot.commander.failsafe)
+
+    f = await fly_lockstep("sih_quadx", mission(hop), px4_version=PX4_1_14,
+                           extra_px4_params=(("COM_RCL_EXCEPT", rcl_except),), during=during)
+    assert ("Manual control lost" in failsafes) is lost
+    assert f.result.mission_completed is not lost
 
 
 @pytest.mark.io
 async def test_the_same_flight_with_the_fix_completes() -> None:
     f = await fly_lockstep("sih_quadx", mission(SHORT_HOP), px4_version=PX4_1_13)
+    assert [x.verdict for x in f.flight.preflight if x.name == "COM_RCL_EXCEPT"] == ["ok"]
     assert f.result.mission_completed and not f.result.failsafe
     assert f.result.landed and f.result.disarmed
