@@ -153,7 +153,9 @@ def _manual_control_loss(values: Mapping[str, float | int | None], version: Vers
                 "COM_RCL_EXCEPT", exc, "warn",
                 f"a radio is connected: if it is lost in offboard or in Hold (this client's "
                 f"stale-telemetry fallback), {who} fails safe with {act_name}; excepting "
-                f"offboard (4) and hold (2) keeps the flight going", src, fix)
+                f"offboard (4) and hold (2) keeps the flight going (up to PX4 1.16 the hold "
+                "bit does not cover Land: a radio lost during the final land still triggers "
+                "it)", src, fix)
         return Finding(
             "COM_RCL_EXCEPT", exc, "ok",
             f"no radio {'connected' if rc_present is False else 'reported'}: {who} ignores "
@@ -223,8 +225,9 @@ def _offboard_loss_timeout(values: Mapping[str, float | int | None]) -> Finding:
         "COM_OF_LOSS_T", loss_t, "ok" if ok else "warn",
         f"offboard is available while the latest setpoint is younger than {v:g} s, and a "
         "longer gap triggers the offboard-loss action"
-        + ("" if ok else "; below 0.1 s a single late packet fails safe, above 2 s a dead "
-           "client keeps control too long (0.5-1 s is usual)"),
+        + ("" if ok else ("; at 0 offboard is never available" if v <= 0.0 else
+           "; below 0.1 s a single late packet fails safe" if v < 0.1 else
+           "; above 2 s a dead client keeps control too long") + " (0.5-1 s is usual)"),
         SRC_OFFBOARD, () if ok else (("COM_OF_LOSS_T", 1.0),))
 
 

@@ -100,6 +100,19 @@ def test_data_link_action_warns_that_this_client_is_no_ground_station() -> None:
     assert "Commander::dataLinkCheck" in f.source
 
 
+def test_px4_1_13_data_link_loss_matters_in_hold_only() -> None:
+    f = _by({**SITL, "NAV_DLL_ACT": 1}, PX4_1_13)["NAV_DLL_ACT"]
+    assert f.verdict == "warn" and "offboard ignores the loss" in f.explanation
+    assert "Hold (this client's stale-telemetry fallback)" in f.explanation
+
+
+@pytest.mark.parametrize(("value", "why"), [(0.0, "at 0 offboard is never available"),
+                                            (0.05, "a single late packet fails safe"),
+                                            (5.0, "a dead client keeps control too long")])
+def test_com_of_loss_t_out_of_range_says_why(value: float, why: str) -> None:
+    assert why in _by({**SITL, "COM_OF_LOSS_T": value}, PX4_1_16)["COM_OF_LOSS_T"].explanation
+
+
 @pytest.mark.parametrize(("name", "value"), [("COM_OF_LOSS_T", 0.0), ("COM_OF_LOSS_T", 10.0),
                                              ("COM_OBL_RC_ACT", 6), ("COM_OBL_RC_ACT", 7)])
 def test_risky_offboard_loss_settings_warn_with_a_fix(name: str, value: float) -> None:
