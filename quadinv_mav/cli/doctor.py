@@ -18,12 +18,13 @@ from typing import Any
 
 from quadinv_mav.cli.fly import DEFAULT_CONNECT
 from quadinv_mav.config.vehicle import load_vehicle, vehicle_path
+from quadinv_mav.control.mission import load_mission, mission_path
 from quadinv_mav.errors import QuadinvError
 from quadinv_mav.mavlink.connection import parse_connection
 from quadinv_mav.mavlink.discovery import discover
 from quadinv_mav.mavlink.link import MavLink
 from quadinv_mav.offboard import px4
-from quadinv_mav.offboard.preflight import Finding
+from quadinv_mav.offboard.preflight import Finding, mission_extent_of
 from quadinv_mav.offboard.preflight_link import apply_fixes, read_preflight, read_rc_present
 from quadinv_mav.offboard.rate_loop import read_rate_loop_bandwidth
 
@@ -36,6 +37,9 @@ def register(sub: Any) -> None:
     p.add_argument("--vehicle", default="sih_quadx", help="vehicle model for the bandwidth")
     p.add_argument("--timeout", type=float, default=10.0, help="discovery timeout, s")
     p.add_argument("--json", action="store_true", help="one JSON object")
+    p.add_argument("--mission", default=None,
+                   help="mission TOML file or name: also check it against the geofence "
+                        "(GF_ACTION, GF_MAX_HOR_DIST, GF_MAX_VER_DIST)")
     p.add_argument("--fix", action="store_true",
                    help="set the parameters the findings recommend (PARAM_SET, confirmed by "
                         "PARAM_VALUE) and check again")
@@ -49,19 +53,21 @@ def _finding_json(f: Finding) -> dict[str, Any]:
 
 
 async def diagnose(connect: str, *, baud: int | None = None, vehicle: str = "sih_quadx",
-                   timeout_s: float = 10.0, fix: bool = False) -> dict[str, Any]:
+                   timeout_s: float = 10.0, fix: bool = False,
+                   mission: str | None = None) -> dict[str, Any]:
     spec = parse_connection(connect, baud=baud)
     veh = load_vehicle(vehicle_path(vehicle))
+    extent = None if mission is None else mission_extent_of(load_mission(mission_path(mission)))
     changes = []
     async with MavLink(spec) as link:
         target = await discover(link, timeout_s=timeout_s)
         version = await px4.request_autopilot_version(link, target)
         rc_present = await read_rc_present(link, target)
-        findings = await read_preflight(link, target, version, rc_present)
+        findings = await read_preflight(link, target, version, rc_present, extent)
         if fix:
             changes = await apply_fixes(link, target, findings)
             if changes:
-                findings = await read_preflight(link, target, version, rc_present)
+                findings = await read_preflight(link, target, version, rc_present, extent)
         bandwidth = await read_rate_loop_bandwidth(link, target, veh)
     actuators = "supported"
     try:
@@ -88,7 +94,8 @@ def run(args: argparse.Namespace) -> int:
     if not 0.0 < args.timeout <= 3600.0:  # also refuses nan
         raise QuadinvError(f"--timeout: {args.timeout:g} s must be in (0, 3600]")
     report = asyncio.run(diagnose(args.connect, baud=args.baud, vehicle=args.vehicle,
-                                  timeout_s=args.timeout, fix=args.fix))
+                                  timeout_s=args.timeout, fix=args.fix,
+                                  mission=args.mission))
     if args.json:
         print(json.dumps(report))
     else:

@@ -440,7 +440,7 @@ class Flight:
         """Refuse a failsafe finding (unless forced); apply the mission's disturbance."""
         assert self.target is not None
         self.preflight = await flight_preflight(self.link, self.target, self.version,
-                                                self.tracker.health,
+                                                self.tracker.health, self.cfg.mission,
                                                 force=self.cfg.preflight_force)
         # The emulator's input disturbance: off now, switched on when the mission starts so
         # that sin(5 t) is in mission time (as in the paper) and lockstep runs repeat exactly.

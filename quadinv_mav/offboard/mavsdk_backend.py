@@ -29,7 +29,13 @@ from quadinv_mav.offboard.clock import WallClock
 from quadinv_mav.offboard.deadline import DeadlineMonitor
 from quadinv_mav.offboard.flight import FlightConfig, FlightResult
 from quadinv_mav.offboard.output import RatesMapper, Setpoint, finite_output
-from quadinv_mav.offboard.preflight import FLOAT_PARAMS, check_params, params_for, parse_version
+from quadinv_mav.offboard.preflight import (
+    FLOAT_PARAMS,
+    check_params,
+    mission_extent_of,
+    params_for,
+    parse_version,
+)
 from quadinv_mav.offboard.preflight_link import gate
 from quadinv_mav.offboard.rate_loop import rate_loop_bandwidth
 from quadinv_mav.offboard.record import FlightRecord
@@ -112,7 +118,7 @@ async def _version(info: Any) -> str:
     return f"{v.flight_sw_major}.{v.flight_sw_minor}.{v.flight_sw_patch}"
 
 
-async def _preflight(param: Any, version: str, *, force: bool) -> None:
+async def _preflight(param: Any, version: str, cfg: FlightConfig, *, force: bool) -> None:
     """fly's preflight through MAVSDK's Param plugin (preflight.py's rules; the radio counts as
     not reported): a failing finding refuses the flight before it arms, unless ``force``."""
     v = parse_version(version)
@@ -124,7 +130,7 @@ async def _preflight(param: Any, version: str, *, force: bool) -> None:
         except Exception as exc:  # MAVSDK's ParamError (unknown name: its own timeout)
             log.info("MAVSDK get_param %s: %s", name, exc)
             values[name] = None
-    gate(check_params(values, v), force=force)
+    gate(check_params(values, v, extent=mission_extent_of(cfg.mission)), force=force)
 
 
 async def _bandwidth(param: Any, cfg: FlightConfig) -> tuple[float, float, float]:
@@ -254,7 +260,7 @@ async def _fly_mavsdk(spec: ConnectionSpec, cfg: FlightConfig, progress: Progres
         act, prm = ActionAsync(system), ParamAsync(system)
         mapper.set_bandwidth(await _bandwidth(prm, cfg))
         version = await _version(InfoAsync(system))
-        await _preflight(prm, version, force=cfg.preflight_force)
+        await _preflight(prm, version, cfg, force=cfg.preflight_force)
         for setter in (tel.set_rate_position_velocity_ned, tel.set_rate_attitude_quaternion):
             try:
                 await setter(min(p.rate_hz, 250.0))

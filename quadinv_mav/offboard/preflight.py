@@ -20,16 +20,20 @@ rules and says so.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Literal
+
+from quadinv_mav.control.mission import Mission
+from quadinv_mav.control.trajectory import Trajectory
 
 Verdict = Literal["ok", "warn", "fail", "unknown"]
 Version = tuple[int, int, int]
 
 PARAMS = ("COM_RCL_EXCEPT", "NAV_RCL_ACT", "COM_RC_IN_MODE", "NAV_DLL_ACT", "COM_OF_LOSS_T",
-          "COM_OBL_RC_ACT", "COM_OBL_ACT")
-FLOAT_PARAMS = frozenset({"COM_OF_LOSS_T"})
+          "COM_OBL_RC_ACT", "COM_OBL_ACT", "GF_ACTION", "GF_MAX_HOR_DIST", "GF_MAX_VER_DIST")
+FLOAT_PARAMS = frozenset({"COM_OF_LOSS_T", "GF_MAX_HOR_DIST", "GF_MAX_VER_DIST"})
 """The REAL32 ones (the others are INT32)."""
 LEGACY_ONLY = frozenset({"COM_OBL_ACT"})
 """Gone since 1.14 (not asked for there: an unknown name costs a read timeout)."""
@@ -59,6 +63,46 @@ SRC_DATALINK = ("src/modules/commander/Commander.cpp Commander::dataLinkCheck; "
                 "HealthAndArmingChecks/checks/rcAndDataLinkCheck.cpp")
 SRC_OFFBOARD = ("src/modules/commander/HealthAndArmingChecks/checks/offboardCheck.cpp; "
                 f"{SRC_FAILSAFE} Failsafe::checkModeFallback")
+SRC_GEOFENCE = ("src/modules/navigator/geofence.cpp Geofence::isCloserThanMaxDistToHome, "
+                "Geofence::isBelowMaxAltitude")
+
+_GF_ACTIONS = {0: "none", 1: "warning", 2: "Hold", 3: "Return", 4: "Terminate", 5: "Land"}
+_GF_MARGIN_M, _GF_MARGIN_FRAC = 5.0, 0.2
+"""Headroom a mission should keep inside the fence: PX4 predicts breaches from the braking
+distance (GF_PREDICT), and the vehicle is not exactly on its reference."""
+
+
+@dataclass(frozen=True)
+class MissionExtent:
+    """How far a mission goes from home (its start on the ground): horizontal and up, m."""
+
+    max_horizontal_m: float
+    max_altitude_m: float
+
+
+def mission_extent_of(mission: Mission) -> MissionExtent:
+    """:func:`mission_extent` of a mission flown from where it starts (home)."""
+    start = mission.header.start_position_ned_m
+    return mission_extent(mission.trajectory(start if start is not None else (0.0, 0.0, 0.0)))
+
+
+def mission_extent(traj: Trajectory) -> MissionExtent:
+    """The farthest horizontal distance from the trajectory's start and the highest altitude
+    above it (min-jerk moves do not overshoot their ends; a circle's farthest point is its
+    centre's distance plus the radius)."""
+    home = traj.start_nwu_m
+    hor, up = 0.0, 0.0
+    for p in traj.pieces:
+        c = p.circle
+        if c is None:
+            for q in (p.p0_nwu_m, p.p1_nwu_m):
+                hor = max(hor, math.hypot(q[0] - home[0], q[1] - home[1]))
+                up = max(up, q[2] - home[2])
+        else:
+            d = math.hypot(c.center_nwu_m[0] - home[0], c.center_nwu_m[1] - home[1])
+            hor = max(hor, d + c.radius_m)
+            up = max(up, c.center_nwu_m[2] - home[2])
+    return MissionExtent(hor, up)
 
 
 @dataclass(frozen=True)
@@ -107,14 +151,18 @@ def version_text(version: Version | None) -> str:
 
 
 def check_params(values: Mapping[str, float | int | None], version: Version | None = None,
-                 *, rc_present: bool | None = None) -> list[Finding]:
-    """One finding per rule (module docstring)."""
+                 *, rc_present: bool | None = None,
+                 extent: MissionExtent | None = None) -> list[Finding]:
+    """One finding per rule (module docstring); the geofence one with a mission's extent."""
     fw = is_framework(version)
-    return [_manual_control_loss(values, version, fw, rc_present),
-            _rc_loss_action(values),
-            _data_link_loss(values, fw),
-            _offboard_loss_timeout(values),
-            *_offboard_loss_action(values, fw, rc_present)]
+    out = [_manual_control_loss(values, version, fw, rc_present),
+           _rc_loss_action(values),
+           _data_link_loss(values, fw),
+           _offboard_loss_timeout(values),
+           *_offboard_loss_action(values, fw, rc_present)]
+    if extent is not None:
+        out.append(_geofence(values, extent, fw))
+    return out
 
 
 def blocking(findings: list[Finding]) -> list[Finding]:
@@ -265,3 +313,50 @@ def _offboard_loss_action(values: Mapping[str, float | int | None], fw: bool,
             + (": Terminate/Lockdown drop the vehicle; prefer 0 Land or 1 Hold" if drops else ""),
             f"{SRC_LEGACY} set_offboard_loss_nav_state", (("COM_OBL_ACT", 0),) if drops else ()))
     return out
+
+
+def _fence_needed_m(extent_m: float) -> float:
+    return float(math.ceil(extent_m + max(_GF_MARGIN_M, _GF_MARGIN_FRAC * extent_m)))
+
+
+def _geofence(values: Mapping[str, float | int | None], extent: MissionExtent,
+              fw: bool) -> Finding:
+    act = values.get("GF_ACTION")
+    if act is None:
+        return _unknown("GF_ACTION")
+    name = _GF_ACTIONS.get(int(act), str(act))
+    src = (f"{SRC_GEOFENCE}; {SRC_FAILSAFE} Failsafe::fromGfActParam" if fw else
+           f"{SRC_GEOFENCE}; src/modules/navigator/navigator_main.cpp "
+           "Navigator::geofence_breach_check")
+    where = (f"the mission goes {extent.max_horizontal_m:.1f} m from home and "
+             f"{extent.max_altitude_m:.1f} m up")
+    if int(act) in (0, 1):
+        return Finding("GF_ACTION", act, "ok", f"geofence action {name}: no failsafe; {where}",
+                       src)
+    fix: list[tuple[str, int | float]] = []
+    short: list[str] = []
+    blocked = False
+    for pname, reach, what in (("GF_MAX_HOR_DIST", extent.max_horizontal_m, "from home"),
+                               ("GF_MAX_VER_DIST", extent.max_altitude_m, "above home")):
+        limit = values.get(pname)
+        if limit is None or float(limit) <= 0.0:
+            continue  # 0: that limit is off
+        need = _fence_needed_m(reach)
+        if reach >= float(limit):
+            blocked = True
+            short.append(f"{pname} {float(limit):g} m {what} is inside the mission's "
+                         f"{reach:.1f} m")
+        elif need > float(limit):
+            short.append(f"{pname} {float(limit):g} m leaves less than "
+                         f"{need - reach:.0f} m beyond the mission's {reach:.1f} m (PX4 "
+                         "predicts breaches from the braking distance)")
+        else:
+            continue
+        fix.append((pname, need))
+    if not short:
+        return Finding("GF_ACTION", act, "ok", f"geofence action {name}; {where}, inside "
+                       "GF_MAX_HOR_DIST / GF_MAX_VER_DIST (0 = off)", src)
+    then = (f"so PX4 switches to {name} when the vehicle gets there" if blocked else
+            f"so PX4 may switch to {name} near the fence")
+    return Finding("GF_ACTION", act, "fail" if blocked else "warn",
+                   f"geofence action {name}: {'; '.join(short)}, {then}", src, tuple(fix))

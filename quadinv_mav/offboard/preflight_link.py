@@ -17,6 +17,7 @@ import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 
+from quadinv_mav.control.mission import Mission
 from quadinv_mav.errors import FlightError
 from quadinv_mav.mavlink.dialect import mavlink2
 from quadinv_mav.mavlink.discovery import Target
@@ -24,9 +25,11 @@ from quadinv_mav.mavlink.link import MavLink
 from quadinv_mav.mavlink.params import read_param, set_param
 from quadinv_mav.offboard.preflight import (
     Finding,
+    MissionExtent,
     Version,
     blocking,
     check_params,
+    mission_extent_of,
     params_for,
 )
 
@@ -62,15 +65,19 @@ def rc_present_from_health(health: Mapping[str, bool] | None) -> bool | None:
 
 
 async def read_preflight(link: MavLink, target: Target, version: Version | None,
-                         rc_present: bool | None) -> list[Finding]:
+                         rc_present: bool | None, extent: MissionExtent | None = None
+                         ) -> list[Finding]:
     return check_params(await read_preflight_params(link, target, version), version,
-                        rc_present=rc_present)
+                        rc_present=rc_present, extent=extent)
 
 
 async def flight_preflight(link: MavLink, target: Target, version: Version | None,
-                           health: Mapping[str, bool] | None, *, force: bool) -> list[Finding]:
-    """What a flight runs before it arms: the findings, logged, and the gate."""
-    findings = await read_preflight(link, target, version, rc_present_from_health(health))
+                           health: Mapping[str, bool] | None, mission: Mission, *,
+                           force: bool) -> list[Finding]:
+    """What a flight runs before it arms: the findings (the geofence against ``mission``),
+    logged, and the gate."""
+    findings = await read_preflight(link, target, version, rc_present_from_health(health),
+                                    mission_extent_of(mission))
     gate(findings, force=force)
     return findings
 
@@ -125,13 +132,14 @@ class ParamChange:
 async def apply_fixes(link: MavLink, target: Target, findings: list[Finding]
                       ) -> list[ParamChange]:
     """PARAM_SET every parameter a warn/fail finding recommends (each name once)."""
-    wanted: dict[str, tuple[float | int | None, float | int]] = {}
+    wanted: dict[str, float | int] = {}
     for f in findings:
         if f.verdict in ("warn", "fail"):
             for name, value in f.fix:
-                wanted.setdefault(name, (f.value if name == f.name else None, value))
+                wanted.setdefault(name, value)
     out: list[ParamChange] = []
-    for name, (old, value) in wanted.items():
+    for name, value in wanted.items():
+        old = await read_param(link, target, name)
         echoed = await set_param(link, target, name, value)
         change = ParamChange(name, old, value, echoed)
         (log.info if change.ok else log.error)("%s", change.text())

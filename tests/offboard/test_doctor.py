@@ -16,7 +16,7 @@ from offboard_sim import fly_lockstep, free_udp_port, mission
 
 from quadinv_mav.cli.doctor import diagnose
 from quadinv_mav.offboard.flight import Flight
-from quadinv_mav.offboard.preflight import Finding, blocking, check_params
+from quadinv_mav.offboard.preflight import Finding, blocking, check_params, mission_extent_of
 from quadinv_mav.offboard.preflight_link import ParamChange, PreflightRefused, gate, refusal_text
 from sim_bridge.bridge import SimBridge, SimConfig
 
@@ -279,3 +279,65 @@ async def test_the_same_flight_with_the_fix_completes() -> None:
     assert [x.verdict for x in f.flight.preflight if x.name == "COM_RCL_EXCEPT"] == ["ok"]
     assert f.result.mission_completed and not f.result.failsafe
     assert f.result.landed and f.result.disarmed
+
+
+# --- geofence against the mission -------------------------------------------------------------
+
+GOES_6_M = {"mission": {"name": "goes_6_m", "segment": [
+    {"to_position_ned_m": [0.0, 0.0, -2.0], "duration_s": 2.0},
+    {"to_position_ned_m": [6.0, 0.0, -2.0], "duration_s": 3.0},
+    {"to_position_ned_m": [0.0, 0.0, -2.0], "duration_s": 3.0},
+    {"land": True, "speed_m_s": 0.5}]}}
+
+
+def test_mission_extent_covers_moves_and_circles() -> None:
+    e = mission_extent_of(mission(GOES_6_M))
+    assert (e.max_horizontal_m, e.max_altitude_m) == pytest.approx((6.0, 2.0))
+    circle = mission({"mission": {"name": "c", "start_position_ned_m": [0.0, 0.0, 0.0],
+                                  "segment": [
+        {"to_position_ned_m": [0.0, 0.0, -3.0], "duration_s": 2.0},
+        {"circle_radius_m": 2.5, "speed_m_s": 2.0, "turns": 1.0}]}})
+    e = mission_extent_of(circle)
+    assert e.max_horizontal_m == pytest.approx(5.0) and e.max_altitude_m == pytest.approx(3.0)
+
+
+@pytest.mark.parametrize(("hor", "ver", "verdict", "fix"), [
+    (0.0, 0.0, "ok", ()),                                  # both limits off
+    (50.0, 50.0, "ok", ()),
+    (4.0, 0.0, "fail", (("GF_MAX_HOR_DIST", 11.0),)),      # inside the mission: 6 + 5 m
+    (9.0, 0.0, "warn", (("GF_MAX_HOR_DIST", 11.0),)),      # less than 5 m beyond it
+    (50.0, 1.5, "fail", (("GF_MAX_VER_DIST", 7.0),)),
+])
+def test_a_geofence_inside_the_mission_fails_with_a_fence_that_covers_it(
+        hor: float, ver: float, verdict: str, fix: tuple[tuple[str, float], ...]) -> None:
+    f = check_params({**SITL, "GF_ACTION": 2, "GF_MAX_HOR_DIST": hor, "GF_MAX_VER_DIST": ver},
+                     PX4_1_16, extent=mission_extent_of(mission(GOES_6_M)))[-1]
+    assert (f.name, f.verdict, f.fix) == ("GF_ACTION", verdict, fix)
+    assert "Geofence::isCloserThanMaxDistToHome" in f.source
+    if verdict == "fail":
+        assert "switches to Hold when the vehicle gets there" in f.explanation
+
+
+def test_a_warning_only_geofence_is_no_failsafe() -> None:
+    f = check_params({**SITL, "GF_ACTION": 1, "GF_MAX_HOR_DIST": 1.0}, PX4_1_16,
+                     extent=mission_extent_of(mission(GOES_6_M)))[-1]
+    assert f.verdict == "ok" and "no failsafe" in f.explanation
+
+
+@pytest.mark.io
+@pytest.mark.parametrize(("limit_m", "force"), [(4.0, False), (4.0, True), (11.0, False)])
+async def test_the_geofence_finding_against_the_emulator(limit_m: float, force: bool) -> None:
+    """A 4 m fence round a 6 m mission: fly refuses; forced, the emulator (PX4's geofence and
+    failsafe rules) breaches and holds; the fence the fix proposes (11 m) flies it through."""
+    failsafes: list[str | None] = []
+    fly = fly_lockstep("sih_quadx", mission(GOES_6_M), px4_version=PX4_1_16,
+                       extra_px4_params=(("GF_MAX_HOR_DIST", limit_m),), preflight_force=force,
+                       during=lambda fl, sim: failsafes.append(
+                           sim.autopilot.commander.failsafe))
+    if limit_m < 6.0 and not force:
+        with pytest.raises(PreflightRefused, match="`param set GF_MAX_HOR_DIST 11`"):
+            await fly
+        return
+    f = await fly
+    assert ("Geofence breached" in failsafes) is (limit_m < 6.0)
+    assert f.result.mission_completed is (limit_m >= 6.0)
