@@ -1,8 +1,9 @@
 """PX4 parameters that end an offboard flight in a failsafe, judged by the PX4 version's rules.
 
-``check_params(values, version, rc_present=...)`` is pure: it takes the parameter values read
-from the autopilot (None = not reported), the version from AUTOPILOT_VERSION (None = unknown)
-and whether a radio is connected (SYS_STATUS RC_RECEIVER bit; None = unknown), and returns one
+``check_params(values, version, rc_present=..., extent=...)`` is pure: it takes the parameter
+values read from the autopilot (None = not reported), the version from AUTOPILOT_VERSION (None =
+unknown), whether a radio is connected (SYS_STATUS RC_RECEIVER bit; None = unknown) and, for the
+geofence, how far the mission goes (:func:`mission_extent_of`), and returns one
 :class:`Finding` per rule with a verdict:
 
 ``fail``     the flight this client flies (offboard, no radio unless one is reported) ends in
@@ -59,8 +60,9 @@ _LINK_ACTIONS = {0: "disabled", 1: "Hold", 2: "Return", 3: "Land",
 
 SRC_FAILSAFE = "src/modules/commander/failsafe/failsafe.cpp"
 SRC_LEGACY = "src/modules/commander/state_machine_helper.cpp"
-SRC_DATALINK = ("src/modules/commander/Commander.cpp Commander::dataLinkCheck; "
-                "HealthAndArmingChecks/checks/rcAndDataLinkCheck.cpp")
+SRC_DATALINK = ("src/modules/mavlink/mavlink_receiver.cpp "
+                "MavlinkReceiver::handle_message_heartbeat; src/modules/commander/Commander.cpp "
+                "Commander::dataLinkCheck; HealthAndArmingChecks/checks/rcAndDataLinkCheck.cpp")
 SRC_OFFBOARD = ("src/modules/commander/HealthAndArmingChecks/checks/offboardCheck.cpp; "
                 f"{SRC_FAILSAFE} Failsafe::checkModeFallback")
 SRC_GEOFENCE = ("src/modules/navigator/geofence.cpp Geofence::isCloserThanMaxDistToHome, "
@@ -196,6 +198,10 @@ def _manual_control_loss(values: Mapping[str, float | int | None], version: Vers
         if rc_in is not None and int(rc_in) == RC_IN_MODE_DISABLED:
             return Finding("COM_RCL_EXCEPT", exc, "ok", "COM_RC_IN_MODE 4: manual control is "
                            f"disabled, {who} has no manual-control-loss failsafe", src)
+        if act is not None and int(act) == 0:
+            return Finding("COM_RCL_EXCEPT", exc, "ok", f"NAV_RCL_ACT 0: {who} takes no action "
+                           "on manual-control loss", f"{SRC_FAILSAFE} "
+                           "Failsafe::fromNavDllOrRclActParam")
         if rc_present:
             return Finding(
                 "COM_RCL_EXCEPT", exc, "warn",

@@ -74,6 +74,11 @@ def test_px4_1_13_rc_loss_short_of_a_certain_failsafe_warns(
     assert _by({**SITL, **values}, PX4_1_13, rc)["COM_RCL_EXCEPT"].verdict == verdict
 
 
+def test_px4_1_14_rc_loss_action_disabled_is_no_failsafe_even_with_a_radio() -> None:
+    f = _by({**SITL, "NAV_RCL_ACT": 0}, PX4_1_14, rc_present=True)["COM_RCL_EXCEPT"]
+    assert f.verdict == "ok" and "takes no action" in f.explanation
+
+
 def test_rc_input_disabled_has_no_rc_loss_failsafe() -> None:
     f = _by({**SITL, "COM_RC_IN_MODE": 4}, PX4_1_14, rc_present=True)["COM_RCL_EXCEPT"]
     assert f.verdict == "ok" and "COM_RC_IN_MODE 4" in f.explanation
