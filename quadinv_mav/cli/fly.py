@@ -76,6 +76,9 @@ def register(sub: Any) -> None:
                    help="MAVLink 2 signing: sign what is sent and accept only correctly signed "
                         "frames; FILE holds the 32-byte key as 64 hex digits (default "
                         "$QUADINV_SIGNING_KEY; docs/SIGNING.md)")
+    p.add_argument("--force", action="store_true",
+                   help="fly even when a preflight finding (`quadinv-mav doctor`) says the "
+                        "flight would end in a PX4 failsafe")
     add_flight_arguments(p, mission_default=None)
     p.set_defaults(func=run)
 
@@ -111,7 +114,8 @@ def flight_config(args: argparse.Namespace) -> FlightConfig:
         raise QuadinvError(f"--target-sysid: {target_sysid} must be a MAVLink system id, 1..255")
     return FlightConfig(vehicle=vehicle, gains=load_gains(gp), limits=load_limits(gp),
                         mission=load_mission(mission_path(args.mission)), params=params,
-                        output=args.output, target_sysid=target_sysid)
+                        output=args.output, target_sysid=target_sysid,
+                        preflight_force=bool(getattr(args, "force", False)))
 
 
 def print_progress(d: Mapping[str, Any]) -> None:

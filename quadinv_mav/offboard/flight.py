@@ -62,7 +62,8 @@ from quadinv_mav.offboard.interfaces import (
 )
 from quadinv_mav.offboard.output import RatesMapper, Setpoint, finite_output, make_mapper
 from quadinv_mav.offboard.params import OffboardParams
-from quadinv_mav.offboard.preflight import Finding, check_params, read_preflight_params
+from quadinv_mav.offboard.preflight import Finding
+from quadinv_mav.offboard.preflight_link import flight_preflight
 from quadinv_mav.offboard.rate_loop import read_rate_loop_bandwidth
 from quadinv_mav.offboard.record import FlightRecord
 from quadinv_mav.offboard.safety import SafetySupervisor
@@ -148,6 +149,8 @@ class FlightConfig:
     output: str = "rates"
     target_sysid: int | None = None
     discover_timeout_s: float = 10.0
+    preflight_force: bool = False
+    """Fly despite a preflight finding that ends the flight in a failsafe (``fly --force``)."""
 
 
 @dataclass
@@ -242,8 +245,6 @@ class Flight:
         self._px4_lands = False
         self._grounded = False
         self._disturbance_case = 0
-        self._missed_logged = 0
-        self._missed_log_wall = -math.inf
         self.events: list[tuple[float, str]] = []
         """(flight clock s, what): failsafe and sequence events, for the summary and tests."""
         self._stop = False
@@ -437,13 +438,11 @@ class Flight:
         return self._result()
 
     async def _preflight(self) -> None:
-        """Warn about failsafe parameters; apply the mission's emulator disturbance."""
+        """Refuse a failsafe finding (unless forced); apply the mission's disturbance."""
         assert self.target is not None
-        self.preflight = check_params(await read_preflight_params(self.link, self.target))
-        for f in self.preflight:
-            if f.verdict in ("fail", "warn"):
-                log.warning("%s = %s: %s (see `quadinv-mav doctor`)", f.name, f.value,
-                            f.explanation)
+        self.preflight = await flight_preflight(self.link, self.target, self.version,
+                                                self.tracker.health, self.cfg.mission,
+                                                force=self.cfg.preflight_force)
         # The emulator's input disturbance: off now, switched on when the mission starts so
         # that sin(5 t) is in mission time (as in the paper) and lockstep runs repeat exactly.
         dist = self.cfg.mission.disturbance
@@ -834,11 +833,9 @@ class Flight:
         latency = now_wall - self.tracker.t_pacing_mono if fresh else None
         mon = self.monitor
         mon.record_send(t, now_wall, latency, pace=pace)
-        if mon.missed > self._missed_logged and now_wall - self._missed_log_wall >= 1.0:
-            log.warning("setpoint stream late: %d missed deadlines so far (deadline %.1f ms)",
-                        mon.missed, mon.deadline_s * 1e3)
-            self._missed_logged = mon.missed
-            self._missed_log_wall = now_wall
+        note = mon.late_note(now_wall)
+        if note is not None:
+            log.warning("%s", note)
         self._last_sp = sp
         self._last_send_wall = now_wall
 

@@ -41,6 +41,7 @@ async def fly_lockstep(vehicle: str, mission_: Mission, *, output: str = "rates"
                        params: OffboardParams | None = None,
                        px4_version: tuple[int, int, int] | None = None,
                        extra_px4_params: tuple[tuple[str, float], ...] = (),
+                       preflight_force: bool = False,
                        during: Callable[[Flight, SimBridge], Any] | None = None,
                        tlog_path: Path | None = None, gains: str | None = None,
                        sim_vehicle: str | None = None) -> Flown:
@@ -57,7 +58,8 @@ async def fly_lockstep(vehicle: str, mission_: Mission, *, output: str = "rates"
                                       px4_params=emulator_params(veh.name) + extra_px4_params)
     gp = gains_path(gains or vehicle)
     fc = FlightConfig(vehicle=veh, gains=load_gains(gp), limits=load_limits(gp),
-                      mission=mission_, params=params or OffboardParams(), output=output)
+                      mission=mission_, params=params or OffboardParams(), output=output,
+                      preflight_force=preflight_force)
     clock = LockstepClock()
     frames: list[tuple[str, bytes]] = []
     stamp = lockstep_stamp(clock)
