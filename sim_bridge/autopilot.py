@@ -19,7 +19,8 @@ from quadinv_mav.config.spec import ConfigError
 from quadinv_mav.config.vehicle import VehicleParams
 from quadinv_mav.frames import q_ned_frd_to_euler_zyx
 from sim_bridge.attitude_control import AttitudeGains, attitude_rate_setpoint, dcm_z
-from sim_bridge.commander import Commander
+from sim_bridge.commander import Commander, Event
+from sim_bridge.mission_nav import MissionNavigator, NavParams
 from sim_bridge.modes import Mode
 from sim_bridge.params import ParamStore
 from sim_bridge.physics import RigidBody, TruthState
@@ -111,6 +112,8 @@ class Autopilot:
         self._rtl_phase = 0
         self._tko_z = 0.0
         self._keep_hold: Vec3 | None = None
+        self.mission_nav = MissionNavigator()
+        """AUTO.MISSION: the active mission's items and progress (sim_bridge/mission_nav.py)."""
         # environment
         self.rng = random.Random(seed)
         self.gust: list[float] = [0.0, 0.0, 0.0]
@@ -382,6 +385,8 @@ class Autopilot:
                     yaw = self._hold_yaw
                 self.q_sp, self.thrust_sp = self.pos_ctrl.update(
                     dt, pos, vel, acc, sp.position_ned, sp.velocity_ned, sp.accel_ned, yaw)
+        elif mode is Mode.MISSION:
+            self._mission_step(dt, pos, vel, acc)
         elif mode in (Mode.MANUAL, Mode.STABILIZED, Mode.ACRO):
             # no sticks: level attitude, hover throttle
             self.q_sp = (math.cos(self._hold_yaw / 2), 0.0, 0.0, math.sin(self._hold_yaw / 2))
@@ -396,6 +401,28 @@ class Autopilot:
             if cmd.landed and mode in (Mode.LAND,):
                 self.thrust_sp = 0.0
         self.rate_sp = attitude_rate_setpoint(self.att_gains, q, self.q_sp, yaw_ff)
+
+    def _mission_step(self, dt: float, pos: Vec3, vel: Vec3, acc: Vec3) -> None:
+        """AUTO.MISSION: the navigator's setpoints through the position controller."""
+        cmd = self.commander
+        nav = self.mission_nav
+        p = self.params
+        pos_sp, vel_sp, acc_sp = nav.update(dt, pos, cmd.landed, NavParams(
+            p["MPC_XY_CRUISE"], p["MPC_ACC_HOR"], p["MPC_Z_V_AUTO_UP"], p["MPC_Z_V_AUTO_DN"],
+            p["MPC_TKO_SPEED"], p["MPC_LAND_SPEED"], p["NAV_ACC_RAD"], p["NAV_MC_ALT_RAD"],
+            p["MIS_TAKEOFF_ALT"]))
+        if nav.yaw_rad == nav.yaw_rad:
+            self._hold_yaw = nav.yaw_rad
+        self.q_sp, self.thrust_sp = self.pos_ctrl.update(dt, pos, vel, acc, pos_sp, vel_sp,
+                                                         acc_sp, self._hold_yaw)
+        if cmd.landed and nav.landing:
+            self.thrust_sp = 0.0
+        if nav.changed:  # PX4's mission_result: the bridge sends MISSION_CURRENT / _REACHED
+            nav.changed = False
+            cmd.events.append(Event("mission", f"mission item {nav.current}"))
+        if nav.want_rtl:  # a NAV_RETURN_TO_LAUNCH item: navigator commands Return
+            nav.want_rtl = False
+            cmd.set_mode(self.time_s, Mode.RTL)
 
     def _enter_mode(self, mode: Mode, pos: Vec3) -> None:
         b = self.body
@@ -417,6 +444,8 @@ class Autopilot:
             # start from hover thrust feed-forward: integrator zero
         if mode is Mode.OFFBOARD:
             self.pos_ctrl.reset()
+        if mode is Mode.MISSION:
+            self.mission_nav.activate(pos, self.commander.landed)
 
     def _auto_setpoint(self, mode: Mode, pos: Vec3, dt: float) -> tuple[Vec3, Vec3]:
         """Position and velocity setpoints of the auto/assisted modes (NED)."""

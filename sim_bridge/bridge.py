@@ -36,12 +36,15 @@ from pymavlink.dialects.v20 import common as mavlink
 from quadinv_mav.config.spec import ConfigError, read_toml
 from quadinv_mav.config.vehicle import VehicleParams, load_vehicle, vehicle_path
 from quadinv_mav.errors import LinkError
+from quadinv_mav.frames import frd_to_ned
 from quadinv_mav.mavlink.codec import Codec, frame_length
 from sim_bridge.autopilot import Autopilot, Setpoint, sih_params
 from sim_bridge.commander import SEV_CRITICAL, SEV_INFO, Event
 from sim_bridge.faults import FaultInjector
 from sim_bridge.inbound import attitude_target, single_frame_payload
 from sim_bridge.lockstep import Lockstep, flush_link
+from sim_bridge.mission import MissionManager, Outgoing
+from sim_bridge.mission_nav import nav_item
 from sim_bridge.modes import Mode
 from sim_bridge.params import ParamStore, decode_value
 from sim_bridge.physics import TruthState
@@ -331,6 +334,12 @@ class SimBridge:
         self._sysid_idx = {82: 1, 84: 1, 86: 1, 139: 2}
         self._att_crc_extra = bytes((self.codec.spec(82).crc_extra,))
         self._rejected: dict[str, float] = {}
+        self.missions = MissionManager(self.sysid, 1)
+        """The mission microservice (sim_bridge/mission.py); the autopilot flies its mission."""
+        self._mission_version = 0
+        self._mission_next_s = 0.0
+        self._reached_repeats = 0
+        self._reached_sent = -1
         self.lockstep = Lockstep(self.autopilot, self.links, self.telemetry.builders,
                                  self._framer, self.steps_per_quantum, self.sysid,
                                  self._att_crc_extra, self.boot_unix_us,
@@ -469,6 +478,7 @@ class SimBridge:
                 next_prune = now + 1.0
                 for link in self.links:
                     link.prune(now)
+            self._mission_tick()
             if self.armed:
                 continue
             if time.monotonic() - self._last_setpoint_wall > self.config.idle_grant_s:
@@ -490,6 +500,7 @@ class SimBridge:
             if n:
                 for _ in range(n):
                     self.run_quantum()
+                self._mission_tick()
                 self.flush()
                 if now > next_prune:
                     next_prune = now + 1.0
@@ -550,6 +561,9 @@ class SimBridge:
         self.autopilot.commander.events = []
         hb = False
         for ev in events:
+            if ev.kind == "mission":  # the navigator's progress: MISSION_CURRENT / _REACHED
+                self._mission_progress()
+                continue
             self._announce(ev)
             if ev.kind in ("mode", "arm", "disarm"):
                 hb = True
@@ -638,21 +652,12 @@ class SimBridge:
 
     def _apply_setpoint(self, mid: int, v: tuple[Any, ...], payload: bytes) -> None:
         ap = self.autopilot
-        nan = math.nan
         if mid == 84:  # SET_POSITION_TARGET_LOCAL_NED
-            _, _, _, frame, mask, x, y, z, vx, vy, vz, afx, afy, afz, yaw, yaw_rate = v
-            if frame not in (1, 8):  # LOCAL_NED, BODY_NED (treated as local velocity frame)
-                self._reject_setpoint(f"SET_POSITION_TARGET_LOCAL_NED frame {frame} unsupported")
-                return
-
-            def pick(bit: int, val: float) -> float:
-                return nan if mask & bit or not math.isfinite(val) else float(val)
-            ap.setpoint = Setpoint(
-                "position",
-                position_ned=(pick(1, x), pick(2, y), pick(4, z)),
-                velocity_ned=(pick(8, vx), pick(16, vy), pick(32, vz)),
-                accel_ned=(pick(64, afx), pick(128, afy), pick(256, afz)),
-                yaw_rad=pick(1024, yaw), yaw_rate_rad_s=pick(2048, yaw_rate))
+            sp = self._position_target(v)
+            if isinstance(sp, str):
+                self._reject_setpoint(sp)
+            else:
+                ap.setpoint = sp
         elif mid == 139:  # SET_ACTUATOR_CONTROL_TARGET
             if not ap.setpoint_accepted_actuator:
                 if not getattr(self, "_act_warned", False):
@@ -666,6 +671,42 @@ class SimBridge:
                 return
             c = [float(x) if math.isfinite(x) else 0.0 for x in controls[:4]]
             ap.setpoint = Setpoint("actuator", controls=(c[0], c[1], c[2], c[3]))
+
+    def _position_target(self, v: tuple[Any, ...]) -> Setpoint | str:
+        """SET_POSITION_TARGET_LOCAL_NED values -> a position/velocity/acceleration Setpoint,
+        or why PX4 refuses it (MavlinkReceiver::handle_message_set_position_target_local_ned):
+        a bit set in ``type_mask`` ignores that component (as does a non-finite value);
+        MAV_FRAME_LOCAL_NED takes all three, MAV_FRAME_BODY_NED velocity and acceleration
+        rotated by the vehicle's attitude (position ignored); FORCE_SET with an acceleration
+        and a setpoint with no component at all are refused."""
+        nan = math.nan
+        _, _, _, frame, mask, x, y, z, vx, vy, vz, afx, afy, afz, yaw, yaw_rate = v
+
+        def pick(bit: int, val: float) -> float:
+            return nan if mask & bit or not math.isfinite(val) else float(val)
+        pos = (pick(1, x), pick(2, y), pick(4, z))
+        vel = (pick(8, vx), pick(16, vy), pick(32, vz))
+        acc = (pick(64, afx), pick(128, afy), pick(256, afz))
+        if frame == 8:  # BODY_NED: body-axis vectors, rotated to NED; a masked axis is 0
+            b = self.autopilot.body
+            q = (b.qw, b.qx, b.qy, b.qz)
+
+            def body(vec: tuple[float, float, float], bits: int) -> tuple[float, float, float]:
+                if mask & bits == bits or all(c != c for c in vec):
+                    return (nan, nan, nan)
+                return frd_to_ned(q, (0.0 if vec[0] != vec[0] else vec[0],
+                                      0.0 if vec[1] != vec[1] else vec[1],
+                                      0.0 if vec[2] != vec[2] else vec[2]))
+            pos, vel, acc = (nan, nan, nan), body(vel, 56), body(acc, 448)
+        elif frame != 1:
+            return f"SET_POSITION_TARGET_LOCAL_NED coordinate frame {frame} unsupported"
+        has_acc = any(c == c for c in acc)
+        if has_acc and mask & 512:
+            return "SET_POSITION_TARGET_LOCAL_NED force not supported"
+        if not (has_acc or any(c == c for c in pos) or any(c == c for c in vel)):
+            return "SET_POSITION_TARGET_LOCAL_NED invalid"
+        return Setpoint("position", position_ned=pos, velocity_ned=vel, accel_ned=acc,
+                        yaw_rad=pick(1024, yaw), yaw_rate_rad_s=pick(2048, yaw_rate))
 
     def _apply_global_setpoint(self, payload: bytes) -> None:
         v = self.codec.decode_dict(86, payload)
@@ -756,6 +797,8 @@ class SimBridge:
             mode = {21: Mode.LAND, 20: Mode.RTL, 17: Mode.HOLD}[command]
             ok, _ = cmd.set_mode(t, mode)
             result = ACCEPTED if ok else TEMP_REJECTED
+        elif command == 300:  # MISSION_START: PX4's commander switches to Mission and arms
+            result = self._mission_start(t, p[0])
         elif command == 185:  # DO_FLIGHTTERMINATION
             if p[0] >= 0.5:
                 cmd.disarm(t, True, "Flight termination")
@@ -843,10 +886,103 @@ class SimBridge:
             log.warning("PARAM_SET rejected: %s", exc)
         self._param_value(link, name, addr)  # echo the value in force, as PX4 does
 
-    def _h_mission_request_list(self, link: _Link, m: Any, addr: Any) -> None:
-        if self._for_us(m.target_system):
-            self.send(link, 44, [m.get_srcSystem(), m.get_srcComponent(), 0,
-                                 getattr(m, "mission_type", 0)], addr)
+    # --- the mission microservice (sim_bridge/mission.py) ----------------------------------
+
+    def _h_mission(self, link: _Link, m: Any, addr: Any) -> None:
+        """Every MISSION_* message: through the mission manager's state machine."""
+        out = self.missions.handle(m.get_msgId(), m.to_dict(),
+                                   (m.get_srcSystem(), m.get_srcComponent()), (link, addr),
+                                   self.autopilot.time_s)
+        self._mission_send(out)
+        self._mission_sync()
+
+    def _mission_send(self, out: list[Outgoing]) -> None:
+        for o in out:
+            if o.msgid == 253:
+                self.statustext(str(o.fields["text"]), int(o.fields["severity"]))
+                continue
+            values = [o.fields.get(n, 0) for n in self.codec.fieldnames(o.msgid)]
+            if o.peer is not None:
+                link, addr = o.peer
+                self.send(link, o.msgid, values, addr)
+            else:
+                for link in self.links:
+                    self.send(link, o.msgid, values)
+
+    def _mission_sync(self) -> None:
+        """A new active mission (upload, clear, MISSION_SET_CURRENT): the navigator flies it."""
+        mm = self.missions
+        if mm.version == self._mission_version:
+            return
+        self._mission_version = mm.version
+        items = tuple(nav_item(it, self.config.home) for it in mm.mission)
+        self.autopilot.mission_nav.load(items, mm.current_seq)
+        self.autopilot.commander.mission_valid = len(items) > 0
+        if self.autopilot.commander.mode is Mode.MISSION:  # changed in flight: start it anew
+            b = self.autopilot.body
+            self.autopilot.mission_nav.activate((b.px, b.py, b.pz), self.landed)
+
+    def _mission_state(self) -> int:
+        """MISSION_CURRENT.mission_state (MavlinkMissionManager::get_mission_state)."""
+        nav = self.autopilot.mission_nav
+        if not nav.items:
+            return 0  # MISSION_STATE_UNKNOWN: PX4 sends it without a mission result
+        if nav.reached < 0 and not nav.finished:
+            return 2 if self.mode is not Mode.MISSION else 3  # NOT_STARTED / ACTIVE
+        if nav.finished:
+            return 5  # COMPLETE
+        return {Mode.MISSION: 3, Mode.HOLD: 4}.get(self.mode, 0)  # ACTIVE / PAUSED
+
+    def _mission_progress(self) -> None:
+        """The navigator's progress changed: MISSION_CURRENT and MISSION_ITEM_REACHED, as
+        MavlinkMissionManager::send does on a new mission_result."""
+        nav = self.autopilot.mission_nav
+        mm = self.missions
+        if nav.current != mm.current_seq:
+            mm.current_seq = nav.current
+            self._mission_send([mm.current_message(self._mission_state())])
+        if nav.reached >= 0 and nav.reached != self._reached_sent:
+            self._reached_sent = nav.reached
+            self._reached_repeats = 0
+            self._mission_send([Outgoing(46, {"seq": nav.reached})])
+        if nav.finished:
+            self._mission_send([mm.current_message(self._mission_state())])
+
+    def _mission_tick(self) -> None:
+        """1 Hz of simulated time: MISSION_CURRENT (and the last MISSION_ITEM_REACHED up to
+        10 more times), PX4's _slow_rate_limiter; the manager's retries and timeouts."""
+        t = self.autopilot.time_s
+        self._mission_send(self.missions.tick(t))
+        if t < self._mission_next_s:
+            return
+        self._mission_next_s = t + 1.0
+        mm = self.missions
+        self._mission_send([mm.current_message(self._mission_state())])
+        nav = self.autopilot.mission_nav
+        if mm.mission and nav.reached >= 0 and self._reached_repeats < 10:
+            self._reached_repeats += 1
+            self._mission_send([Outgoing(46, {"seq": nav.reached})])
+
+    def _mission_start(self, t: float, first: float) -> int:
+        """MAV_CMD_MISSION_START (Commander::handle_command): Mission mode and arm."""
+        cmd = self.autopilot.commander
+        n = len(self.missions.mission)
+        if not cmd.mission_valid:
+            self.statustext("Mission start denied! No valid mission", SEV_CRITICAL)
+            return DENIED
+        if not (math.isfinite(first) and -1 <= first < n):
+            return DENIED
+        if first >= 0 and int(first) != self.missions.current_seq:
+            self.missions.current_seq = int(first)
+            self.missions.version += 1
+            self._mission_sync()
+        ok, _ = cmd.set_mode(t, Mode.MISSION)
+        if ok:
+            ok, _ = cmd.arm(t, self.autopilot.tilt(), False)
+        if not ok:
+            self.statustext("Mission start denied", SEV_CRITICAL)
+            return TEMP_REJECTED
+        return ACCEPTED
 
     def _h_ping(self, link: _Link, m: Any, addr: Any) -> None:
         if m.target_system == 0:
@@ -866,7 +1002,10 @@ _HANDLERS: dict[str, Callable[[SimBridge, _Link, Any, Any], None]] = {
     "PARAM_REQUEST_LIST": SimBridge._h_param_request_list,
     "PARAM_REQUEST_READ": SimBridge._h_param_request_read,
     "PARAM_SET": SimBridge._h_param_set,
-    "MISSION_REQUEST_LIST": SimBridge._h_mission_request_list,
+    **{name: SimBridge._h_mission for name in (
+        "MISSION_COUNT", "MISSION_ITEM", "MISSION_ITEM_INT", "MISSION_REQUEST",
+        "MISSION_REQUEST_INT", "MISSION_REQUEST_LIST", "MISSION_ACK", "MISSION_SET_CURRENT",
+        "MISSION_CLEAR_ALL")},
     "PING": SimBridge._h_ping,
     "TIMESYNC": SimBridge._h_timesync,
 }

@@ -51,6 +51,8 @@ class Commander:
         self.last_gcs_heartbeat_s = -math.inf
         self._landed_since_s = 0.0
         self._ground_since_s: float | None = 0.0
+        self.mission_valid = False
+        """A mission is uploaded (set by the bridge): Mission mode is available."""
 
     # --- inputs ------------------------------------------------------------------------------
 
@@ -119,7 +121,7 @@ class Commander:
             why = "Switching to Offboard is currently not available"
             self._emit("text", why, SEV_CRITICAL)
             return False, why
-        if mode in (Mode.MISSION, Mode.READY, Mode.ACRO):
+        if mode in (Mode.READY, Mode.ACRO) or (mode is Mode.MISSION and not self.mission_valid):
             why = f"Switching to {mode.label} is currently not available"
             self._emit("text", why, SEV_CRITICAL)
             return False, why

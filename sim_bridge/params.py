@@ -64,6 +64,8 @@ DEFINITIONS: tuple[ParamDef, ...] = (
     _f("MIS_TAKEOFF_ALT", 2.5, 0.0, 200.0, "takeoff altitude above home", "m"),
     _f("RTL_RETURN_ALT", 60.0, 0.0, 1000.0, "RTL return altitude above home", "m"),
     _f("RTL_DESCEND_ALT", 30.0, 2.0, 500.0, "RTL loiter altitude before landing", "m"),
+    _f("NAV_ACC_RAD", 2.0, 0.05, 200.0, "mission acceptance radius (multicopter default)", "m"),
+    _f("NAV_MC_ALT_RAD", 0.8, 0.05, 200.0, "mission altitude acceptance radius", "m"),
     # multicopter position control
     _f("MPC_THR_HOVER", 0.5, 0.1, 0.8, "hover thrust (normalized)"),
     _f("MPC_THR_MIN", 0.12, 0.05, 1.0, "minimum collective thrust in auto modes"),
@@ -81,6 +83,9 @@ DEFINITIONS: tuple[ParamDef, ...] = (
     _f("MPC_Z_VEL_MAX_UP", 3.0, 0.5, 8.0, "maximum climb rate", "m/s"),
     _f("MPC_Z_VEL_MAX_DN", 1.5, 0.5, 4.0, "maximum descent rate", "m/s"),
     _f("MPC_TILTMAX_AIR", 45.0, 20.0, 89.0, "maximum tilt", "deg"),
+    _f("MPC_ACC_HOR", 3.0, 2.0, 15.0, "auto-mode horizontal acceleration", "m/s^2"),
+    _f("MPC_Z_V_AUTO_UP", 3.0, 0.5, 8.0, "auto-mode climb rate", "m/s"),
+    _f("MPC_Z_V_AUTO_DN", 1.5, 0.5, 4.0, "auto-mode descent rate", "m/s"),
     _f("MPC_TKO_SPEED", 1.5, 1.0, 5.0, "takeoff climb rate", "m/s"),
     _f("MPC_LAND_SPEED", 0.7, 0.6, 4.0, "landing descent rate", "m/s"),
     # multicopter attitude control
