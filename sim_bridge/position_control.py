@@ -73,6 +73,10 @@ class PositionController:
         """(q_sp, collective thrust in [0, 1]) for NED setpoints (m, m/s, m/s^2) and yaw (rad)."""
         g = self.gains
         vsp = [0.0, 0.0, 0.0]
+        # an axis with neither a position nor a velocity setpoint has no velocity control
+        # (PX4: its NaN velocity error adds nothing, ControlMath::addIfNotNanVector3f): only
+        # its acceleration setpoint acts, and its integrator holds
+        free = [not _fin(pos_sp[i]) and not _fin(vel_sp[i]) for i in range(3)]
         for i in range(3):
             kp = g.z_p if i == 2 else g.xy_p
             ff = vel_sp[i] if _fin(vel_sp[i]) else 0.0
@@ -88,8 +92,12 @@ class PositionController:
         for i in range(3):
             kp, ki, kd = ((g.z_vel_p, g.z_vel_i, g.z_vel_d) if i == 2
                           else (g.xy_vel_p, g.xy_vel_i, g.xy_vel_d))
+            a_ff = acc_sp[i] if _fin(acc_sp[i]) else 0.0
+            if free[i]:
+                a[i] = a_ff
+                continue
             e = vsp[i] - vel[i]
-            a[i] = kp * e + self.vel_int[i] - kd * acc[i] + (acc_sp[i] if _fin(acc_sp[i]) else 0.0)
+            a[i] = kp * e + self.vel_int[i] - kd * acc[i] + a_ff
         # thrust vector (PX4 _accelerationControl)
         bz = (-a[0], -a[1], g.g)
         n = math.sqrt(bz[0] ** 2 + bz[1] ** 2 + bz[2] ** 2)
@@ -106,6 +114,8 @@ class PositionController:
         thr = min(max(thr, g.thr_min), g.thr_max)
         # integrators (vertical: stop winding into saturation)
         for i in range(3):
+            if free[i]:
+                continue
             ki = g.z_vel_i if i == 2 else g.xy_vel_i
             e = vsp[i] - vel[i]
             if i == 2 and ((sat_hi and e < 0) or (sat_lo and e > 0)):
