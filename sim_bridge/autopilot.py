@@ -444,7 +444,7 @@ class Autopilot:
             # start from hover thrust feed-forward: integrator zero
         if mode is Mode.OFFBOARD:
             self.pos_ctrl.reset()
-        if mode is Mode.MISSION:
+        if mode is Mode.MISSION and self.commander.armed:  # (disarming keeps the progress)
             self.mission_nav.activate(pos, self.commander.landed)
 
     def _auto_setpoint(self, mode: Mode, pos: Vec3, dt: float) -> tuple[Vec3, Vec3]:
