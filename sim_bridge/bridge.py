@@ -43,8 +43,7 @@ from sim_bridge.commander import SEV_CRITICAL, SEV_INFO, Event
 from sim_bridge.faults import FaultInjector
 from sim_bridge.inbound import attitude_target, single_frame_payload
 from sim_bridge.lockstep import Lockstep, flush_link
-from sim_bridge.mission import MissionManager, Outgoing
-from sim_bridge.mission_nav import nav_item
+from sim_bridge.mission_link import MissionLink
 from sim_bridge.modes import Mode
 from sim_bridge.params import ParamStore, decode_value
 from sim_bridge.physics import TruthState
@@ -334,12 +333,8 @@ class SimBridge:
         self._sysid_idx = {82: 1, 84: 1, 86: 1, 139: 2}
         self._att_crc_extra = bytes((self.codec.spec(82).crc_extra,))
         self._rejected: dict[str, float] = {}
-        self.missions = MissionManager(self.sysid, 1)
-        """The mission microservice (sim_bridge/mission.py); the autopilot flies its mission."""
-        self._mission_version = 0
-        self._mission_next_s = 0.0
-        self._reached_repeats = 0
-        self._reached_sent = -1
+        self.mission_link = MissionLink(self)
+        """The mission microservice and its link to the navigator (sim_bridge/mission_link.py)."""
         self.lockstep = Lockstep(self.autopilot, self.links, self.telemetry.builders,
                                  self._framer, self.steps_per_quantum, self.sysid,
                                  self._att_crc_extra, self.boot_unix_us,
@@ -478,7 +473,7 @@ class SimBridge:
                 next_prune = now + 1.0
                 for link in self.links:
                     link.prune(now)
-            self._mission_tick()
+            self.mission_link.tick()
             if self.armed:
                 continue
             if time.monotonic() - self._last_setpoint_wall > self.config.idle_grant_s:
@@ -500,7 +495,7 @@ class SimBridge:
             if n:
                 for _ in range(n):
                     self.run_quantum()
-                self._mission_tick()
+                self.mission_link.tick()
                 self.flush()
                 if now > next_prune:
                     next_prune = now + 1.0
@@ -562,7 +557,7 @@ class SimBridge:
         hb = False
         for ev in events:
             if ev.kind == "mission":  # the navigator's progress: MISSION_CURRENT / _REACHED
-                self._mission_progress()
+                self.mission_link.progress()
                 continue
             self._announce(ev)
             if ev.kind in ("mode", "arm", "disarm"):
@@ -798,7 +793,7 @@ class SimBridge:
             ok, _ = cmd.set_mode(t, mode)
             result = ACCEPTED if ok else TEMP_REJECTED
         elif command == 300:  # MISSION_START: PX4's commander switches to Mission and arms
-            result = self._mission_start(t, p[0])
+            result = self.mission_link.start(t, p[0])
         elif command == 185:  # DO_FLIGHTTERMINATION
             if p[0] >= 0.5:
                 cmd.disarm(t, True, "Flight termination")
@@ -886,103 +881,9 @@ class SimBridge:
             log.warning("PARAM_SET rejected: %s", exc)
         self._param_value(link, name, addr)  # echo the value in force, as PX4 does
 
-    # --- the mission microservice (sim_bridge/mission.py) ----------------------------------
-
     def _h_mission(self, link: _Link, m: Any, addr: Any) -> None:
-        """Every MISSION_* message: through the mission manager's state machine."""
-        out = self.missions.handle(m.get_msgId(), m.to_dict(),
-                                   (m.get_srcSystem(), m.get_srcComponent()), (link, addr),
-                                   self.autopilot.time_s)
-        self._mission_send(out)
-        self._mission_sync()
-
-    def _mission_send(self, out: list[Outgoing]) -> None:
-        for o in out:
-            if o.msgid == 253:
-                self.statustext(str(o.fields["text"]), int(o.fields["severity"]))
-                continue
-            values = [o.fields.get(n, 0) for n in self.codec.fieldnames(o.msgid)]
-            if o.peer is not None:
-                link, addr = o.peer
-                self.send(link, o.msgid, values, addr)
-            else:
-                for link in self.links:
-                    self.send(link, o.msgid, values)
-
-    def _mission_sync(self) -> None:
-        """A new active mission (upload, clear, MISSION_SET_CURRENT): the navigator flies it."""
-        mm = self.missions
-        if mm.version == self._mission_version:
-            return
-        self._mission_version = mm.version
-        items = tuple(nav_item(it, self.config.home) for it in mm.mission)
-        self.autopilot.mission_nav.load(items, mm.current_seq)
-        self.autopilot.commander.mission_valid = len(items) > 0
-        if self.autopilot.commander.mode is Mode.MISSION:  # changed in flight: start it anew
-            b = self.autopilot.body
-            self.autopilot.mission_nav.activate((b.px, b.py, b.pz), self.landed)
-
-    def _mission_state(self) -> int:
-        """MISSION_CURRENT.mission_state (MavlinkMissionManager::get_mission_state)."""
-        nav = self.autopilot.mission_nav
-        if not nav.items:
-            return 0  # MISSION_STATE_UNKNOWN: PX4 sends it without a mission result
-        if nav.reached < 0 and not nav.finished:
-            return 2 if self.mode is not Mode.MISSION else 3  # NOT_STARTED / ACTIVE
-        if nav.finished:
-            return 5  # COMPLETE
-        return {Mode.MISSION: 3, Mode.HOLD: 4}.get(self.mode, 0)  # ACTIVE / PAUSED
-
-    def _mission_progress(self) -> None:
-        """The navigator's progress changed: MISSION_CURRENT and MISSION_ITEM_REACHED, as
-        MavlinkMissionManager::send does on a new mission_result."""
-        nav = self.autopilot.mission_nav
-        mm = self.missions
-        if nav.current != mm.current_seq:
-            mm.current_seq = nav.current
-            self._mission_send([mm.current_message(self._mission_state())])
-        if nav.reached >= 0 and nav.reached != self._reached_sent:
-            self._reached_sent = nav.reached
-            self._reached_repeats = 0
-            self._mission_send([Outgoing(46, {"seq": nav.reached})])
-        if nav.finished:
-            self._mission_send([mm.current_message(self._mission_state())])
-
-    def _mission_tick(self) -> None:
-        """1 Hz of simulated time: MISSION_CURRENT (and the last MISSION_ITEM_REACHED up to
-        10 more times), PX4's _slow_rate_limiter; the manager's retries and timeouts."""
-        t = self.autopilot.time_s
-        self._mission_send(self.missions.tick(t))
-        if t < self._mission_next_s:
-            return
-        self._mission_next_s = t + 1.0
-        mm = self.missions
-        self._mission_send([mm.current_message(self._mission_state())])
-        nav = self.autopilot.mission_nav
-        if mm.mission and nav.reached >= 0 and self._reached_repeats < 10:
-            self._reached_repeats += 1
-            self._mission_send([Outgoing(46, {"seq": nav.reached})])
-
-    def _mission_start(self, t: float, first: float) -> int:
-        """MAV_CMD_MISSION_START (Commander::handle_command): Mission mode and arm."""
-        cmd = self.autopilot.commander
-        n = len(self.missions.mission)
-        if not cmd.mission_valid:
-            self.statustext("Mission start denied! No valid mission", SEV_CRITICAL)
-            return DENIED
-        if not (math.isfinite(first) and -1 <= first < n):
-            return DENIED
-        if first >= 0 and int(first) != self.missions.current_seq:
-            self.missions.current_seq = int(first)
-            self.missions.version += 1
-            self._mission_sync()
-        ok, _ = cmd.set_mode(t, Mode.MISSION)
-        if ok:
-            ok, _ = cmd.arm(t, self.autopilot.tilt(), False)
-        if not ok:
-            self.statustext("Mission start denied", SEV_CRITICAL)
-            return TEMP_REJECTED
-        return ACCEPTED
+        """Every MISSION_* message: the mission microservice (sim_bridge/mission_link.py)."""
+        self.mission_link.handle(m, (link, addr))
 
     def _h_ping(self, link: _Link, m: Any, addr: Any) -> None:
         if m.target_system == 0:

@@ -20,7 +20,6 @@ Three stores, one per ``mission_type`` (0 mission, 1 geofence, 2 rally), as PX4'
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from enum import Enum
@@ -456,7 +455,3 @@ class MissionManager:
                 self._store(k, (), 0)
         self._ack(ACCEPTED, peer, src, mtype)
 
-
-def finite_or(value: float, default: float) -> float:
-    """``value`` unless it is NaN or infinite (MAVSDK sends NaN for "not set")."""
-    return value if math.isfinite(value) else default
