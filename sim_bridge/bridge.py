@@ -794,6 +794,8 @@ class SimBridge:
             result = ACCEPTED if ok else TEMP_REJECTED
         elif command == 300:  # MISSION_START: PX4's commander switches to Mission and arms
             result = self.mission_link.start(t, p[0])
+        elif command == 224:  # DO_SET_MISSION_CURRENT
+            result = self.mission_link.set_current(p[0])
         elif command == 185:  # DO_FLIGHTTERMINATION
             if p[0] >= 0.5:
                 cmd.disarm(t, True, "Flight termination")

@@ -73,6 +73,18 @@ class MissionLink:
             return TEMP_REJECTED
         return ACCEPTED
 
+    def set_current(self, seq: float) -> int:
+        """MAV_CMD_DO_SET_MISSION_CURRENT (Navigator::run): jump to item ``seq``; DENIED
+        without a mission or out of range."""
+        mm = self.manager
+        if not (math.isfinite(seq) and 0 <= seq < len(mm.mission)):
+            return DENIED
+        mm.current_seq = int(seq)
+        mm.version += 1
+        self.sync()
+        self.send([mm.current_message(self.state())])
+        return ACCEPTED
+
     # --- between the manager and the navigator ------------------------------------------------
 
     def sync(self) -> None:

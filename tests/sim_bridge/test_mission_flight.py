@@ -142,7 +142,8 @@ async def test_mission_mode_is_refused_without_a_mission_and_mission_start_is_de
     assert not sim.armed
 
 
-async def test_mission_set_current_in_flight_skips_to_that_item(lockstep_sim) -> None:
+@pytest.mark.parametrize("how", ["MISSION_SET_CURRENT", "DO_SET_MISSION_CURRENT"])
+async def test_mission_set_current_in_flight_skips_to_that_item(lockstep_sim, how: str) -> None:
     sim, c = lockstep_sim
     items = [(TAKEOFF, 0.0, 0.0, 3.0), (WAYPOINT, 30.0, 0.0, 3.0), (WAYPOINT, 0.0, 6.0, 3.0),
              (LAND, 0.0, 6.0, 0.0)]
@@ -153,7 +154,11 @@ async def test_mission_set_current_in_flight_skips_to_that_item(lockstep_sim) ->
     while sim.autopilot.mission_nav.current != 1:  # the takeoff done, item 1 ...
         assert sim.time_s < 30.0, "the takeoff never completed"
         await c.rates(n=5)
-    c.send(mavlink.MAVLink_mission_set_current_message(1, 1, 2))  # ... is skipped
+    if how == "MISSION_SET_CURRENT":  # ... is skipped
+        c.send(mavlink.MAVLink_mission_set_current_message(1, 1, 2))
+    else:
+        assert (await c.command(224, 2)).result == 0
+        assert (await c.command(224, 9)).result == 2  # out of range: DENIED
     await rec.fly("disarmed", 90.0)
     assert rec.closest[0] > 20.0  # never went to the 30 m waypoint
     assert rec.closest[1] < 0.5
