@@ -704,6 +704,10 @@ class SimBridge:
                         yaw_rad=pick(1024, yaw), yaw_rate_rad_s=pick(2048, yaw_rate))
 
     def _apply_global_setpoint(self, payload: bytes) -> None:
+        """SET_POSITION_TARGET_GLOBAL_INT (MavlinkReceiver::
+        handle_message_set_position_target_global_int): the position only when none of x/y/z
+        is ignored, altitude AMSL (GLOBAL_INT), above home (RELATIVE_ALT_INT) or above the
+        terrain (TERRAIN_ALT_INT: the flat ground at home's altitude); other frames refused."""
         v = self.codec.decode_dict(86, payload)
         if not self._for_us(v["target_system"]):
             return
@@ -711,8 +715,17 @@ class SimBridge:
         north = math.radians(v["lat_int"] / 1e7 - lat0) * 6371000.0
         east = math.radians(v["lon_int"] / 1e7 - lon0) * 6371000.0 * math.cos(math.radians(lat0))
         frame = v["coordinate_frame"]
-        down = -(v["alt"] - alt0) if frame in (0, 5) else -v["alt"]
-        vals = (0, 0, 0, 1, v["type_mask"], north, east, down, v["vx"], v["vy"], v["vz"],
+        mask = v["type_mask"]
+        if not mask & 7:
+            if frame not in (5, 6, 11):
+                self._reject_setpoint(
+                    f"SET_POSITION_TARGET_GLOBAL_INT invalid coordinate frame {frame}")
+                return
+            down = -(v["alt"] - alt0) if frame == 5 else -v["alt"]
+        else:
+            mask |= 7
+            down = 0.0
+        vals = (0, 0, 0, 1, mask, north, east, down, v["vx"], v["vy"], v["vz"],
                 v["afx"], v["afy"], v["afz"], v["yaw"], v["yaw_rate"])
         self._apply_setpoint(84, vals, payload)
 

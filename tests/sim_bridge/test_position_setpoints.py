@@ -117,3 +117,26 @@ async def test_refused_setpoints_leave_the_previous_one_in_force(offboard, mask:
     assert sim.truth.position_ned_m == pytest.approx((0, 0, -5), abs=0.05)
     texts = [m.text for m in c.log if m.get_type() == "STATUSTEXT"]
     assert f"SET_POSITION_TARGET_LOCAL_NED {why}"[:50] in texts  # (its first 50 characters)
+
+
+@pytest.mark.parametrize(("frame", "alt", "expect_down"), [(5, 488.0 + 7.0, -7.0), (6, 6.0, -6.0),
+                                                          (3, 6.0, None)])
+async def test_global_int_altitude_frames_as_px4(offboard, frame: int, alt: float,
+                                                 expect_down: float | None) -> None:
+    """GLOBAL_INT altitude AMSL, GLOBAL_RELATIVE_ALT_INT above home; GLOBAL_RELATIVE_ALT
+    (the float frame) is refused: "invalid coordinate frame"."""
+    sim, c = offboard
+    lat0, lon0, _ = sim.config.home
+    lat = round((lat0 + math.degrees(2.0 / 6371000.0)) * 1e7)
+    for _ in range(250 * 8):
+        c.tick.clear()
+        c.send(mavlink.MAVLink_set_position_target_global_int_message(
+            c.time_ms, 1, 1, frame, IGNORE_VEL | IGNORE_ACC | IGNORE_YAW_RATE, lat,
+            round(lon0 * 1e7), alt, 0, 0, 0, 0, 0, 0, 0, 0))
+        await c.tick.wait()
+    if expect_down is None:
+        assert sim.truth.position_ned_m == pytest.approx((0, 0, -5), abs=0.05)
+        texts = [m.text for m in c.log if m.get_type() == "STATUSTEXT"]
+        assert "SET_POSITION_TARGET_GLOBAL_INT invalid coordinate frame 3"[:50] in texts
+    else:
+        assert sim.truth.position_ned_m == pytest.approx((2.0, 0, expect_down), abs=0.2)
