@@ -113,6 +113,16 @@ async def test_rc_loss_with_nav_rcl_act_disabled_is_not_a_failsafe() -> None:
         await f.close()
 
 
+async def test_com_rc_in_mode_4_disables_the_rc_loss_failsafe() -> None:
+    f = await airborne(("COM_RC_IN_MODE", 4), ("COM_FAIL_ACT_T", 0.0), rc=True)
+    try:
+        f.rc = False
+        await f.step(500)
+        assert mode(f) == "OFFBOARD" and "Failsafe activated" not in f.texts()
+    finally:
+        await f.close()
+
+
 @pytest.mark.parametrize(("except_bits", "flight_mode", "failsafe"), [
     (4, "OFFBOARD", False), (2, "OFFBOARD", True), (2, "HOLD", False), (4, "HOLD", True)])
 async def test_com_rcl_except_bits_ignore_rc_loss_in_their_modes(
@@ -154,6 +164,19 @@ async def test_regained_rc_keeps_return_until_a_mode_change() -> None:
         assert mode(f) == "HOLD"
         await f.step(250)
         assert mode(f) == "HOLD"
+    finally:
+        await f.close()
+
+
+@pytest.mark.parametrize(("command", "flying"), [(20, "RTL"), (21, "LAND")])
+async def test_rc_loss_while_returning_or_landing_starts_no_return(command: int,
+                                                                   flying: str) -> None:
+    f = await airborne(rc=True)  # NAV_RCL_ACT 2, COM_FAIL_ACT_T 5
+    try:
+        assert await f.command(command) == 0
+        f.rc = False
+        await f.step(250 * 6)  # beyond COM_RC_LOSS_T and the 5 s delay
+        assert mode(f) == flying and "Failsafe activated" not in " ".join(f.texts())
     finally:
         await f.close()
 
