@@ -36,6 +36,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from quadinv_mav.config.spec import ConfigError, read_toml
 from quadinv_mav.config.vehicle import VehicleParams, load_vehicle, vehicle_path
 from quadinv_mav.errors import LinkError
+from quadinv_mav.frames import frd_to_ned
 from quadinv_mav.mavlink.codec import Codec, frame_length
 from quadinv_mav.mavlink.signing import SigningKey
 from quadinv_mav.mavlink.transport import os_error_text
@@ -46,6 +47,7 @@ from sim_bridge.estimator import EstimateModel
 from sim_bridge.faults import FaultInjector
 from sim_bridge.inbound import attitude_target, single_frame_payload
 from sim_bridge.lockstep import Lockstep, flush_link
+from sim_bridge.mission_link import MissionLink
 from sim_bridge.modes import Mode
 from sim_bridge.params import ParamStore, decode_value
 from sim_bridge.physics import TruthState
@@ -355,6 +357,8 @@ class SimBridge:
         self._sysid_idx = {82: 1, 84: 1, 86: 1, 139: 2}
         self._att_crc_extra = bytes((self.codec.spec(82).crc_extra,))
         self._rejected: dict[str, float] = {}
+        self.mission_link = MissionLink(self)
+        """The mission microservice and its link to the navigator (sim_bridge/mission_link.py)."""
         self.lockstep = Lockstep(self.autopilot, self.links, self.telemetry.builders,
                                  self._framer, self.steps_per_quantum, self.sysid,
                                  self._att_crc_extra, self.boot_unix_us,
@@ -518,6 +522,7 @@ class SimBridge:
                 next_prune = now + 1.0
                 for link in self.links:
                     link.prune(now)
+            self.mission_link.tick()
             if self.armed:
                 continue
             if time.monotonic() - self._last_setpoint_wall > self.config.idle_grant_s:
@@ -539,6 +544,7 @@ class SimBridge:
             if n:
                 for _ in range(n):
                     self.run_quantum()
+                self.mission_link.tick()
                 self.flush()
                 if now > next_prune:
                     next_prune = now + 1.0
@@ -609,6 +615,9 @@ class SimBridge:
         self.autopilot.commander.events = []
         hb = False
         for ev in events:
+            if ev.kind == "mission":  # the navigator's progress: MISSION_CURRENT / _REACHED
+                self.mission_link.progress()
+                continue
             self._announce(ev)
             if ev.kind in ("mode", "arm", "disarm"):
                 hb = True
@@ -712,21 +721,12 @@ class SimBridge:
 
     def _apply_setpoint(self, mid: int, v: tuple[Any, ...], payload: bytes) -> None:
         ap = self.autopilot
-        nan = math.nan
         if mid == 84:  # SET_POSITION_TARGET_LOCAL_NED
-            _, _, _, frame, mask, x, y, z, vx, vy, vz, afx, afy, afz, yaw, yaw_rate = v
-            if frame not in (1, 8):  # LOCAL_NED, BODY_NED (treated as local velocity frame)
-                self._reject_setpoint(f"SET_POSITION_TARGET_LOCAL_NED frame {frame} unsupported")
-                return
-
-            def pick(bit: int, val: float) -> float:
-                return nan if mask & bit or not math.isfinite(val) else float(val)
-            ap.setpoint = Setpoint(
-                "position",
-                position_ned=(pick(1, x), pick(2, y), pick(4, z)),
-                velocity_ned=(pick(8, vx), pick(16, vy), pick(32, vz)),
-                accel_ned=(pick(64, afx), pick(128, afy), pick(256, afz)),
-                yaw_rad=pick(1024, yaw), yaw_rate_rad_s=pick(2048, yaw_rate))
+            sp = self._position_target(v)
+            if isinstance(sp, str):
+                self._reject_setpoint(sp)
+            else:
+                ap.setpoint = sp
         elif mid == 139:  # SET_ACTUATOR_CONTROL_TARGET
             if not ap.setpoint_accepted_actuator:
                 if not getattr(self, "_act_warned", False):
@@ -741,7 +741,47 @@ class SimBridge:
             c = [float(x) if math.isfinite(x) else 0.0 for x in controls[:4]]
             ap.setpoint = Setpoint("actuator", controls=(c[0], c[1], c[2], c[3]))
 
+    def _position_target(self, v: tuple[Any, ...]) -> Setpoint | str:
+        """SET_POSITION_TARGET_LOCAL_NED values -> a position/velocity/acceleration Setpoint,
+        or why PX4 refuses it (MavlinkReceiver::handle_message_set_position_target_local_ned):
+        a bit set in ``type_mask`` ignores that component (as does a non-finite value);
+        MAV_FRAME_LOCAL_NED takes all three, MAV_FRAME_BODY_NED velocity and acceleration
+        rotated by the vehicle's attitude (position ignored); FORCE_SET with an acceleration
+        and a setpoint with no component at all are refused."""
+        nan = math.nan
+        _, _, _, frame, mask, x, y, z, vx, vy, vz, afx, afy, afz, yaw, yaw_rate = v
+
+        def pick(bit: int, val: float) -> float:
+            return nan if mask & bit or not math.isfinite(val) else float(val)
+        pos = (pick(1, x), pick(2, y), pick(4, z))
+        vel = (pick(8, vx), pick(16, vy), pick(32, vz))
+        acc = (pick(64, afx), pick(128, afy), pick(256, afz))
+        if frame == 8:  # BODY_NED: body-axis vectors, rotated to NED; a masked axis is 0
+            b = self.autopilot.body
+            q = (b.qw, b.qx, b.qy, b.qz)
+
+            def body(vec: tuple[float, float, float], bits: int) -> tuple[float, float, float]:
+                if mask & bits == bits or all(c != c for c in vec):
+                    return (nan, nan, nan)
+                return frd_to_ned(q, (0.0 if vec[0] != vec[0] else vec[0],
+                                      0.0 if vec[1] != vec[1] else vec[1],
+                                      0.0 if vec[2] != vec[2] else vec[2]))
+            pos, vel, acc = (nan, nan, nan), body(vel, 56), body(acc, 448)
+        elif frame != 1:
+            return f"SET_POSITION_TARGET_LOCAL_NED coordinate frame {frame} unsupported"
+        has_acc = any(c == c for c in acc)
+        if has_acc and mask & 512:
+            return "SET_POSITION_TARGET_LOCAL_NED force not supported"
+        if not (has_acc or any(c == c for c in pos) or any(c == c for c in vel)):
+            return "SET_POSITION_TARGET_LOCAL_NED invalid"
+        return Setpoint("position", position_ned=pos, velocity_ned=vel, accel_ned=acc,
+                        yaw_rad=pick(1024, yaw), yaw_rate_rad_s=pick(2048, yaw_rate))
+
     def _apply_global_setpoint(self, payload: bytes) -> None:
+        """SET_POSITION_TARGET_GLOBAL_INT (MavlinkReceiver::
+        handle_message_set_position_target_global_int): the position only when none of x/y/z
+        is ignored, altitude AMSL (GLOBAL_INT), above home (RELATIVE_ALT_INT) or above the
+        terrain (TERRAIN_ALT_INT: the flat ground at home's altitude); other frames refused."""
         v = self.codec.decode_dict(86, payload)
         if not self._for_us(v["target_system"]):
             return
@@ -749,8 +789,17 @@ class SimBridge:
         north = math.radians(v["lat_int"] / 1e7 - lat0) * 6371000.0
         east = math.radians(v["lon_int"] / 1e7 - lon0) * 6371000.0 * math.cos(math.radians(lat0))
         frame = v["coordinate_frame"]
-        down = -(v["alt"] - alt0) if frame in (0, 5) else -v["alt"]
-        vals = (0, 0, 0, 1, v["type_mask"], north, east, down, v["vx"], v["vy"], v["vz"],
+        mask = v["type_mask"]
+        if not mask & 7:
+            if frame not in (5, 6, 11):
+                self._reject_setpoint(
+                    f"SET_POSITION_TARGET_GLOBAL_INT invalid coordinate frame {frame}")
+                return
+            down = -(v["alt"] - alt0) if frame == 5 else -v["alt"]
+        else:
+            mask |= 7
+            down = 0.0
+        vals = (0, 0, 0, 1, mask, north, east, down, v["vx"], v["vy"], v["vz"],
                 v["afx"], v["afy"], v["afz"], v["yaw"], v["yaw_rate"])
         self._apply_setpoint(84, vals, payload)
 
@@ -830,6 +879,10 @@ class SimBridge:
             mode = {21: Mode.LAND, 20: Mode.RTL, 17: Mode.HOLD}[command]
             ok, _ = cmd.set_mode(t, mode)
             result = ACCEPTED if ok else TEMP_REJECTED
+        elif command == 300:  # MISSION_START: PX4's commander switches to Mission and arms
+            result = self.mission_link.start(t, p[0])
+        elif command == 224:  # DO_SET_MISSION_CURRENT
+            result = self.mission_link.set_current(p[0])
         elif command == 185:  # DO_FLIGHTTERMINATION
             if p[0] >= 0.5:
                 cmd.disarm(t, True, "Flight termination")
@@ -952,10 +1005,9 @@ class SimBridge:
         except OSError as exc:
             log.warning("parameter file %s not written: %s", self.config.param_file, exc)
 
-    def _h_mission_request_list(self, link: _Link, m: Any, addr: Any) -> None:
-        if self._for_us(m.target_system):
-            self.send(link, 44, [m.get_srcSystem(), m.get_srcComponent(), 0,
-                                 getattr(m, "mission_type", 0)], addr)
+    def _h_mission(self, link: _Link, m: Any, addr: Any) -> None:
+        """Every MISSION_* message: the mission microservice (sim_bridge/mission_link.py)."""
+        self.mission_link.handle(m, (link, addr))
 
     def _h_ping(self, link: _Link, m: Any, addr: Any) -> None:
         if m.target_system == 0:
@@ -984,7 +1036,10 @@ _HANDLERS: dict[str, Callable[[SimBridge, _Link, Any, Any], None]] = {
     "PARAM_REQUEST_LIST": SimBridge._h_param_request_list,
     "PARAM_REQUEST_READ": SimBridge._h_param_request_read,
     "PARAM_SET": SimBridge._h_param_set,
-    "MISSION_REQUEST_LIST": SimBridge._h_mission_request_list,
+    **{name: SimBridge._h_mission for name in (
+        "MISSION_COUNT", "MISSION_ITEM", "MISSION_ITEM_INT", "MISSION_REQUEST",
+        "MISSION_REQUEST_INT", "MISSION_REQUEST_LIST", "MISSION_ACK", "MISSION_SET_CURRENT",
+        "MISSION_CLEAR_ALL")},
     "PING": SimBridge._h_ping,
     "TIMESYNC": SimBridge._h_timesync,
     "SETUP_SIGNING": SimBridge._h_setup_signing,
