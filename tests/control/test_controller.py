@@ -77,16 +77,15 @@ def test_inner_loop_with_matching_model_gives_commanded_accelerations_sih(sr):
     _check_inner_loop(SIH, gains, *sr, paper_jp=False)
 
 
-@settings(max_examples=200, deadline=None)
-@given(state_and_ref())
-def test_v_r_cancels_the_cross_term_outside_the_epsilon_band(sr):
-    """Theorem 1: r1' P1 V_r = r2' Q1 U_m A-tilde when r1' Ps Ps' r1 > epsilon (eq 55)."""
-    s, r = sr
-    lim = Limits()
-    gains = Gains(**{**SIH_GAINS.__dict__, "p_s": (2.0, 3.0), "q1": (1.5, 0.5), "epsilon": 1e-6,
-                     "observer_bandwidth_rad_s": 0.0})
-    out = DynamicInversionController(SIH, gains, lim).update(0.0, s, r)
-    assume(not (out.thrust_saturated or out.tilt_saturated))
+# Theorem 1's gains for the V_r tests: p_s and q1 of eq 55, a visible epsilon
+VR_GAINS = Gains(**{**SIH_GAINS.__dict__, "p_s": (2.0, 3.0), "q1": (1.5, 0.5), "epsilon": 1e-6,
+                    "observer_bandwidth_rad_s": 0.0})
+# a wide band (epsilon 1e-2) keeps V_r inside it a few rad/s^2: within the rotors' torque
+BAND_GAINS = Gains(**{**VR_GAINS.__dict__, "epsilon": 1e-2})
+
+
+def _lyapunov_terms(out, s, gains, lim):
+    """(r1' P1 V_r, r2' Q1 U_m A-tilde, r1' Ps Ps' r1) of eqs 55-56 from one step's output."""
     phi, th, _ = s.eta_rad
     u_m = out.thrust_n / SIH.mass_kg
     fz = u_m * max(math.cos(th) * math.cos(phi), math.cos(math.radians(lim.inversion_tilt_deg)))
@@ -99,16 +98,69 @@ def test_v_r_cancels_the_cross_term_outside_the_epsilon_band(sr):
     cross = u_m * (q11 * r2x * a_tilde[0] + q22 * r2y * a_tilde[1])
     lhs = p22 * r1phi * out.v_r[0] + p33 * r1th * out.v_r[1]
     band = p22**2 * r1phi**2 + p33**2 * r1th**2
-    expected = cross if band > gains.epsilon else cross * band / gains.epsilon  # eq 56
-    assert lhs == pytest.approx(expected, rel=1e-6, abs=1e-12)
+    return lhs, cross, band
 
 
-def test_v_r_stays_bounded_inside_the_band():
-    ctl = DynamicInversionController(PAPER, GAINS, Limits())
-    # r1 (attitude) zero, r2 and A-tilde large: the paper's unswitched V_r divides by zero
-    s = State((1.0, 1.0, 5.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
-    out = ctl.update(0.0, s, Reference((0.0, 0.0, 5.0)))
-    assert all(math.isfinite(v) and abs(v) < 1e3 for v in out.v_r)
+@settings(max_examples=200, deadline=None)
+@given(state_and_ref())
+def test_v_r_cancels_the_cross_term_outside_the_epsilon_band(sr):
+    """Theorem 1: r1' P1 V_r = r2' Q1 U_m A-tilde when r1' Ps Ps' r1 > epsilon (eq 55)."""
+    s, r = sr
+    lim = Limits()
+    out = DynamicInversionController(SIH, VR_GAINS, lim).update(0.0, s, r)
+    assume(not (out.thrust_saturated or out.tilt_saturated))
+    lhs, cross, band = _lyapunov_terms(out, s, VR_GAINS, lim)
+    assume(band > VR_GAINS.epsilon)
+    assert lhs == pytest.approx(cross, rel=1e-6, abs=1e-12)
+
+
+def _state_in_the_band(dr1phi, dr1th, tilt_off=0.1):
+    """A state 0.5 m off in x and y (r2 = 0.75 m/s), its attitude ``tilt_off`` rad off the
+    demand (A-tilde of eq 41 about 0.1) and its rates those that make r1 (phi, theta) =
+    (e' + Lambda e) exactly (-dr1phi, -dr1th). The demand (phi_d, theta_d) depends on position
+    and velocity only, its rates on the attitude only: two solves give it exactly."""
+    ref = Reference((0.0, 0.0, 5.0))
+    pos, zero = (0.5, -0.5, 5.0), (0.0, 0.0, 0.0)
+    first = DynamicInversionController(SIH, BAND_GAINS, Limits()).update(
+        0.0, State(pos, zero, zero, zero), ref)
+    phid, thd = first.eta_d_rad[0], first.eta_d_rad[1]
+    eta = (phid + tilt_off, thd - tilt_off, 0.0)
+    second = DynamicInversionController(SIH, BAND_GAINS, Limits()).update(
+        0.0, State(pos, zero, eta, zero), ref)
+    lphi, lth = BAND_GAINS.lambda1[1], BAND_GAINS.lambda1[2]
+    rates = (second.eta_d_dot_rad_s[0] + lphi * (phid - eta[0]) + dr1phi,
+             second.eta_d_dot_rad_s[1] + lth * (thd - eta[1]) + dr1th, 0.0)
+    return State(pos, zero, eta, rates), ref
+
+
+@pytest.mark.parametrize(("dr1phi", "dr1th"), [(0.01, 0.0), (0.0, -0.02), (-0.01, 0.01),
+                                               (0.03, 0.02)])
+def test_v_r_is_scaled_down_by_the_band_inside_the_epsilon_band(dr1phi, dr1th):
+    """Eq 56: inside the band (r1' Ps Ps' r1 <= epsilon) V_r divides by epsilon instead of the
+    band, so r1' P1 V_r = cross term x band / epsilon: the paper's unswitched V_r would cancel
+    the whole cross term and grow without bound as r1 -> 0."""
+    lim = Limits()
+    s, ref = _state_in_the_band(dr1phi, dr1th)
+    out = DynamicInversionController(SIH, BAND_GAINS, lim).update(0.0, s, ref)
+    assert not (out.thrust_saturated or out.tilt_saturated)
+    assert out.r1[1] == pytest.approx(-dr1phi, abs=1e-9)
+    assert out.r1[2] == pytest.approx(-dr1th, abs=1e-9)
+    lhs, cross, band = _lyapunov_terms(out, s, BAND_GAINS, lim)
+    assert 0.0 < band < BAND_GAINS.epsilon  # really inside the band
+    assert abs(cross) > 0.5  # and a cross term (r2 x A-tilde) it could not cancel
+    assert lhs == pytest.approx(cross * band / BAND_GAINS.epsilon, rel=1e-6)
+    # V_r itself: P r1 (cross / epsilon), a few m/s^2 here, never cross / band
+    p22, p33 = BAND_GAINS.p_s
+    assert out.v_r[0] == pytest.approx(p22 * out.r1[1] * cross / BAND_GAINS.epsilon, rel=1e-6)
+    assert out.v_r[1] == pytest.approx(p33 * out.r1[2] * cross / BAND_GAINS.epsilon, rel=1e-6)
+
+
+def test_v_r_is_zero_where_r1_is_zero():
+    """At r1 = 0 exactly the paper's V_r is 0/0; the switched one is exactly 0."""
+    s, ref = _state_in_the_band(0.0, 0.0)
+    out = DynamicInversionController(SIH, BAND_GAINS, Limits()).update(0.0, s, ref)
+    assert abs(out.r1[1]) < 1e-12 and abs(out.r1[2]) < 1e-12
+    assert all(math.isfinite(v) and abs(v) < 1e-3 for v in out.v_r)
 
 
 def _hover(x=0.0):

@@ -11,31 +11,45 @@ from quadinv_mav.paper.cases import metrics, run_case
 pytestmark = pytest.mark.slow  # each case is 25 000 RK4 steps under the controller (2-4 s)
 
 
+# Measured at 562ea4e (2026-12-18), 1 kHz, pure and compiled builds alike (the runs are
+# deterministic): max position error per axis (x, y, z), m. Bounds are MARGIN x these: a 3x
+# regression fails (the old 1 mm bound let a 20x one in Case 1 pass). Case 3's z (0.88 mm, the
+# disturbance's residue) gets 1.5x, so its bound stays inside the 2 mm the case is known for.
+MAX_POS_ERR_M = {1: (4.33e-5, 1.08e-5, 5.80e-7), 2: (4.33e-5, 4.38e-8, 1.48e-10),
+                 3: (6.98e-5, 1.95e-5, 8.81e-4)}
+MARGIN = 3.0
+CASE3_Z_MARGIN = 1.5
+
+
 @pytest.fixture(scope="module")
 def case_metrics():
     return {n: metrics(n, run_case(n)) for n in (1, 2, 3)}
 
 
-def test_case1_tracks_within_one_millimetre_on_every_axis(case_metrics):
+def test_case1_tracks_within_0_13_millimetres_on_every_axis(case_metrics):
     m = case_metrics[1]
-    assert max(m["max_pos_err_m"]) <= 1e-3
-    assert max(m["final_pos_err_m"]) <= 1e-5
-    assert m["max_abs_tau_nm"][2] < 1e-9  # no yaw torque needed (Fig. 6)
+    for axis, measured in enumerate(MAX_POS_ERR_M[1]):
+        assert m["max_pos_err_m"][axis] <= MARGIN * measured, axis
+    assert max(m["final_pos_err_m"]) <= MARGIN * 3.94e-7  # measured 3.94e-7 m (x)
+    assert m["max_abs_tau_nm"][2] < 1e-9  # no yaw torque needed (Fig. 6; measured 4e-17)
 
 
 def test_case2_x_move_leaves_roll_untouched(case_metrics):
     m = case_metrics[2]
-    assert m["max_abs_phi_rad"] <= 1e-5
-    assert m["max_pos_err_m"][1] <= 1e-6 and m["max_pos_err_m"][2] <= 1e-6
-    assert m["max_pos_err_m"][0] <= 1e-3
-    # tau_phi is not zero: it cancels the rotor gyroscopic term Jp theta' Omega (Jp = 2)
-    assert m["max_abs_tau_phi_nm"] < 0.2 * m["max_abs_tau_nm"][1]
+    assert m["max_abs_phi_rad"] <= MARGIN * 3.15e-7  # measured 3.15e-7 rad
+    for axis, measured in enumerate(MAX_POS_ERR_M[2]):
+        assert m["max_pos_err_m"][axis] <= MARGIN * measured, axis
+    # tau_phi is not zero: it cancels the rotor gyroscopic term Jp theta' Omega (Jp = 2);
+    # measured 0.280 N m against 2.301 on theta (0.122)
+    assert 0.05 * m["max_abs_tau_nm"][1] < m["max_abs_tau_phi_nm"] < 0.2 * m["max_abs_tau_nm"][1]
 
 
-def test_case3_rejects_the_input_disturbance_within_two_millimetres(case_metrics):
+def test_case3_rejects_the_input_disturbance_within_1_3_millimetres(case_metrics):
     m = case_metrics[3]
-    assert max(m["max_pos_err_m"]) <= 2e-3
-    assert max(m["max_abs_tau_nm"]) <= 3.0
+    x, y, z = MAX_POS_ERR_M[3]
+    assert m["max_pos_err_m"][0] <= MARGIN * x and m["max_pos_err_m"][1] <= MARGIN * y
+    assert m["max_pos_err_m"][2] <= CASE3_Z_MARGIN * z
+    assert max(m["max_abs_tau_nm"]) <= 3.0  # measured 2.27 N m (theta)
 
 
 def test_case3_without_the_observer_misses_by_centimetres(tmp_path):
@@ -46,7 +60,8 @@ def test_case3_without_the_observer_misses_by_centimetres(tmp_path):
     p.write_text(gains_path("paper").read_text().replace(
         "observer_bandwidth_rad_s = 40.0", "observer_bandwidth_rad_s = 0.0"))
     m = metrics(3, run_case(3, gains=p))
-    assert m["max_pos_err_m"][2] > 1e-2
+    # measured 21.7 mm without it, against 0.88 mm with it
+    assert m["max_pos_err_m"][2] > 0.5 * 2.17e-2
 
 
 def test_paper_command_prints_the_json_keys(capsys, tmp_path):
@@ -94,4 +109,6 @@ def test_paper_gains_keep_case3_within_spec_at_offboard_loop_rates(rate_hz):
     r = simulate(ctl, PaperQuadrotor(v, paper_case3), case_trajectory(CASES[3], 25.0),
                  (0.0,) * 12, rate_hz=rate_hz, duration_s=25.0)
     m = metrics(3, r)
-    assert max(m["max_pos_err_m"]) <= 2e-3 and max(m["max_abs_tau_nm"]) <= 3.0
+    # measured z 0.882 mm (250 Hz) and 0.880 mm (50 Hz), x 0.080 / 0.210 mm; tau 2.27 / 2.32 N m
+    assert max(m["max_pos_err_m"]) <= CASE3_Z_MARGIN * 8.82e-4
+    assert max(m["max_abs_tau_nm"]) <= 3.0

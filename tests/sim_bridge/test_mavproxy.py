@@ -24,7 +24,7 @@ def _mavproxy() -> str | None:
 MAVPROXY = _mavproxy()
 
 
-@pytest.mark.skipif(MAVPROXY is None, reason="MAVProxy is not installed")
+@pytest.mark.skipif(MAVPROXY is None, reason="MAVProxy is not installed (a [test] extra)")
 async def test_mavproxy_connects_and_receives_every_parameter(tmp_path: Path) -> None:
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         s.bind(("127.0.0.1", 0))

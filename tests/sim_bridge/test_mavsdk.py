@@ -16,7 +16,7 @@ from testkit import free_udp_port
 
 from sim_bridge import SimBridge, SimConfig
 
-mavsdk = pytest.importorskip("mavsdk.asyncio")
+mavsdk = pytest.importorskip("mavsdk.asyncio", reason="MAVSDK (mavsdk.asyncio) is not installed")
 from mavsdk.asyncio import ComponentType, Configuration, Mavsdk  # noqa: E402
 from mavsdk.asyncio.plugins.action import ActionAsync  # noqa: E402
 from mavsdk.asyncio.plugins.offboard import (  # noqa: E402
