@@ -228,7 +228,8 @@ def test_px4_custom_mode_is_read_from_its_main_and_sub_mode_bytes(main: int, sub
 
 def test_a_heartbeat_of_a_non_autopilot_changes_nothing() -> None:
     tr = _tracker()
-    tr(_heartbeat(mavlink2.MAV_MODE_FLAG_SAFETY_ARMED, 6, 0, autopilot=mavlink2.MAV_AUTOPILOT_INVALID))
+    tr(_heartbeat(mavlink2.MAV_MODE_FLAG_SAFETY_ARMED, 6, 0,
+                  autopilot=mavlink2.MAV_AUTOPILOT_INVALID))
     assert not tr.heartbeat_seen and not tr.armed and tr.main_mode == 0
 
 
