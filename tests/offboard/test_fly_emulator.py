@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 from offboard_sim import fly_lockstep, mission
 from pymavlink.dialects.v20 import common as mavlink2
@@ -9,6 +10,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 from quadinv_mav.errors import FlightError, LinkError
 from quadinv_mav.offboard.flight import Flight
 from quadinv_mav.offboard.params import OffboardParams
+from quadinv_mav.offboard.record import COLUMNS
 from sim_bridge.bridge import SimBridge
 
 pytestmark = [pytest.mark.io, pytest.mark.slow]
@@ -130,9 +132,30 @@ async def test_paper_case3_disturbance_is_applied_by_the_emulator_from_mission_s
     assert all(e <= 1 * CM for e in r.rms_pos_err_m), r.rms_pos_err_m
 
 
+# 2 s on the ground with the reference 0.3 m below it (the z integral winds down to its clamp
+# and the observer learns the ground's reaction), then a climb to 2 m
+_GROUND_THEN_CLIMB = {"mission": {
+    "name": "ground_then_climb", "start_position_ned_m": [0.0, 0.0, 0.3],
+    "segment": [{"hover_s": 2.0}, {"to_position_ned_m": [0.0, 0.0, -2.0], "duration_s": 5.0},
+                {"hover_s": 3.0}]}}
+
+
 async def test_the_controller_is_reset_at_lift_off() -> None:
-    f = await fly_lockstep("paper", mission("paper_case1"))
+    """What the integrators and the observer learnt on the ground is dropped at the tick the
+    vehicle is 5 cm up: the thrust steps there by what the wound-up z integral held back.
+    Measured at 562ea4e (2026-12-18): +1.805 N at that tick with the reset, -0.005 N (a smooth
+    thrust) with ``ctl.reset()`` removed; the largest step while on the ground is 0.516 N."""
+    f = await fly_lockstep("paper", mission(_GROUND_THEN_CLIMB),
+                           params=OffboardParams(tick_timeout_s=1.0))
     assert [w for _t, w in f.result.events if w.startswith("lift-off")]
+    a = f.flight.record.array()
+    thrust, pos_d = a[:, COLUMNS.index("thrust_n")], a[:, COLUMNS.index("pos_d_m")]
+    k = int(np.argmax(pos_d < -0.05))  # the first tick 5 cm above the ground (home z = 0)
+    assert k > 400  # after the 2 s on the ground at 250 Hz
+    step = thrust[k] - thrust[k - 1]
+    ground = float(np.max(np.abs(np.diff(thrust[:k]))))
+    assert step > 0.5 * 1.805 and step > 1.5 * ground, (step, ground)
+    assert f.result.landed and f.result.disarmed
 
 
 async def test_a_loop_slower_than_the_lockstep_quantum_holds_its_setpoint_between_steps() -> None:
