@@ -63,6 +63,18 @@ def test_a_log_without_state_is_refused_with_a_reason():
         state_timeline(tel)
 
 
+# Measured at 562ea4e (2026-12-18), 20 Hz replay: the controller's mean normalised thrust over
+# each flight (hover thrust / max thrust of the log's vehicle model), reported to 4 digits. The
+# replay is deterministic: the bound (0.005) only absorbs a change in the last digit.
+THRUST_NORM_MEAN = {
+    "ac357_quad_2018-09-17_phoenix.tlog": 0.52, "ac401_quad_2020-03-06_quadcopter-dyn.tlog": 0.5307,
+    "ac411_quad_2021-12-02_132613_zeroblocks_mavlink-logs.tlog": 0.5142,
+    "ac411_quad_2021-12-02_132614_mavlink-logs.tlog": 0.513,
+    "ac_quad_2013-10-13_165851_mavlink-log.tlog": 0.539,
+    "px4_hexa_2022-06-02_drone_scripts.tlog": 0.4359,
+}
+
+
 def test_controller_replay_of_every_flight_log_is_finite_with_a_figure(tlog, tmp_path):
     tel = load_telemetry(tlog)
     if not tel.has_state():
@@ -71,7 +83,7 @@ def test_controller_replay_of_every_flight_log_is_finite_with_a_figure(tlog, tmp
     fig = tmp_path / "replay.png"
     res = replay_controller(tlog, rate_hz=20.0, plot=fig)
     assert res["finite_fraction"] == 1.0 and res["samples"] > 100
-    assert 0.05 < res["thrust_norm_mean"] < 1.0
+    assert res["thrust_norm_mean"] == pytest.approx(THRUST_NORM_MEAN[tlog.name], abs=0.005)
     assert fig.read_bytes()[:8] == PNG
 
 
@@ -79,7 +91,12 @@ def test_controller_replay_of_every_ulog(ulog, tmp_path):
     fig = tmp_path / "replay.png"
     res = replay_controller(ulog, rate_hz=20.0, plot=fig)
     assert res["finite_fraction"] == 1.0 and res["samples"] > 50
-    assert "controller_vs_autopilot_roll_pitch_rms_deg" in res
+    # measured at 562ea4e (2026-12-18), roll and pitch RMS against the autopilot's attitude
+    # target, deg; +-10 % as for the hexa log below
+    want = {"px4_fmuv4pro_quad_appended_multiple_pyulog.ulg": [0.841, 0.431],
+            "px4_fmuv5_quad_test_robologs.ulg": [3.275, 1.29],
+            "px4_sitl_quad_events_pyulog.ulg": [0.321, 0.44]}[ulog.name]
+    assert res["controller_vs_autopilot_roll_pitch_rms_deg"] == pytest.approx(want, rel=0.1)
     assert fig.read_bytes()[:8] == PNG
 
 
@@ -89,7 +106,9 @@ def test_px4_log_compares_controller_with_attitude_target(shared_log):
     assert res["window"].startswith("longest armed span")
     assert res["duration_s"] > 200
     rp = res["controller_vs_autopilot_roll_pitch_rms_deg"]
-    assert all(0.0 < v < 30.0 for v in rp)
+    # measured at 562ea4e (2026-12-18): roll 13.797 deg, pitch 4.535 deg RMS; +-10 % (the replay
+    # is deterministic: a change beyond that is a change of the controller or the timeline)
+    assert rp == pytest.approx([13.797, 4.535], rel=0.1)
     assert len(res["controller_vs_autopilot_body_rate_rms_rad_s"]) == 3
 
 

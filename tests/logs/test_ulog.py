@@ -57,6 +57,19 @@ def test_ulog_telemetry_has_the_state_channels(ulog):
     assert tel.pos_ned_m[1].shape[1] == 3 and tel.att_target_euler_rad is not None
 
 
+# Measured at 562ea4e (2026-12-18), pyulog 1.x: seed -> (messages, skipped, duration_s) of the
+# summary of the damaged copy (None: refused); the undamaged log has 6852 messages, 9.78 s.
+# Seeds 0, 3, 6, 9 cut the file, 1, 4, 7, 10 overwrite 20 x 64 random bytes, the rest zeros.
+DAMAGED: dict[int, tuple[int, dict[str, int], float] | None] = {
+    0: (6852, {"truncated": 8351}, 9.78), 1: (73, {"corrupt": 1}, 0.669),
+    2: (0, {"corrupt": 1}, 0.0), 3: (1292, {"truncated": 12}, 1.961),
+    4: (0, {"corrupt": 1}, 0.0), 5: (1242, {"corrupt": 1}, 2.102),
+    6: (6518, {"truncated": 73}, 9.302), 7: (0, {"corrupt": 1}, 0.0),
+    8: (0, {"corrupt": 1}, 0.0), 9: (3409, {"truncated": 23}, 4.935),
+    10: (45, {"corrupt": 1}, 9.008), 11: (5101, {"corrupt": 1}, 9.299),
+}
+
+
 @pytest.mark.parametrize("seed", range(12))
 def test_a_damaged_ulog_is_summarised_or_refused_in_one_line(tmp_path, shared_log, seed):
     data = bytearray(shared_log("px4_fmuv4pro_quad_appended_multiple_pyulog.ulg").read_bytes())
@@ -69,12 +82,17 @@ def test_a_damaged_ulog_is_summarised_or_refused_in_one_line(tmp_path, shared_lo
             data[i:i + 64] = rng.randbytes(64) if seed % 3 == 1 else bytes(64)
     bad = tmp_path / "bad.ulg"
     bad.write_bytes(bytes(data))
-    try:
-        s = summarize_ulog(bad)
-    except LogFormatError as exc:
-        assert "cannot read ULog" in str(exc)
-    else:
-        assert s["messages"] >= 0
+    want = DAMAGED[seed]
+    if want is None:
+        with pytest.raises(LogFormatError, match="cannot read ULog"):
+            summarize_ulog(bad)
+        return
+    s = summarize_ulog(bad)
+    messages, skipped, duration_s = want
+    # what is left is counted exactly and the damage is accounted for, never silently dropped
+    assert (s["messages"], s["skipped"]) == (messages, skipped)
+    assert s["messages"] == sum(s["by_type"].values()) <= 6852  # the undamaged log's count
+    assert s["duration_s"] == pytest.approx(duration_s, abs=1e-3) and duration_s <= 9.78
 
 
 def test_a_ulog_cut_short_reports_its_incomplete_last_message(tmp_path, shared_log):
