@@ -34,6 +34,13 @@ def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
     cap = os.environ.get("QUADINV_MUTATION_EXAMPLES")
     if not cap:
         return
+    # a mutant's run stops at its first failure (-x): plain tests first, property tests next,
+    # slow ones last, so most mutants are killed within a fraction of a second
+    def cost(item: pytest.Item) -> int:
+        own = getattr(getattr(item, "obj", None), "_hypothesis_internal_use_settings", None)
+        return 2 if item.get_closest_marker("slow") else (1 if own is not None else 0)
+
+    items.sort(key=cost)
     for item in items:
         fn = getattr(item, "obj", None)
         own = getattr(fn, "_hypothesis_internal_use_settings", None)
