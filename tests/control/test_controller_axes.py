@@ -187,3 +187,17 @@ def test_a_step_longer_than_max_dt_is_not_integrated(dt, integrates):
     out = ctl.update(dt, hover, ref)  # from 0: dt exactly as written
     expected = out.r1[0] * dt if integrates else 0.0
     assert ctl.integrals[0] == pytest.approx(expected, rel=1e-12, abs=0.0)
+
+
+@pytest.mark.parametrize(("theta", "refused"), [(1.5, True), (-1.5, True), (-1.6, True),
+                                                (-2.0, True), (1.4999, False), (-1.4999, False)])
+def test_theta_at_or_beyond_1_5_rad_either_way_is_refused(theta, refused):
+    from quadinv_mav.control.controller import ControlInputError
+
+    ctl = DynamicInversionController(SIH, ASYM, LIMITS)
+    s = State((0.0, 0.0, 5.0), (0.0,) * 3, (0.0, theta, 0.0), (0.0,) * 3)
+    if refused:
+        with pytest.raises(ControlInputError, match="singular"):
+            ctl.update(0.0, s, Reference((0.0, 0.0, 5.0)))
+    else:
+        assert math.isfinite(ctl.update(0.0, s, Reference((0.0, 0.0, 5.0))).thrust_n)
