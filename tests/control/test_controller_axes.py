@@ -37,8 +37,11 @@ REF = Reference((0.0, 0.1, 5.0), (0.2, -0.1, 0.05), (0.3, -0.2, 0.1), (0.05, 0.0
 
 
 def reference_law(s: State, r: Reference, integrals: tuple[float, ...], u_prev: float,
-                  g: Gains = ASYM, lim: Limits = LIMITS) -> dict[str, tuple[float, ...]]:
-    """The documented law, one step: r1, r2, eta_d and its derivatives, thrust, v_b, V_r."""
+                  g: Gains = ASYM, lim: Limits = LIMITS, dh=(0.0, 0.0, 0.0),
+                  ddh=(0.0, 0.0, 0.0)) -> dict[str, tuple[float, ...]]:
+    """The documented law, one step: r1, r2, eta_d and its derivatives, thrust, v_b, V_r.
+    ``dh``, ``ddh``: the observer's disturbance estimate and its rate, subtracted from F, F'
+    and from e'' (docs/CONTROLLER.md step 1)."""
     m, grav = SIH.mass_kg, SIH.gravity_m_s2
     kdv = SIH.linear_drag_n_s_m / m
     iz, iphi, ith, ipsi, jx, jy = integrals
@@ -48,7 +51,7 @@ def reference_law(s: State, r: Reference, integrals: tuple[float, ...], u_prev: 
     de = [r.vel_nwu_m_s[i] - s.vel_nwu_m_s[i] for i in range(3)]
     # e'' with the last step's thrust (the acceleration the model gives)
     dde = [r.acc_nwu_m_s2[i] - u_prev / m * b3[i] + kdv * s.vel_nwu_m_s[i] + (grav if i == 2 else 0)
-           for i in range(3)]
+           - dh[i] for i in range(3)]
     lam2, lam1 = g.lambda2, g.lambda1
     r2 = [de[i] + lam2[i] * e[i] for i in range(2)]
     r1z = de[2] + lam1[0] * e[2]
@@ -59,8 +62,9 @@ def reference_law(s: State, r: Reference, integrals: tuple[float, ...], u_prev: 
     for i, (a1, a2, a3, integ, ri, lam) in enumerate((*gx, gz)):
         a, jerk, snap = r.acc_nwu_m_s2[i], r.jerk_nwu_m_s3[i], r.snap_nwu_m_s4[i]
         v = s.vel_nwu_m_s[i]
-        f.append(a + a1 * de[i] + a2 * e[i] + a3 * integ + kdv * v + (grav if i == 2 else 0))
-        df.append(jerk + a1 * dde[i] + a2 * de[i] + a3 * ri + kdv * (a - dde[i]))
+        f.append(a + a1 * de[i] + a2 * e[i] + a3 * integ + kdv * v + (grav if i == 2 else 0)
+                 - dh[i])
+        df.append(jerk + a1 * dde[i] + a2 * de[i] + a3 * ri + kdv * (a - dde[i]) - ddh[i])
         ddf.append(snap + a2 * dde[i] + a3 * (dde[i] + lam * de[i]) + kdv * jerk)
     phid, thd, dphid, dthd, ddphid, ddthd = attitude_from_thrust(*f, *df, *ddf)
     u = m * f[2] / max(b3[2], math.cos(math.radians(lim.inversion_tilt_deg)))
@@ -201,3 +205,113 @@ def test_theta_at_or_beyond_1_5_rad_either_way_is_refused(theta, refused):
             ctl.update(0.0, s, Reference((0.0, 0.0, 5.0)))
     else:
         assert math.isfinite(ctl.update(0.0, s, Reference((0.0, 0.0, 5.0))).thrust_n)
+
+
+@pytest.mark.parametrize("psi_ref", [0.35, 0.35 + 2 * math.pi, 0.35 - 2 * math.pi,
+                                     0.05 + 4 * math.pi, 0.4 - 6 * math.pi])
+def test_the_yaw_error_is_wrapped_to_plus_minus_pi(psi_ref):
+    ref = Reference(REF.pos_nwu_m, REF.vel_nwu_m_s, REF.acc_nwu_m_s2, REF.jerk_nwu_m_s3,
+                    REF.snap_nwu_m_s4, psi_rad=psi_ref, psi_dot_rad_s=0.1, psi_ddot_rad_s2=-0.05)
+    out = DynamicInversionController(SIH, ASYM, LIMITS).update(1.0, STATE, ref)
+    want = reference_law(STATE, ref, (0.0,) * 6, SIH.mass_kg * SIH.gravity_m_s2)
+    # r1_psi = e_psi' + lambda e_psi with e_psi in [-pi, pi]
+    assert abs(out.r1[3] - (0.1 - STATE.eta_dot_rad_s[2])) <= ASYM.lambda1[3] * math.pi
+    _compare(out, want)
+
+
+def test_the_disturbance_estimate_enters_the_demand_and_its_derivative():
+    """Observer on: on the third step the estimate (public) and its rate (= estimate x w/3
+    there: both come from the one innovation of the second step) are subtracted from F, F'
+    and e''; the law with them is the documented one again."""
+    w = 6.0
+    g = Gains(**{**ASYM.__dict__, "observer_bandwidth_rad_s": w})
+    ctl = DynamicInversionController(SIH, g, LIMITS)
+    s2 = _second_state()
+    s3 = State((0.28, -0.18, 4.82), (0.2, -0.1, -0.15), s2.eta_rad, s2.eta_dot_rad_s)
+    ctl.update(1.0, STATE, REF)
+    ctl.update(1.0 + DT, s2, REF)
+    ints_before = ctl.integrals
+    out = ctl.update(1.0 + 2 * DT, s3, REF)
+    dh = ctl.disturbance_estimate_nwu_m_s2
+    assert min(abs(x) for x in dh) > 1e-5  # an estimate on every axis
+    ddh = tuple(x * w / 3.0 for x in dh)
+    ints = tuple(a + b * DT for a, b in zip(ints_before, (*out.r1, *out.r2), strict=True))
+    assert ctl.integrals == pytest.approx(ints, rel=1e-12)
+    prev = DynamicInversionController(SIH, g, LIMITS)
+    prev.update(1.0, STATE, REF)
+    u_prev = prev.update(1.0 + DT, s2, REF).thrust_n
+    _compare(out, reference_law(s3, REF, ints, u_prev, g=g, dh=dh, ddh=ddh))
+
+
+HOVER = State((0.0, 0.0, 5.0), (0.0,) * 3, (0.0,) * 3, (0.0,) * 3)
+
+
+@pytest.mark.parametrize("fraction", [0.02, 0.15])
+def test_a_dive_demand_is_held_at_the_minimum_collective(fraction):
+    """F_z >= u_min / m with u_min = max(4 rotor minimums, 0.1 m g): 0.981 N for the sih_quadx
+    with 2 % rotor minimum, 4 x 0.75 = 3 N with 15 %."""
+    lim = Limits(max_tilt_deg=60.0, inversion_tilt_deg=65.0, thrust_max_fraction=1.0,
+                 rotor_min_fraction=fraction)
+    out = DynamicInversionController(SIH, ASYM, lim).update(0.0, HOVER,
+                                                             Reference((0.0, 0.0, -50.0)))
+    u_min = max(4 * fraction * SIH.motor_max_thrust_n, 0.1 * SIH.mass_kg * SIH.gravity_m_s2)
+    assert out.thrust_n == pytest.approx(u_min, rel=1e-12) and out.tilt_saturated
+    assert out.eta_d_rad[:2] == (0.0, 0.0) and out.eta_d_dot_rad_s[:2] == (0.0, 0.0)
+
+
+@pytest.mark.parametrize("fraction", [1.0, 0.8])
+def test_a_climb_demand_is_held_at_the_maximum_collective(fraction):
+    lim = Limits(max_tilt_deg=60.0, inversion_tilt_deg=65.0, thrust_max_fraction=fraction)
+    out = DynamicInversionController(SIH, ASYM, lim).update(0.0, HOVER,
+                                                             Reference((0.0, 0.0, 80.0)))
+    u_max = fraction * 4 * SIH.motor_max_thrust_n
+    assert out.thrust_n == pytest.approx(u_max, rel=1e-12)
+    assert out.tilt_saturated and not out.thrust_saturated
+
+
+def test_near_full_thrust_the_horizontal_demand_gets_only_what_is_left():
+    """|F| <= u_max / m before the tilt limit: with F_z at 0.9 of it, a large horizontal demand
+    is cut to sqrt(1 - 0.81) of it, a 25.8 deg tilt (the 60 deg limit would allow more)."""
+    m, u_max = SIH.mass_kg, 4 * SIH.motor_max_thrust_n
+    fz = 0.9 * u_max / m
+    dz = (fz - SIH.gravity_m_s2) / ASYM.k2[0]  # the z error that asks for that F_z
+    ref = Reference((40.0, -30.0, 5.0 + dz))
+    lim = Limits(max_tilt_deg=60.0, inversion_tilt_deg=65.0, thrust_max_fraction=1.0)
+    out = DynamicInversionController(SIH, ASYM, lim).update(0.0, HOVER, ref)
+    phi_d, theta_d, _ = out.eta_d_rad
+    tilt = math.acos(math.cos(phi_d) * math.cos(theta_d))
+    assert out.tilt_saturated
+    assert math.tan(tilt) == pytest.approx(0.19**0.5 / 0.9, rel=1e-9)
+    # and the direction is the demand's: (x, y) errors (40, -30) m, pitch forward, roll left
+    assert math.tan(phi_d) / math.tan(-theta_d) * math.cos(phi_d) == pytest.approx(
+        -30.0 * ASYM.c2[1] / (40.0 * ASYM.c2[0]), rel=1e-9)
+
+
+def test_beyond_the_inversion_tilt_the_collective_stops_growing():
+    """u = m F_z / max(cos theta cos phi, cos(inversion_tilt)): at 51.6 deg of roll with a 45
+    deg inversion tilt the divisor is cos 45 deg (the demand: 45 deg of roll, the tilt limit)."""
+    lim = Limits(max_tilt_deg=45.0, inversion_tilt_deg=45.0, thrust_max_fraction=1.0)
+    s = State((0.0, 0.0, 5.0), (0.0,) * 3, (0.9, 0.0, 0.0), (0.0,) * 3)
+    ref = Reference((0.0, 20.0, 5.0))
+    out = DynamicInversionController(SIH, ASYM, lim).update(0.0, s, ref)
+    assert out.eta_d_rad[0] == pytest.approx(math.radians(45.0), rel=1e-12)
+    assert not out.thrust_saturated
+    want = reference_law(s, ref, (0.0,) * 6, SIH.mass_kg * SIH.gravity_m_s2, lim=lim)
+    assert out.thrust_n == pytest.approx(want["thrust"][0], rel=1e-12)
+    assert out.thrust_n == pytest.approx(SIH.mass_kg * SIH.gravity_m_s2 / math.cos(math.pi / 4),
+                                         rel=1e-9)
+
+
+def test_a_thrust_limited_step_freezes_the_translational_integrals_next_step():
+    """Tilted 60 deg and asked to climb, the collective hits its maximum: the next step
+    integrates none of z, x, y (their channels are saturated)."""
+    lim = Limits(max_tilt_deg=60.0, inversion_tilt_deg=65.0, thrust_max_fraction=1.0)
+    ctl = DynamicInversionController(SIH, ASYM, lim)
+    s = State((0.1, -0.1, 5.0), (0.0,) * 3, (0.0, 1.05, 0.0), (0.0,) * 3)
+    ref = Reference((0.0, 0.0, 6.0))
+    first = ctl.update(0.0, s, ref)
+    assert first.thrust_saturated
+    out = ctl.update(DT, s, ref)
+    assert out.integrator_frozen
+    iz, _, _, _, jx, jy = ctl.integrals
+    assert (iz, jx, jy) == (0.0, 0.0, 0.0)

@@ -7,6 +7,8 @@ known exactly. Figures measured at 562ea4e (2026-12-18) with the sih_quadx gains
 bandwidth 6 rad/s, clamp ``max_disturbance_accel_m_s2`` = 5 m/s^2) at 250 Hz.
 """
 
+import math
+
 import pytest
 
 from quadinv_mav.config.vehicle import load_vehicle, vehicle_path
@@ -80,8 +82,11 @@ def test_the_observer_is_the_documented_third_order_eso_on_every_axis():
     v = [0.0, 0.0, 0.0]
     vh, dh, ddh, inn, am = [0.0] * 3, [0.0] * 3, [0.0] * 3, [0.0] * 3, [0.0] * 3
     ref = Reference((0.0, 0.0, 5.0))
+    # a fixed tilt, so that the thrust's model acceleration has x and y parts too
+    phi, th = 0.05, -0.04
+    b3 = (-math.sin(th), math.cos(th) * math.sin(phi), math.cos(th) * math.cos(phi))
     for k in range(500):
-        out = ctl.update(k * DT, State((0.0, 0.0, 5.0), tuple(v), LEVEL, LEVEL), ref)
+        out = ctl.update(k * DT, State((0.0, 0.0, 5.0), tuple(v), (phi, th, 0.0), LEVEL), ref)
         for i in range(3):
             if k == 0:
                 vh[i] = v[i]
@@ -91,7 +96,7 @@ def test_the_observer_is_the_documented_third_order_eso_on_every_axis():
                 ddh[i] += DT * l3 * inn[i]
             inn[i] = v[i] - vh[i]
         assert ctl.disturbance_estimate_nwu_m_s2 == pytest.approx(dh, rel=1e-9, abs=1e-12), k
-        am = [-kdv * v[0], -kdv * v[1], out.thrust_n / m - g - kdv * v[2]]
+        am = [out.thrust_n / m * b3[i] - (g if i == 2 else 0.0) - kdv * v[i] for i in range(3)]
         v = [v[i] + DT * (am[i] + dist[i]) for i in range(3)]
     assert dh == pytest.approx(dist, rel=0.05)  # and it has converged after 2 s
 
