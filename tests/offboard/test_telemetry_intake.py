@@ -298,3 +298,30 @@ def test_tilt_is_the_angle_of_body_z_from_vertical(roll: float, pitch: float, ti
     tr = _tracker()
     tr(_att_q(frames.euler_zyx_to_q_ned_frd(roll, pitch, 1.0)))
     assert tr.tilt_rad() == pytest.approx(tilt, abs=1e-6)
+
+
+def test_tilt_upside_down_survives_the_rounding_of_a_normalised_quaternion() -> None:
+    """This quaternion normalises to x^2 + y^2 = 1 + 2e-16: 1 - 2 (x^2 + y^2) is just below -1,
+    which acos refuses; the clamp makes it pi."""
+    tr = _tracker()
+    tr(_att_q((0.0, 0.6715302078397394, -0.13446586418989326, 0.0)))
+    assert tr.tilt_rad() == math.pi
+
+
+class _RawStatusText:
+    """A STATUSTEXT whose text arrives as bytes (not through pymavlink's str decoding)."""
+
+    def __init__(self, text: bytes) -> None:
+        self.text = text
+
+    def get_type(self) -> str:
+        return "STATUSTEXT"
+
+    def get_srcSystem(self) -> int:
+        return 1
+
+
+def test_statustext_as_bytes_is_decoded_with_bad_bytes_replaced() -> None:
+    tr = _tracker()
+    tr(_RawStatusText(b"Preflight Fail: \xffbaro"))
+    assert tr.statustext == ["Preflight Fail: \ufffdbaro"]
