@@ -25,9 +25,10 @@ DT = 0.004
 LEVEL = (0.0, 0.0, 0.0)
 
 
-def feed(axis: int, d_m_s2: float, on_s: float, off_s: float) -> list[tuple[float, ...]]:
+def feed(axis: int, d_m_s2: float, on_s: float, off_s: float,
+         limits=LIMITS) -> list[tuple[float, ...]]:
     """The estimate at every step: ``d_m_s2`` on ``axis`` for ``on_s``, then none."""
-    ctl = DynamicInversionController(SIH, GAINS, LIMITS)
+    ctl = DynamicInversionController(SIH, GAINS, limits)
     m, g, kdv = SIH.mass_kg, SIH.gravity_m_s2, SIH.linear_drag_n_s_m / SIH.mass_kg
     v = [0.0, 0.0, 0.0]
     ref = Reference((0.0, 0.0, 5.0))
@@ -68,6 +69,20 @@ def test_the_estimate_is_clamped_per_axis_and_does_not_wind_up(axis, sign):
     recovered = [k for k in range(n_on, len(h)) if abs(h[k][axis]) < 0.5]
     assert recovered and (recovered[0] - n_on) * DT <= 3 * 0.296
     assert abs(h[-1][axis]) < 0.05  # measured 0.005 m/s^2 after 2 s
+    # the clamp of one axis leaves the others alone (they see no disturbance)
+    assert all(abs(x[j]) < 1e-9 for x in h for j in range(3) if j != axis)
+
+
+@pytest.mark.parametrize(("axis", "sign"), [(0, 1.0), (1, 1.0), (2, 1.0), (0, -1.0)])
+def test_a_clamp_below_one_keeps_the_estimates_sign(axis, sign):
+    """max_disturbance_accel_m_s2 = 0.5 and 1.5 m/s^2 of disturbance: the estimate stops at
+    +-0.5 with the disturbance's sign."""
+    from quadinv_mav.control.limits import Limits
+
+    lim = Limits(**{**LIMITS.__dict__, "max_disturbance_accel_m_s2": 0.5})
+    h = feed(axis, sign * 1.5, on_s=2.0, off_s=0.0, limits=lim)
+    assert h[-1][axis] == sign * 0.5
+    assert max(abs(x[axis]) for x in h) == 0.5
 
 
 def test_the_observer_is_the_documented_third_order_eso_on_every_axis():
