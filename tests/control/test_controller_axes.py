@@ -315,3 +315,24 @@ def test_a_thrust_limited_step_freezes_the_translational_integrals_next_step():
     assert out.integrator_frozen
     iz, _, _, _, jx, jy = ctl.integrals
     assert (iz, jx, jy) == (0.0, 0.0, 0.0)
+
+
+def test_the_inversion_on_the_plus_layout_gives_the_commanded_accelerations():
+    """The paper's vehicle (plus layout, Jp = 2 kg m^2): each rotor's row of eq 10's inverse
+    differs there (rotor 1 takes tau_phi but not tau_theta), and Omega, through Jp, feeds back
+    into the torques: the model driven by the command still gives v_b exactly."""
+    paper = load_vehicle(vehicle_path("paper"))
+    # soft gains: the paper vehicle (I = 5 kg m^2) has about 10 N m of torque
+    soft = Gains(lambda1=(2.0, 1.0, 1.2, 1.0), r=(2.0, 2.0, 2.4, 2.0), k3=(1.0, 1.0, 1.2, 1.0),
+                 lambda2=(0.3, 0.25), s0=(0.3, 0.35), c3=(0.04, 0.03), p_s=(2.0, 3.0),
+                 q1=(1.5, 0.5), epsilon=1e-6)
+    ctl = DynamicInversionController(paper, soft, LIMITS)
+    s = State((0.01, -0.01, 5.0), (0.0,) * 3, (0.01, -0.01, 0.02), (0.003, -0.002, 0.001))
+    out = ctl.update(0.0, s, Reference((0.0, 0.0, 5.0), psi_rad=0.03))
+    assert not (out.thrust_saturated or out.tilt_saturated)
+    model = PaperQuadrotor(paper)
+    model.set_command(out.thrust_n, out.tau_nm)
+    assert model.omega_rad_s == pytest.approx(out.rotor_speed_sum_rad_s, abs=1e-6)
+    assert abs(out.rotor_speed_sum_rad_s) > 1e-3  # Omega is not trivially zero here
+    d = model.derivative(0.0, (*s.pos_nwu_m, *s.vel_nwu_m_s, *s.eta_rad, *s.eta_dot_rad_s))
+    assert d[9:12] == pytest.approx(out.eta_ddot_cmd_rad_s2, abs=1e-6)
