@@ -168,7 +168,7 @@ DEFINITIONS: tuple[ParamDef, ...] = (
     _f("SIM_FI_NOISE_G", 0.0, 0.0, 1.0, "gyro noise (std)", "rad/s"),
     _i("SIM_FI_SEED", 1, 0, 2**31 - 1, "random seed of fault injection, noise and gusts"),
     _i("SIM_FI_BAD_N", 0, 0, 1_000_000,
-       "corrupt the next N LOCAL_POSITION_NED / ATTITUDE_QUATERNION messages"),
+       "corrupt the next N LOCAL_POSITION_NED / ATTITUDE_QUATERNION / ODOMETRY messages"),
     _i("SIM_FI_BAD_KIND", 0, 0, 1, "corrupt samples: 0 NaN, 1 wild (random jumps of up to "
        "50 m, random attitudes)"),
     # the reported estimate (sim_bridge/estimator.py; docs/SIM_BRIDGE.md "The px4 estimate")

@@ -218,6 +218,12 @@ class TelemetryBuilder:
 
     def odometry(self) -> list[Any]:
         pos, vel, q, om = self.estimate()
+        if self.faults.bad_left > 0:  # SIM_FI_BAD_N: a corrupted sample
+            c = self.faults.corrupt((*pos, *vel), "position")
+            pos, vel = (c[0], c[1], c[2]), (c[3], c[4], c[5])
+            self.faults.bad_left += 1  # one sample: position and attitude corrupted together
+            a = self.faults.corrupt((*q, *om), "attitude")
+            q, om = (a[0], a[1], a[2], a[3]), (a[4], a[5], a[6])
         cov = _COV_UNKNOWN
         t = self.ap.time_us
         if self._ned_velocity:

@@ -38,7 +38,11 @@ class GateLimits:
     position_slack_m: float = 0.5
     """Jump allowed on top of the motion (an EKF's GNSS correction)."""
     velocity_slack_m_s: float = 1.0
-    attitude_slack_rad: float = 0.15
+    max_angular_accel_rad_s2: float = 200.0
+    """Largest credible angular acceleration (a 5-inch racer's is about 100 rad/s^2)."""
+    attitude_slack_rad: float = 0.05
+    """Rotation allowed on top of the measured rates' (an estimator's attitude correction):
+    small, so that a random attitude passes about once in 10^5 samples, not once in 10^3."""
     quat_norm_tolerance: float = 0.02
     max_gap_s: float = 0.05
     """The tolerance of a jump grows with the time since the last good sample up to this
@@ -109,8 +113,14 @@ class TelemetryGate:
 
     def _att_jump(self, t0: float, a: tuple[float, ...], t1: float, b: tuple[float, ...]
                   ) -> str | None:
-        tol = min(max(t1 - t0, 0.0), self.lim.max_gap_s)
-        if _angle(a[:4], b[:4]) > self.lim.max_rate_rad_s * tol + self.lim.attitude_slack_rad:
+        lim = self.lim
+        tol = min(max(t1 - t0, 0.0), lim.max_gap_s)
+        # the rotation the measured rates allow (either end's, plus what an angular
+        # acceleration adds meanwhile), not the largest rate any vehicle has
+        w = max(math.sqrt(a[4] * a[4] + a[5] * a[5] + a[6] * a[6]),
+                math.sqrt(b[4] * b[4] + b[5] * b[5] + b[6] * b[6]))
+        allowed = (w + lim.max_angular_accel_rad_s2 * tol) * tol + lim.attitude_slack_rad
+        if _angle(a[:4], b[:4]) > allowed:
             return "attitude jump"
         return None
 

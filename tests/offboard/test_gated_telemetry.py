@@ -33,7 +33,9 @@ async def test_a_few_bad_samples_are_rejected_and_the_mission_completes(n: int, 
     f = await fly_lockstep("sih_quadx", mission("hover"), during=during)
     r = f.result
     assert r.mission_completed and r.landed and r.disarmed and not r.failsafe
-    assert f.flight.tracker.gate.rejected_total == n
+    # every corrupted sample the tracker used was rejected (a corrupted ODOMETRY is not used
+    # while the primary streams are fresh)
+    assert 1 <= f.flight.tracker.gate.rejected_total <= n
     # the same tracking as a clean flight (measured 2026-12-18: 0.7 mm 3D RMS clean)
     assert math.sqrt(sum(v * v for v in r.rms_pos_err_m)) < 0.005
     assert math.degrees(tilt[0]) < 15.0
@@ -41,10 +43,11 @@ async def test_a_few_bad_samples_are_rejected_and_the_mission_completes(n: int, 
 
 @pytest.mark.parametrize("kind", [0, 1], ids=["nan", "wild"])
 async def test_a_long_run_of_bad_samples_holds_and_lands_the_vehicle(kind: int) -> None:
-    during, tilt = _corrupt_at(9.0, 3000, kind)  # 3 s of 500 bad messages a second
+    during, tilt = _corrupt_at(9.0, 3000, kind)  # about 5 s of every position/attitude stream
     f = await fly_lockstep("sih_quadx", mission("hover"), during=during)
     r = f.result
     assert r.landed and r.disarmed
-    assert "stale" in r.failsafe or r.mission_completed, r.failsafe
-    assert f.flight.tracker.gate.rejected_total >= 2500
+    # no good sample for telemetry_timeout_s: hold, then land after stale_land_after_s
+    assert "stale" in r.failsafe, r.failsafe
+    assert f.flight.tracker.gate.rejected_total >= 1000
     assert math.degrees(tilt[0]) < 30.0  # held level, landed: no flyaway
