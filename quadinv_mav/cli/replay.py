@@ -81,6 +81,7 @@ def run(args: argparse.Namespace) -> int:
     from quadinv_mav.logs.tlog_reader import TlogReader
 
     reader = TlogReader(path, dialect=args.dialect, progress=progress)
+    reader.check_is_tlog()  # a file that is not a tlog: one line now, not a scan to its end
     try:
         if args.stream:
             from quadinv_mav.logs.restream import restream
@@ -224,9 +225,6 @@ def _emit_summary(args: argparse.Namespace, s: dict[str, Any]) -> None:
         return
     empty = " (the file is empty)" if s.get("bytes") == 0 else ""
     print(f"{s.get('file')}: {s['messages']} messages, {s['duration_s']:.1f} s{empty}")
-    if s["messages"] == 0 and s.get("bytes") and s.get("format") != "ulog":
-        print("  no tlog record found: this is not a tlog (a raw MAVLink stream without "
-              "timestamps or a DataFlash .bin looks like this)")
     for v in s["vehicles"]:
         if "sysid" in v and s.get("format") != "ulog":
             clock = (f", vehicle clock {v['vehicle_clock_s']:.1f} s"

@@ -25,7 +25,6 @@ from typing import Any
 
 from quadinv_mav.logs.tlog import LINK_OUTGOING
 from quadinv_mav.logs.tlog_reader import TlogReader
-from quadinv_mav.mavlink.codec import frame_length
 
 SETPOINT_IDS = frozenset({82, 84, 86, 139})
 COMMAND_LONG = 76
@@ -47,7 +46,6 @@ class CommandStream:
 
 def command_stream(source: str | Path | bytes) -> CommandStream:
     reader = TlogReader(source, decode={COMMAND_LONG})
-    data = reader.data
     sps: list[tuple[int, bytes]] = []
     start = end = None
     for t, msgid, _sys, _comp, _seq, values, version, off in reader.records():
@@ -55,9 +53,9 @@ def command_stream(source: str | Path | bytes) -> CommandStream:
             continue
         if msgid in SETPOINT_IDS:
             head = 10 if version == 2 else 6
-            n = frame_length(data, off + 8) or 0
-            sig = 13 if version == 2 and data[off + 10] & 1 else 0
-            sps.append((msgid, bytes(data[off + 8 + head:off + 8 + n - 2 - sig])))
+            frame = reader.frame(off)
+            sig = 13 if version == 2 and frame[2] & 1 else 0
+            sps.append((msgid, frame[head:len(frame) - 2 - sig]))
         elif msgid == COMMAND_LONG and values is not None:
             command, p1, p2 = values[2], values[4], values[5]
             if command == MAV_CMD_COMPONENT_ARM_DISARM and p1 == 1.0 and start is None:

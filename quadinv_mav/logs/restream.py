@@ -18,7 +18,6 @@ from collections.abc import Awaitable, Callable, Iterable
 from quadinv_mav.logs.export import select_msgids
 from quadinv_mav.logs.tlog import LINK_OUTGOING
 from quadinv_mav.logs.tlog_reader import TlogReader
-from quadinv_mav.mavlink.codec import frame_length
 
 log = logging.getLogger(__name__)
 
@@ -64,7 +63,6 @@ async def restream_async(reader: TlogReader, url: str, *, speed: float = 1.0,
     skip_sources = non_vehicle_sources(reader)
     transport = make_transport(parse_connection(url), lambda _b: None)
     await transport.open()
-    data = reader.data
     reader.decode = None
     sent = 0
     try:
@@ -82,8 +80,7 @@ async def restream_async(reader: TlogReader, url: str, *, speed: float = 1.0,
             delay = wall0 + (t - log_t0) / 1e6 / speed - clock()
             if delay > 0.0005:
                 await sleep(delay)
-            n = frame_length(data, off + 8) or 0
-            transport.write(data[off + 8:off + 8 + n])
+            transport.write(reader.frame(off))
             sent += 1
     finally:
         await transport.close()

@@ -257,6 +257,12 @@ def _vehicle_clock(tel: Telemetry, pairs: list[tuple[float, float]]) -> None:
 
 # --- ulog ------------------------------------------------------------------------------------
 
+ULOG_TOPICS = ("vehicle_local_position", "vehicle_attitude", "vehicle_angular_velocity",
+               "vehicle_attitude_setpoint", "vehicle_rates_setpoint",
+               "vehicle_local_position_setpoint", "actuator_outputs", "vehicle_status")
+"""The topics :func:`telemetry_from_ulog` reads (pyulog loads no others)."""
+
+
 def _topic(ulog: Any, name: str) -> Any:
     ds = [d for d in ulog.data_list if d.name == name]
     return min(ds, key=lambda d: d.multi_id) if ds else None
@@ -266,7 +272,7 @@ def telemetry_from_ulog(path: str | Path, progress: Any = None) -> Telemetry:
     """Extract the vehicle's channels from a PX4 ULog through pyulog."""
     from quadinv_mav.logs.ulog import open_ulog
 
-    ulog = open_ulog(path, progress)
+    ulog = open_ulog(path, progress, topics=list(ULOG_TOPICS))  # only these in memory
     t0 = ulog.start_timestamp
     tel = Telemetry(source=str(path), vehicle=str(ulog.msg_info_dict.get("ver_hw", "PX4")),
                     t0_unix_s=0.0)

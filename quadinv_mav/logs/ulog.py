@@ -15,13 +15,23 @@ import logging
 import os
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, BinaryIO
 
 import numpy as np
 
 from quadinv_mav.errors import LogFormatError
 
 log = logging.getLogger(__name__)
+
+_TAIL_CHUNK = 1 << 20
+_ZEROS = bytes(_TAIL_CHUNK)
+
+
+def _leading_zeros(b: bytes) -> int:
+    """How many bytes ``b`` starts with are zero (a whole chunk compared at memcmp speed)."""
+    if b == (_ZEROS if len(b) == _TAIL_CHUNK else _ZEROS[:len(b)]):
+        return len(b)
+    return len(b) - len(b.lstrip(b"\0"))
 
 # PX4 vehicle_status.nav_state (uORB vehicle_status.msg)
 NAV_STATES = {0: "MANUAL", 1: "ALTCTL", 2: "POSCTL", 3: "AUTO_MISSION", 4: "AUTO_LOITER",
@@ -53,19 +63,24 @@ class _ProgressFile:
         return getattr(self._f, name)
 
 
-def open_ulog(path: str | Path, progress: Callable[[int, int], None] | None = None) -> Any:
+def open_ulog(path: str | Path, progress: Callable[[int, int], None] | None = None, *,
+              topics: list[str] | None = None, count_others: bool = False) -> Any:
     """``pyulog.ULog(path)``; its stdout warnings go to logging, its errors become one
-    LogFormatError line. ``progress(done_bytes, total_bytes)`` follows the parse."""
-    from pyulog import ULog
+    LogFormatError line. ``progress(done_bytes, total_bytes)`` follows the parse.
 
+    ``topics``: load only these topics' samples (pyulog's ``message_name_filter_list``). With
+    ``count_others`` the other topics are not dropped but counted (:class:`_CountingULog`:
+    ``ulog.counted``), so that memory does not grow with the log."""
     captured = io.StringIO()
     try:
         with contextlib.redirect_stdout(captured), open(path, "rb") as f:
             src: Any = f if progress is None else _ProgressFile(
                 f, os.fstat(f.fileno()).st_size, progress)
-            ulog = ULog(src)
+            ulog = _ulog_class()(src, topics, count_others)
     except OSError as exc:
         raise LogFormatError(f"cannot read ULog {path}: {exc.strerror or exc}") from None
+    except MemoryError:
+        raise LogFormatError(f"cannot read ULog {path}: out of memory") from None
     except Exception as exc:  # pyulog raises bare exceptions on corrupt files
         raise LogFormatError(f"cannot read ULog {path}: {exc}") from None
     finally:
@@ -73,6 +88,119 @@ def open_ulog(path: str | Path, progress: Callable[[int, int], None] | None = No
             if line.strip():
                 log.warning("pyulog: %s", line.strip())
     return ulog
+
+
+class _Count:
+    """Stands in for a pyulog subscription's sample buffer (``buffer += sample``): counts the
+    samples and keeps the first and last timestamp instead of the bytes."""
+
+    __slots__ = ("first", "last", "n", "size", "t_off")
+
+    def __init__(self, t_off: int, size: int) -> None:
+        self.n = self.first = self.last = 0
+        self.t_off, self.size = t_off, size
+
+    def __iadd__(self, sample: bytes) -> _Count:
+        t = int.from_bytes(sample[self.t_off:self.t_off + 8], "little")
+        if not self.n:
+            self.first = t
+        self.last = t
+        self.n += 1
+        return self
+
+    def __len__(self) -> int:
+        return self.n * self.size
+
+
+_ULOG: Any = None
+
+
+def _ulog_class() -> Any:
+    """pyulog's ``ULog`` with two changes that leave its results as they are:
+
+    * **zero runs skipped at once.** pyulog steps through a corrupt stretch one byte at a time
+      (``_check_packet_corruption``, then ``seek(-2, 1)``), about 3 us a byte: a zero-filled
+      block of 1 GB took an hour. Every position in a run of zeros reads the header
+      (size 0, type 0), which pyulog only steps over, so here the file is positioned at the
+      last such position at once (the sync search pyulog then runs finds no sync in zeros).
+    * **counting** (``count_others``): the samples of the topics given are kept, the others
+      only counted: ``counted`` lists ``(name, multi_id, samples, first_timestamp,
+      last_timestamp)`` of every data set pyulog would have made, in ``data_list``'s order.
+      pyulog accumulates each subscription's samples in ``sub.buffer`` and turns the non-empty
+      buffers into ``data_list`` when a section ends (``_read_file_data``: ``popitem`` until
+      the subscriptions are empty, then sorted by name and multi id). Here the buffer of a
+      counted topic is a :class:`_Count` and the subscriptions dict notes each one as it is
+      popped, so the counts are those of pyulog's own walk (its corruption handling, appended
+      sections, re-used message ids). Checked against a full parse on every shared ULog
+      (tests/logs/test_ulog.py).
+    """
+    global _ULOG
+    if _ULOG is not None:
+        return _ULOG
+    from pyulog import ULog
+
+    class _Subscriptions(dict[int, Any]):
+        def __init__(self, owner: Any) -> None:
+            super().__init__()
+            self._owner = owner
+
+        def __setitem__(self, msg_id: int, sub: Any) -> None:
+            if self._owner.count_others and sub.message_name not in self._owner.keep_topics:
+                sub.buffer = _Count(sub.timestamp_offset, sub.dtype.itemsize)
+            super().__setitem__(msg_id, sub)
+
+        def popitem(self) -> tuple[int, Any]:
+            msg_id, sub = super().popitem()
+            buf = sub.buffer
+            if len(buf):
+                if isinstance(buf, _Count):
+                    entry = (sub.message_name, sub.multi_id, buf.n, buf.first, buf.last)
+                    sub.buffer = b""  # pyulog makes no data set of it
+                else:
+                    n = len(buf) // sub.dtype.itemsize
+                    t = sub.timestamp_offset
+                    last = (n - 1) * sub.dtype.itemsize + t
+                    entry = (sub.message_name, sub.multi_id, n,
+                             int.from_bytes(buf[t:t + 8], "little"),
+                             int.from_bytes(buf[last:last + 8], "little"))
+                self._owner.counted.append(entry)
+            return msg_id, sub
+
+    class QuadinvULog(ULog):
+        def __init__(self, log_file: Any, topics: list[str] | None,
+                     count_others: bool) -> None:
+            self.count_others = count_others
+            self.keep_topics = frozenset(topics or ())
+            self.counted: list[tuple[str, int, int, int, int]] = []
+            super().__init__(log_file, None if count_others else topics)
+
+        def _load_file(self, *args: Any, **kwargs: Any) -> None:
+            self._subscriptions = _Subscriptions(self)
+            super()._load_file(*args, **kwargs)
+
+        def _read_file_data(self, *args: Any, **kwargs: Any) -> None:
+            super()._read_file_data(*args, **kwargs)
+            self.counted.sort(key=lambda e: (e[0], e[1]))  # as pyulog sorts data_list
+
+        def _check_packet_corruption(self, header: Any) -> bool:
+            corrupt: bool = super()._check_packet_corruption(header)
+            if corrupt and header.msg_type == 0 and header.msg_size == 0:
+                # at p + 3 after a zero header at p; pyulog seeks back 2 (to p + 1) next
+                f = self._file_handle
+                p = f.tell() - 3
+                q = p + 3  # bytes p .. q - 1 are zeros
+                while True:
+                    chunk = f.read(_TAIL_CHUNK)
+                    z = _leading_zeros(chunk)
+                    q += z
+                    if z < len(chunk) or not chunk:
+                        break
+                # the last zero header starts at q - 3 (its successors reach data)
+                f.seek(max(q - 3, p) + 1 + 2)
+            return corrupt
+
+    _ULOG = QuadinvULog
+    return QuadinvULog
 
 
 def _identity(params: dict[str, Any]) -> dict[str, Any]:
@@ -91,15 +219,50 @@ def _identity(params: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
-def truncated_tail(data: bytes, appended_offsets: list[int]) -> int:
+def truncated_tail(data: bytes | BinaryIO, appended_offsets: list[int]) -> int:
     """Bytes of an incomplete last ULog message: walk the ``[u16 size][u8 type][payload]``
     framing from the 16-byte file header, up to each appended-data offset in turn as pyulog
-    does (it reads each section up to the next offset, then seeks there)."""
-    n = len(data)
+    does (it reads each section up to the next offset, then seeks there). ``data``: the bytes,
+    or a binary file read in chunks (only the message headers are looked at; a run of zeros,
+    3-byte empty headers one after the other, is crossed in one step)."""
+    if isinstance(data, bytes | bytearray):
+        data = io.BytesIO(data)
+    f = data
+    n = f.seek(0, os.SEEK_END)
+    buf, b0 = b"", 0  # buf holds the file's bytes from offset b0
+
+    def at(p: int, need: int) -> int:
+        """Position of ``p`` in ``buf``, reading so that ``need`` bytes from it are there."""
+        nonlocal buf, b0
+        if p < b0 or p + need > b0 + len(buf):
+            f.seek(p)
+            buf, b0 = f.read(max(_TAIL_CHUNK, need)), p
+        return p - b0
+
+    def zeros_end(p: int) -> int:
+        """The first non-zero byte at or after ``p`` (or the end)."""
+        while p < n:
+            i = at(p, 1)
+            rest = buf[i:] if i else buf
+            z = _leading_zeros(rest)
+            p += z
+            if z < len(rest):
+                break
+        return p
+
     p = 16
     for seg_end in [*sorted(o for o in appended_offsets if 16 < o < n), n]:
-        while n - p >= 3 and p + 3 + (data[p] | data[p + 1] << 8) <= seg_end:
-            p += 3 + (data[p] | data[p + 1] << 8)
+        while n - p >= 3:
+            i = at(p, 2)
+            size = buf[i] | buf[i + 1] << 8
+            if p + 3 + size > seg_end:
+                break
+            if size:
+                p += 3 + size
+                continue
+            # empty headers: the walk steps 3 bytes while both size bytes are zero
+            q = zeros_end(p)
+            p += 3 * (min(q - 2 - p, n - 3 - p, seg_end - 3 - p) // 3 + 1)
         if seg_end < n:
             p = seg_end
     return max(n - p, 0)
@@ -107,10 +270,13 @@ def truncated_tail(data: bytes, appended_offsets: list[int]) -> int:
 
 def summarize_ulog(path: str | Path,
                    progress: Callable[[int, int], None] | None = None) -> dict[str, Any]:
-    ulog = open_ulog(path, progress)
+    """The summary; pyulog keeps the samples of ``vehicle_status`` only (the timeline) and
+    counts the other topics' (memory does not grow with the log)."""
+    ulog = open_ulog(path, progress, topics=["vehicle_status"], count_others=True)
     appended = [int(o) for o in getattr(ulog, "_appended_offsets", None) or []]
     try:
-        truncated = truncated_tail(Path(path).read_bytes(), appended)
+        with open(path, "rb") as f:
+            truncated = truncated_tail(f, appended)
     except OSError as exc:
         raise LogFormatError(f"cannot read ULog {path}: {exc}") from None
     skipped: dict[str, int] = {"truncated": truncated} if truncated else {}
@@ -119,12 +285,12 @@ def summarize_ulog(path: str | Path,
     t0 = ulog.start_timestamp
     by_type: dict[str, int] = {}
     rates: dict[str, float | None] = {}
-    for d in ulog.data_list:
-        name = d.name if d.multi_id == 0 else f"{d.name}.{d.multi_id}"
-        ts = np.asarray(d.data["timestamp"], dtype=float)
-        by_type[name] = len(ts)
-        span = (ts[-1] - ts[0]) / 1e6 if len(ts) > 1 else 0.0
-        rates[name] = round((len(ts) - 1) / span, 2) if span > 0 else None
+    for topic, multi_id, samples, first, last in ulog.counted:
+        name = topic if multi_id == 0 else f"{topic}.{multi_id}"
+        by_type[name] = samples
+        # numpy floats as before (numpy's round differs from Python's in the last digit)
+        span = (np.float64(last) - np.float64(first)) / 1e6 if samples > 1 else 0.0
+        rates[name] = round((samples - 1) / span, 2) if span > 0 else None
     info = ulog.msg_info_dict
     timeline: list[dict[str, Any]] = []
     vs = [d for d in ulog.data_list if d.name == "vehicle_status" and d.multi_id == 0]

@@ -74,12 +74,13 @@ def test_json_export_with_wildcards_and_exclusions(capsys, shared_log):
     assert lines[0]["meta"]["srcSystem"] == 1 and "load" in lines[0]["data"]
 
 
-def test_a_file_of_garbage_is_summarised_not_a_traceback(capsys, tmp_path):
+def test_a_file_that_is_not_a_tlog_is_refused_in_one_line(capsys, tmp_path):
     bad = tmp_path / "junk.tlog"
     bad.write_bytes(bytes(range(256)) * 40)
-    rc, out, _ = _run(capsys, bad, "--json")
-    s = json.loads(out)
-    assert rc == 0 and s["messages"] == 0 and sum(s["skipped"].values()) == 256 * 40
+    for extra in ((), ("--json",), ("--format", "csv"), ("--controller",)):
+        rc, out, err = _run(capsys, bad, *extra)
+        assert rc == 2 and out == "" and len(err.strip().splitlines()) == 1
+        assert "is not a tlog: no MAVLink record" in err and "its 10240 bytes" in err
 
 
 def test_missing_log_and_unknown_type_are_one_line_errors(capsys, tmp_path, shared_log):
@@ -148,10 +149,10 @@ def test_a_corrupt_input_gives_a_clear_report_never_a_traceback(kind, capsys, tm
     path = _damaged(kind, tmp_path, shared_log)
     rc, out, err = _run(capsys, path, "--json")
     assert "Traceback" not in out + err
-    if kind in ("directory", "missing", "empty_ulg"):
+    if kind in ("directory", "missing", "empty_ulg", "random"):
         assert rc == 2 and out == "" and len(err.strip().splitlines()) == 1
         assert {"directory": "is a directory", "missing": "does not exist",
-                "empty_ulg": "cannot read ULog"}[kind] in err
+                "empty_ulg": "cannot read ULog", "random": "is not a tlog"}[kind] in err
         return
     s = json.loads(out)
     assert rc == 0
@@ -161,15 +162,12 @@ def test_a_corrupt_input_gives_a_clear_report_never_a_traceback(kind, capsys, tm
         assert 0 < s["skipped"]["truncated"] < 1 << 16 and 5 < s["duration_s"] < 31.1
         return
     skipped = sum(s["skipped"].values())
-    good = {"truncated": 0.49, "zero_filled": 0.9, "random": 0.0, "flipped_bits": 0.9,
-            "empty_tlog": 0.0}[kind]
+    good = {"truncated": 0.49, "zero_filled": 0.9, "flipped_bits": 0.9, "empty_tlog": 0.0}[kind]
     assert s["messages"] >= good * 16187 and skipped <= size
     if kind == "truncated":
         assert 0 < s["skipped"]["truncated"] <= 5 + 280
     elif kind == "zero_filled":
         assert s["skipped"]["zero_fill"] >= 39_000
-    elif kind == "random":
-        assert s["messages"] == 0 and s["skipped"] == {"garbage": size}
     elif kind == "flipped_bits":
         # the CRC does not cover timestamps: flipped time bits are outliers, not 1e5 years
         assert s["time_outliers"] > 0 and s["duration_s"] == pytest.approx(570.8, abs=0.1)
@@ -178,7 +176,6 @@ def test_a_corrupt_input_gives_a_clear_report_never_a_traceback(kind, capsys, tm
         assert s["messages"] == 0 and s["skipped"] == {} and s["bytes"] == 0
     rc, text, err = _run(capsys, path)  # the text report says the same in words
     assert rc == 0 and "skipped:" in text and "Traceback" not in text + err
-    assert ("no tlog record found" in text) == (kind == "random")
     rc, out, err = _run(capsys, path, "--format", "csv")
     assert rc == 0 and len(out.splitlines()) == s["messages"] + 1  # the header row too
 
@@ -191,7 +188,7 @@ def test_controller_replay_of_a_corrupt_log_is_finite_or_one_line(kind, capsys, 
     rc, out, err = _run(capsys, path, "--controller", "--json", "--rate", "20")
     assert "Traceback" not in out + err
     if kind == "random":
-        assert rc == 2 and "no MAVLink message could be read" in err
+        assert rc == 2 and "is not a tlog" in err and len(err.strip().splitlines()) == 1
         return
     res = json.loads(out)
     assert rc == 0 and res["finite_fraction"] == 1.0 and res["samples"] > 100

@@ -74,8 +74,9 @@ def test_counts_per_type_agree_with_pymavlink_except_where_documented(tlog):
 
 def test_every_byte_is_a_good_record_or_skipped_with_a_reason(tlog):
     reader = TlogReader(tlog)
-    good = _record_bytes(reader.data, reader)
-    assert good + reader.stats.skipped_bytes() == len(reader.data)
+    data = tlog.read_bytes()
+    good = _record_bytes(data, reader)
+    assert good + reader.stats.skipped_bytes() == len(data)
     assert reader.stats.messages > 1000
     assert not reader.stats.time_outliers  # real jumps and gaps are not damaged timestamps
 
