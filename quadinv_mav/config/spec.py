@@ -186,6 +186,9 @@ def read_toml(path: str | Path) -> dict[str, Any]:
         raise ConfigError(f"{p}: no such file") from None
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{p}: invalid TOML: {exc}") from None
+    except UnicodeDecodeError as exc:  # tomllib decodes the whole file first
+        raise ConfigError(f"{p}: invalid TOML: not UTF-8 text (byte {exc.start}: "
+                          f"{exc.reason})") from None
     except OSError as exc:
         raise ConfigError(f"{p}: cannot read: {exc.strerror}") from None
 

@@ -12,6 +12,7 @@ from __future__ import annotations
 import contextlib
 import io
 import logging
+import math
 import os
 from collections.abc import Callable
 from pathlib import Path
@@ -38,6 +39,14 @@ NAV_STATES = {0: "MANUAL", 1: "ALTCTL", 2: "POSCTL", 3: "AUTO_MISSION", 4: "AUTO
               5: "AUTO_RTL", 10: "ACRO", 12: "DESCEND", 13: "TERMINATION", 14: "OFFBOARD",
               15: "STAB", 17: "AUTO_TAKEOFF", 18: "AUTO_LAND", 19: "AUTO_FOLLOW_TARGET",
               20: "AUTO_PRECLAND", 21: "ORBIT", 22: "AUTO_VTOL_TAKEOFF"}
+
+
+def _int(v: Any) -> int | None:
+    """An integer info or parameter value; None for anything else (a damaged log can give an
+    info message any type: bytes, a NaN float)."""
+    if isinstance(v, bool) or not isinstance(v, int | float | np.integer | np.floating):
+        return None
+    return int(v) if math.isfinite(v) else None
 
 
 def _release(v: int) -> str:
@@ -112,12 +121,31 @@ class _Count:
         return self.n * self.size
 
 
+class _ShortReads:
+    """A binary file that remembers whether its last read came up short (the end)."""
+
+    def __init__(self, f: Any) -> None:
+        self._f = f
+        self.short = False
+
+    def read(self, n: int = -1) -> bytes:
+        data: bytes = self._f.read(n)
+        self.short = 0 <= n != len(data)
+        return data
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._f, name)
+
+
 _ULOG: Any = None
 
 
 def _ulog_class() -> Any:
-    """pyulog's ``ULog`` with two changes that leave its results as they are:
+    """pyulog's ``ULog`` with these changes (its results on every log it can read unchanged):
 
+    * **no endless loop on a message cut by the end of the file in the definitions**: pyulog
+      seeks back by the size the header claims, before the message, and reads it again for
+      ever; here the walk ends there.
     * **zero runs skipped at once.** pyulog steps through a corrupt stretch one byte at a time
       (``_check_packet_corruption``, then ``seek(-2, 1)``), about 3 us a byte: a zero-filled
       block of 1 GB took an hour. Every position in a run of zeros reads the header
@@ -182,8 +210,25 @@ def _ulog_class() -> Any:
             super()._read_file_data(*args, **kwargs)
             self.counted.sort(key=lambda e: (e[0], e[1]))  # as pyulog sorts data_list
 
+        def _read_file_definitions(self) -> None:
+            attrs = self.__dict__  # pyulog's _file_handle, wrapped for the definitions only
+            raw = attrs["_file_handle"]
+            attrs["_file_handle"] = _ShortReads(raw)
+            try:
+                super()._read_file_definitions()
+            finally:
+                attrs["_file_handle"] = raw
+
         def _check_packet_corruption(self, header: Any) -> bool:
             corrupt: bool = super()._check_packet_corruption(header)
+            f = self._file_handle
+            if corrupt and isinstance(f, _ShortReads) and f.short:
+                # pyulog's definitions walk seeks back by the claimed size even when the read
+                # came up short at the end of the file: back before the message, for ever (a
+                # 465-byte file hung it). There is nothing after a short read: stay at the end
+                # (pyulog's seek(-2 - size, 1) lands there and its next read finds nothing).
+                f.seek(f.tell() + 2 + header.msg_size)
+                return corrupt
             if corrupt and header.msg_type == 0 and header.msg_size == 0:
                 # at p + 3 after a zero header at p; pyulog seeks back 2 (to p + 1) next
                 f = self._file_handle
@@ -205,17 +250,17 @@ def _ulog_class() -> Any:
 
 def _identity(params: dict[str, Any]) -> dict[str, Any]:
     """sysid / compid / autopilot / type as the tlog summary has them, from the PX4 parameters
-    MAV_SYS_ID, MAV_COMP_ID and MAV_TYPE (names of pymavlink's MAV_TYPE enum)."""
+    MAV_SYS_ID, MAV_COMP_ID and MAV_TYPE (names of pymavlink's MAV_TYPE enum); a value that is
+    not a finite number is left out."""
     from pymavlink.dialects.v20 import common
 
     out: dict[str, Any] = {"autopilot": "PX4"}
     for key, name in (("sysid", "MAV_SYS_ID"), ("compid", "MAV_COMP_ID")):
-        if name in params:
-            out[key] = int(params[name])
-    if "MAV_TYPE" in params:
-        entry = common.enums["MAV_TYPE"].get(int(params["MAV_TYPE"]))
-        out["type"] = (entry.name.removeprefix("MAV_TYPE_") if entry is not None
-                       else str(int(params["MAV_TYPE"])))
+        if (v := _int(params.get(name))) is not None:
+            out[key] = v
+    if (t := _int(params.get("MAV_TYPE"))) is not None:
+        entry = common.enums["MAV_TYPE"].get(t)
+        out["type"] = entry.name.removeprefix("MAV_TYPE_") if entry is not None else str(t)
     return out
 
 
@@ -316,7 +361,8 @@ def summarize_ulog(path: str | Path,
         "duration_s": round((ulog.last_timestamp - t0) / 1e6, 3),
         "vehicles": [{**_identity(ulog.initial_parameters),
                       "sys_name": info.get("sys_name"), "hardware": info.get("ver_hw"),
-                      "firmware": _release(int(release)) if release is not None else None,
+                      "firmware": _release(r) if (r := _int(release)) is not None else (
+                          None if release is None else repr(release)),
                       "git": info.get("ver_sw"), "autostart": ulog.initial_parameters.get(
                           "SYS_AUTOSTART")}],
         "timeline": timeline,
