@@ -7,7 +7,7 @@ bytes:
 
 * ``garbage``: no frame starts here (wrong magic byte),
 * ``bad_crc``: a frame header was found but its CRC does not match,
-* ``unknown_msgid``: a well-formed frame (the next byte starts a frame, or the buffer ends) of a
+* ``unknown_msgid``: a well-formed frame (the next byte starts a frame, or the stream ends) of a
   message the dialect lacks, so its CRC cannot be checked; also counted in ``unknown``,
 * ``truncated``: an incomplete frame at the end of the stream (only after :meth:`flush`).
 
@@ -126,6 +126,12 @@ class FrameScanner:
                 xb = extras.get(msgid)
             if xb is None:
                 nxt = p + total
+                if nxt == n and not eof and msgid >= 0:
+                    # whether the next byte starts a frame is for the next feed to tell (a
+                    # good frame may start inside this one): wait, as a frame running past does
+                    self._skip(p - skip_from, None)
+                    skip_from = p
+                    break
                 plausible = msgid >= 0 and (nxt == n or buf[nxt] in (MAGIC_V1, MAGIC_V2))
                 if plausible:
                     self._skip(p - skip_from, None)

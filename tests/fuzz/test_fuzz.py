@@ -89,6 +89,25 @@ def test_a_ulog_whose_release_info_is_not_an_integer_is_summarised():
     json.dumps(s)
 
 
+def test_the_stream_scanner_finds_the_same_frames_whatever_the_feed_boundaries():
+    """Found by the codec target: a frame of a message the dialect lacks that ended exactly at
+    the end of a feed was taken as well-framed and skipped whole, and with it the start of a
+    good SYSTEM_TIME frame inside it; fed at once the frame was found."""
+    from quadinv_mav.mavlink.codec import Codec
+    from quadinv_mav.mavlink.codec_scan import FrameScanner
+
+    data = (REGRESSIONS / "scanner_unknown_frame_at_a_feed_boundary.bin").read_bytes()
+    codec = Codec("all")
+    whole = FrameScanner(codec)
+    frames = whole.feed(data) + whole.flush()
+    assert [(f.msgid, len(f.payload)) for f in frames] == [(2, 10)]
+    for cut in range(len(data) + 1):
+        split = FrameScanner(codec)
+        parts = split.feed(data[:cut]) + split.feed(data[cut:]) + split.flush()
+        assert [tuple(f) for f in parts] == [tuple(f) for f in frames], cut
+        assert sum(split.skipped.values()) == sum(whole.skipped.values()) == len(data) - 22
+
+
 def test_a_mission_file_that_is_not_utf8_is_one_config_error(tmp_path):
     """Found by the mission_toml target: tomllib decodes the whole file first, and its
     UnicodeDecodeError went past read_toml as a traceback."""
