@@ -267,6 +267,8 @@ class TlogReader:
             return 0
         m = data[q + 8]
         if m == 0xFD:
+            if n - q < 20:  # shorter than any MAVLink 2 record (its msgid bytes run past)
+                return 0
             plen, inc = data[q + 9], data[q + 10]
             if inc & 0xFE:
                 return 0

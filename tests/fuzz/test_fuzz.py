@@ -108,6 +108,25 @@ def test_the_stream_scanner_finds_the_same_frames_whatever_the_feed_boundaries()
         assert sum(split.skipped.values()) == sum(whole.skipped.values()) == len(data) - 22
 
 
+def test_a_tlog_ending_in_a_v2_magic_16_to_19_bytes_before_its_end_is_read():
+    """Found by the tlog target (main's ``replay`` too): resynchronising onto a candidate
+    record 16-19 bytes before the end read its MAVLink 2 msgid past the end (IndexError)."""
+    from quadinv_mav.logs.tlog_reader import TlogReader
+
+    found = (REGRESSIONS / "tlog_v2_magic_17_bytes_before_the_end.tlog").read_bytes()
+    reader = TlogReader(found)
+    assert len(list(reader.records())) == 60 == reader.stats.messages
+    good = (REPO / "tests" / "data" / "px4_quad_bench_2019-11-20_mavometer.tlog").read_bytes()
+    head = good[:2000]
+    stamp = good[:8]  # a plausible record time, so that the candidate is looked at
+    for tail in range(8, 12):
+        data = head + b"\x00" + stamp + b"\xfd" + bytes(tail - 1)
+        reader = TlogReader(data)
+        recs = list(reader.records())
+        frames = sum(8 + len(reader.frame(r[7])) for r in recs)  # the window is the bytes
+        assert frames + reader.stats.skipped_bytes() == len(data) and len(recs) > 10
+
+
 def test_a_mission_file_that_is_not_utf8_is_one_config_error(tmp_path):
     """Found by the mission_toml target: tomllib decodes the whole file first, and its
     UnicodeDecodeError went past read_toml as a traceback."""
