@@ -49,6 +49,15 @@ def _int(v: Any) -> int | None:
     return int(v) if math.isfinite(v) else None
 
 
+def _text(v: Any) -> str | None:
+    """A string info value as text (a damaged log can log it as bytes, a number, an array)."""
+    if v is None or isinstance(v, str):
+        return v
+    if isinstance(v, bytes | bytearray):
+        return bytes(v).decode("utf-8", "replace")
+    return repr(v)
+
+
 def _release(v: int) -> str:
     kinds = {0: "dev", 64: "alpha", 128: "beta", 192: "rc", 255: "release"}
     return f"{v >> 24 & 0xFF}.{v >> 16 & 0xFF}.{v >> 8 & 0xFF} {kinds.get(v & 0xFF, v & 0xFF)}"
@@ -360,10 +369,11 @@ def summarize_ulog(path: str | Path,
         "skipped": skipped,
         "duration_s": round((ulog.last_timestamp - t0) / 1e6, 3),
         "vehicles": [{**_identity(ulog.initial_parameters),
-                      "sys_name": info.get("sys_name"), "hardware": info.get("ver_hw"),
+                      "sys_name": _text(info.get("sys_name")),
+                      "hardware": _text(info.get("ver_hw")),
                       "firmware": _release(r) if (r := _int(release)) is not None else (
                           None if release is None else repr(release)),
-                      "git": info.get("ver_sw"), "autostart": ulog.initial_parameters.get(
+                      "git": _text(info.get("ver_sw")), "autostart": ulog.initial_parameters.get(
                           "SYS_AUTOSTART")}],
         "timeline": timeline,
         "gaps": [{"t_s": round((int(t) - t0) / 1e6, 3), "length_s": round(int(ms) / 1e3, 3)}

@@ -127,6 +127,17 @@ def test_a_tlog_ending_in_a_v2_magic_16_to_19_bytes_before_its_end_is_read():
         assert frames + reader.stats.skipped_bytes() == len(data) and len(recs) > 10
 
 
+def test_a_ulog_whose_text_info_is_logged_as_bytes_prints_as_json():
+    """Found by the ulog target: ``ver_sw`` logged as uint8_t[40] reached the summary as bytes
+    and ``replay --json`` died in json.dumps."""
+    path = REGRESSIONS / "ulog_git_info_as_bytes.ulg"
+    proc = subprocess.run([sys.executable, "-m", "quadinv_mav.cli.main", "replay", str(path),
+                           "--json"], capture_output=True, text=True, timeout=120, cwd=REPO)
+    assert proc.returncode == 0 and "Traceback" not in proc.stderr
+    v = json.loads(proc.stdout)["vehicles"][0]
+    assert v["git"] == "cb09dde606861b90e38b1682eebd3fd91be17ab7"
+
+
 def test_a_mission_file_that_is_not_utf8_is_one_config_error(tmp_path):
     """Found by the mission_toml target: tomllib decodes the whole file first, and its
     UnicodeDecodeError went past read_toml as a traceback."""
