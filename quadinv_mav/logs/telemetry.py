@@ -270,7 +270,8 @@ def _vehicle_clock(tel: Telemetry, pairs: list[tuple[float, float]]) -> None:
 
 ULOG_TOPICS = ("vehicle_local_position", "vehicle_attitude", "vehicle_angular_velocity",
                "vehicle_attitude_setpoint", "vehicle_rates_setpoint",
-               "vehicle_local_position_setpoint", "actuator_outputs", "vehicle_status")
+               "vehicle_local_position_setpoint", "actuator_outputs", "vehicle_status",
+               "vehicle_thrust_setpoint", "sensor_combined", "hover_thrust_estimate")
 """The topics :func:`telemetry_from_ulog` reads (pyulog loads no others)."""
 
 
