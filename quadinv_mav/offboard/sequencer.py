@@ -1,0 +1,175 @@
+"""The tick both backends share: the sequence machine, the mission's parts, one control step.
+
+:class:`Sequencer` owns the :class:`~quadinv_mav.offboard.sequence.SequenceMachine`, the
+flight's :class:`~quadinv_mav.offboard.result.Outcome` and, from the mission's first tick, a
+:class:`MissionRun` (safety supervisor, reference stage, lift-off detector). ``compute(t)``
+is one control period: the supervisors read the estimate and post their events, then the
+control pipeline runs if the state flies the controller. ``post(event)`` applies an event and
+carries out the actions that need no I/O (failsafe, completion, the mission's start, the
+controller's reset); the others go to the backend's ``on_action`` (PX4 Hold, the stream hold,
+the landing's start), so ``offboard/flight.py`` (pymavlink) and ``offboard/mavsdk_backend.py``
+(MAVSDK) fly the same rules. No clock is read here: ``now`` is the backend's clock, passed in.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from quadinv_mav.control.mission import Mission
+from quadinv_mav.control.trajectory import Trajectory
+from quadinv_mav.errors import QuadinvError
+from quadinv_mav.offboard.estimate import latest_estimate
+from quadinv_mav.offboard.ground import LiftoffDetector
+from quadinv_mav.offboard.output import Setpoint
+from quadinv_mav.offboard.params import OffboardParams
+from quadinv_mav.offboard.pipeline import ControlPipeline, StepOutput
+from quadinv_mav.offboard.reference import ReferenceStage, since
+from quadinv_mav.offboard.result import Outcome
+from quadinv_mav.offboard.safety import SafetySupervisor
+from quadinv_mav.offboard.sequence import (
+    CONTROLLED,
+    EXPECTED_MODE,
+    FLYING,
+    Action,
+    ControllerFault,
+    Event,
+    LiftedOff,
+    MissionStartDue,
+    SequenceMachine,
+    State,
+)
+from quadinv_mav.offboard.supervisor import Supervisor, mission_event
+from quadinv_mav.offboard.telemetry import TelemetryTracker
+
+log = logging.getLogger(__name__)
+
+_IN_MISSION = (State.MISSION, State.PX4_HOLD)
+"""States whose ticks on the mission's trajectory count in the tracking figures."""
+Tick = tuple[Setpoint, StepOutput | None, bool]
+"""(the setpoint, the pipeline's output when the controller ran, an in-mission sample)."""
+
+
+@dataclass
+class MissionRun:
+    """The parts of the mission being flown (from its first tick on)."""
+
+    supervisor: Supervisor
+    reference: ReferenceStage
+    liftoff: LiftoffDetector
+    t0_s: float
+    """Flight-clock time of the mission's first tick (the law's time counts from it)."""
+    expected_since_s: float
+    """When we last asked PX4 for a mode (the mission monitor gives it time to show it)."""
+
+
+class Sequencer:
+    def __init__(self, mission: Mission, params: OffboardParams, tracker: TelemetryTracker,
+                 idle: Setpoint, hover: Setpoint, *, lockstep: bool,
+                 now: Callable[[], float], on_action: Callable[[Action, Event], None]) -> None:
+        self.mission = mission
+        self.p = params
+        self.tracker = tracker
+        self.idle, self.hover = idle, hover
+        self.lockstep = lockstep
+        self.now = now
+        self.on_action = on_action
+        self.machine = SequenceMachine()
+        self.outcome = Outcome()
+        self.pipeline: ControlPipeline | None = None
+        """The control pipeline (its law is built at arming)."""
+        self.run: MissionRun | None = None
+        self.mission_t0_s: float | None = None
+        """Flight-clock time from which the control loop starts the mission (after arming)."""
+
+    @property
+    def state(self) -> State:
+        return self.machine.state
+
+    def post(self, event: Event) -> None:
+        for a in self.machine.handle(event, self.now()):
+            if a is Action.RECORD_FAILSAFE:
+                if not getattr(event, "planned", False) and not self.outcome.failsafe:
+                    self.outcome.failsafe = getattr(event, "reason", event.text)
+            elif a is Action.MARK_COMPLETED:
+                self.outcome.mission_completed = True
+            elif a is Action.START_MISSION:
+                if not self._start_mission(self.now()):
+                    continue  # no mission to fly: the backend has nothing to start
+            elif a is Action.REQUEST_PX4_HOLD and self.run is not None:
+                self.run.expected_since_s = self.now()
+            elif a is Action.RESET_CONTROLLER:
+                if self.pipeline is not None:
+                    self.pipeline.reset()
+                continue
+            self.on_action(a, event)
+
+    def _start_mission(self, t: float) -> bool:
+        """At a control tick after arming: the mission's trajectory from the state now."""
+        tr = self.tracker
+        here = tr.pos_ned_m
+        assert here is not None
+        psi = tr.state().eta_rad[2]
+        try:
+            traj = self.mission.trajectory(here, psi)
+        except QuadinvError as exc:
+            self.mission_t0_s = None  # not again at the next tick
+            self.post(ControllerFault(f"mission: {exc}"))
+            return False
+        self.run = MissionRun(
+            Supervisor(SafetySupervisor(self.p, here)),
+            ReferenceStage(traj, t, is_mission=True, lockstep=self.lockstep),
+            LiftoffDetector(here[2], tr.on_ground), t, self.now())
+        return True
+
+    def set_trajectory(self, traj: Trajectory) -> None:
+        """Fly ``traj`` from now (a remote command's, the landing descent)."""
+        assert self.run is not None
+        self.run.reference = ReferenceStage(traj, self.now(), is_mission=False,
+                                            lockstep=self.lockstep)
+
+    @property
+    def trajectory(self) -> Trajectory | None:
+        return self.run.reference.trajectory if self.run is not None else None
+
+    def compute(self, t: float) -> Tick:
+        """One control period at flight time ``t`` (never raises)."""
+        m = self.machine
+        if (m.state is State.ARMING and self.mission_t0_s is not None
+                and t >= self.mission_t0_s):
+            self.post(MissionStartDue())
+        state = m.state
+        if state not in FLYING:
+            return self.idle, None, False
+        tr, run, pipeline = self.tracker, self.run, self.pipeline
+        if state is State.PX4_LANDING or run is None or pipeline is None:
+            # PX4 flies the landing (or a landing came before the mission's first tick):
+            # keep-alive setpoints it ignores outside offboard
+            return (self.idle if tr.on_ground else self.hover), None, False
+        est = latest_estimate(tr, t)
+        event, fly = run.supervisor.check(est)
+        if event is not None:
+            self.post(event)
+        if not fly:
+            return self.hover, None, False
+        if m.state in _IN_MISSION:  # the mission's last setpoint still flies its trajectory
+            event = mission_event(t, tr, EXPECTED_MODE[m.state], run.expected_since_s,
+                                  run.reference)
+            if event is not None:
+                self.post(event)
+        assert est.pos_ned_m is not None
+        if run.liftoff.lifted_off(est.pos_ned_m):
+            # Lift-off: forget what the integrators and the observer learnt while the ground
+            # held the vehicle (its commands had no effect there; PX4 does the same with
+            # its landed state).
+            self.post(LiftedOff())
+        if m.state not in CONTROLLED:
+            return self.hover, None, False
+        out = pipeline.step(t, since(t, run.t0_s, lockstep=self.lockstep), est, run.reference)
+        if isinstance(out, str):
+            self.post(ControllerFault(out))
+            return self.hover, None, False
+        in_mission = (run.reference.is_mission and state in _IN_MISSION
+                      and out.reference.within)
+        return out.setpoint, out, in_mission
