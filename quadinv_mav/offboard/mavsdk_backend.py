@@ -8,6 +8,11 @@ control loop, on the wall clock (MAVSDK has no lockstep: run the emulator in rea
 Telemetry comes from the ``position_velocity_ned``, ``attitude_quaternion`` and
 ``attitude_angular_velocity_body`` subscriptions, converted by the same tracker code paths
 (``quadinv_mav.frames``). Identity: MAVSDK's companion computer (1/195).
+
+The rules are the pymavlink backend's: the same sequence table (``offboard/sequence.py``) and
+tick (``offboard/sequencer.py``: supervisors, mission monitor, control pipeline) and the same
+reporting listeners; only the actions that talk to the autopilot are MAVSDK's here (Hold and
+Land through the Action plugin, offboard start, arming).
 """
 
 from __future__ import annotations
@@ -20,18 +25,30 @@ import time
 from collections.abc import Callable, Iterator, Mapping
 from typing import Any
 
-from quadinv_mav import frames
 from quadinv_mav.control.controller import DynamicInversionController
 from quadinv_mav.control.trajectory import goto_trajectory
-from quadinv_mav.errors import FlightError, LinkError, QuadinvError
+from quadinv_mav.errors import FlightError, LinkError
 from quadinv_mav.mavlink.connection import ConnectionSpec
 from quadinv_mav.offboard.clock import WallClock
 from quadinv_mav.offboard.deadline import DeadlineMonitor
-from quadinv_mav.offboard.flight import FlightConfig, FlightResult
-from quadinv_mav.offboard.output import RatesMapper, Setpoint, finite_output
+from quadinv_mav.offboard.output import RatesMapper, Setpoint
+from quadinv_mav.offboard.pipeline import ControlPipeline
 from quadinv_mav.offboard.rate_loop import rate_loop_bandwidth
 from quadinv_mav.offboard.record import FlightRecord
-from quadinv_mav.offboard.safety import SafetySupervisor
+from quadinv_mav.offboard.reporting import EventLog, StepReporter
+from quadinv_mav.offboard.result import FlightConfig, FlightResult, summarize
+from quadinv_mav.offboard.sequence import (
+    Action,
+    ArmAccepted,
+    Event,
+    LandingFinished,
+    OperatorLand,
+    PrestreamDone,
+    Px4LandAccepted,
+    State,
+    StreamStarted,
+)
+from quadinv_mav.offboard.sequencer import Sequencer
 from quadinv_mav.offboard.telemetry import TelemetryTracker
 
 log = logging.getLogger(__name__)
@@ -44,8 +61,14 @@ class _Telemetry(TelemetryTracker):
 
     def __init__(self, now: Callable[[], float]) -> None:
         super().__init__(now)
+        self.flight_mode = "UNKNOWN"
+        """MAVSDK's flight mode name (OFFBOARD, HOLD, POSCTL, RETURN_TO_LAUNCH, ...)."""
         self._arrivals: dict[str, tuple[int, float, float]] = {}
         """Stream (the MAVLink message behind it) -> (count, first, last arrival, wall s)."""
+
+    @property
+    def mode_name(self) -> str:
+        return self.flight_mode
 
     def _arrived(self, stream: str) -> None:
         t = time.monotonic()
@@ -132,18 +155,19 @@ async def _bandwidth(param: Any, cfg: FlightConfig) -> tuple[float, float, float
 
 class MavsdkFlight:
     """A running MAVSDK flight as the CLI's Ctrl-C handler sees an ``offboard.Flight``:
-    ``phase`` (connect, prestream, arming, mission, landing, done), ``tracker.armed`` and
-    ``request_land(reason)`` (ends the mission: MAVSDK's land, then wait for disarm)."""
+    ``phase`` (connect, prestream, arming, mission, hold, landing, done), ``tracker.armed``
+    and ``request_land(reason)`` (ends the mission: MAVSDK's land, then wait for disarm)."""
 
-    def __init__(self, state: dict[str, Any], tracker: TelemetryTracker,
-                 request_land: Callable[[str], None]) -> None:
-        self._state = state
+    def __init__(self, sequencer: Sequencer, tracker: TelemetryTracker) -> None:
+        self._seq = sequencer
         self.tracker = tracker
-        self.request_land = request_land
 
     @property
     def phase(self) -> str:
-        return str(self._state["phase"])
+        return self._seq.machine.phase
+
+    def request_land(self, reason: str) -> None:
+        self._seq.post(OperatorLand(reason))
 
 
 async def fly_mavsdk(spec: ConnectionSpec, cfg: FlightConfig, *, progress: Progress | None = None,
@@ -205,25 +229,36 @@ async def _fly_mavsdk(spec: ConnectionSpec, cfg: FlightConfig, progress: Progres
     tr = _Telemetry(clock.now)
     period = 1.0 / p.rate_hz
     monitor = DeadlineMonitor(period, p.deadline_factor)
-    record = FlightRecord()
     mapper = RatesMapper(cfg.vehicle, p)
-    events: list[tuple[float, str]] = []
-    state: dict[str, Any] = {"phase": "connect", "failsafe": "", "completed": False,
-                             "mode": "UNKNOWN"}
     land = asyncio.Event()
     stop = asyncio.Event()
     was_armed = asyncio.Event()
     disarmed = asyncio.Event()
+    side_tasks: list[asyncio.Task[None]] = []
+    plugins: dict[str, Any] = {}
 
-    def request_land(reason: str) -> None:
-        if not land.is_set():
-            events.append((clock.now(), f"land: {reason}"))
-            if reason != "mission complete":
-                state["failsafe"] = state["failsafe"] or reason
+    async def hold() -> None:
+        try:
+            await plugins["action"].hold()
+        except Exception as exc:  # MAVSDK's ActionError: we keep sending hover setpoints
+            log.warning("MAVSDK hold: %s", exc)
+
+    def on_action(a: Action, _event: Event) -> None:
+        """The sequence's actions that need MAVSDK (the same table as ``offboard.Flight``)."""
+        if a is Action.SCHEDULE_MISSION:
+            seq.mission_t0_s = clock.now()  # the mission starts at the next tick
+        elif a is Action.REQUEST_PX4_HOLD:
+            side_tasks.append(asyncio.get_running_loop().create_task(hold(), name="mavsdk hold"))
+        elif a is Action.START_LANDING or a is Action.ABORT:
             land.set()
 
+    seq = Sequencer(cfg.mission, p, tr, mapper.hold(0.0), mapper.hold(mapper.thrust.hover_norm),
+                    lockstep=False, now=clock.now, on_action=on_action)
+    event_log = EventLog(progress)
+    seq.machine.listeners.append(event_log)
+    report = StepReporter(tr, monitor, (), progress, lambda: seq.machine.phase)
     if on_flight is not None:
-        on_flight(MavsdkFlight(state, tr, request_land))
+        on_flight(MavsdkFlight(seq, tr))
     conf = Configuration.create_with_component_type(ComponentType.COMPANION_COMPUTER)
     async with Mavsdk(conf) as sdk:
         try:
@@ -235,6 +270,7 @@ async def _fly_mavsdk(spec: ConnectionSpec, cfg: FlightConfig, progress: Progres
             raise LinkError(f"{spec}: MAVSDK found no autopilot within {discover_timeout_s:g} s")
         tel, off = TelemetryAsync(system), OffboardAsync(system)
         act, prm = ActionAsync(system), ParamAsync(system)
+        plugins["action"] = act
         mapper.set_bandwidth(await _bandwidth(prm, cfg))
         version = await _version(InfoAsync(system))
         for setter in (tel.set_rate_position_velocity_ned, tel.set_rate_attitude_quaternion):
@@ -262,21 +298,7 @@ async def _fly_mavsdk(spec: ConnectionSpec, cfg: FlightConfig, progress: Progres
 
         async def follow_mode() -> None:
             async for fm in tel.subscribe_flight_mode():
-                state["mode"] = fm.name  # OFFBOARD, HOLD, POSCTL, RETURN_TO_LAUNCH, ...
-
-        ctl = DynamicInversionController(cfg.vehicle, cfg.gains, cfg.limits)
-        idle = mapper.hold(0.0)
-        hover = mapper.hold(mapper.thrust.hover_norm)
-        ctx: dict[str, Any] = {"traj": None, "t0": 0.0, "safety": None, "mission": True,
-                               "holding": False, "expected_mode": "OFFBOARD",
-                               "expected_since": 0.0}
-        side_tasks: list[asyncio.Task[None]] = []
-
-        async def hold() -> None:
-            try:
-                await act.hold()
-            except Exception as exc:  # MAVSDK's ActionError: we keep sending hover setpoints
-                log.warning("MAVSDK hold: %s", exc)
+                tr.flight_mode = fm.name  # OFFBOARD, HOLD, POSCTL, RETURN_TO_LAUNCH, ...
 
         async def send(sp: Setpoint, pace: bool) -> None:
             w = sp.omega_cmd_frd_rad_s
@@ -287,48 +309,9 @@ async def _fly_mavsdk(spec: ConnectionSpec, cfg: FlightConfig, progress: Progres
             monitor.record_send(clock.now(), now, lat, pace=pace)
 
         def step(t: float) -> Setpoint:
-            if state["phase"] != "mission" or ctx["traj"] is None:
-                return hover if state["phase"] == "landing" and not tr.on_ground else idle
-            v = ctx["safety"].check(t, tr.age_s(t), tr.pos_ned_m, tr.tilt_rad())
-            if v.action == "hold":  # stale telemetry: PX4 Hold on its own estimate, then land
-                if not ctx["holding"]:
-                    ctx["holding"] = True
-                    ctx["expected_mode"], ctx["expected_since"] = "HOLD", clock.now()
-                    events.append((clock.now(), f"hold: {v.reason}"))
-                    state["failsafe"] = state["failsafe"] or v.reason
-                    log.warning("hold: %s", v.reason)
-                    side_tasks.append(asyncio.get_running_loop().create_task(
-                        hold(), name="mavsdk hold"))
-                return hover
-            if v.action == "land":
-                request_land(v.reason)
-                return hover
-            ctx["holding"] = False  # telemetry is back; PX4 holds until we land
-            mode = state["mode"]
-            if (mode not in (ctx["expected_mode"], "UNKNOWN") and tr.armed
-                    and t - ctx["expected_since"] > 1.5):  # a GCS switch or a PX4 failsafe
-                request_land(f"the autopilot left {ctx['expected_mode']} (mode {mode})")
-                return hover
-            s = tr.state()
-            tt = t - ctx["t0"]
-            ref = ctx["traj"].reference_at(tt)
-            try:
-                out = ctl.update(t, s, ref)
-            except QuadinvError as exc:
-                request_land(f"controller refused its input: {exc}")
-                return hover
-            if not finite_output(out):
-                request_land("controller output not finite")
-                return hover
-            sp = mapper.map(out, s.eta_rad, tr.omega_frd_rad_s)
-            assert tr.pos_ned_m is not None
-            ref_ned = frames.nwu_to_ned(ref.pos_nwu_m)
-            record.add(t, ref_ned, tr.pos_ned_m, sp, out,
-                       ctx["mission"] and tt <= ctx["traj"].duration_s)
-            if progress is not None and int(t * 2) != int((t - period) * 2):
-                progress({"t_s": t, "phase": state["phase"], "segment": ctx["traj"].phase_at(tt),
-                          "pos_ned_m": tr.pos_ned_m, "err_m": math.dist(tr.pos_ned_m, ref_ned),
-                          "thrust_norm": sp.thrust_norm})
+            c0 = time.perf_counter()
+            sp, out, in_mission = seq.compute(t)
+            report.on_step(t, sp, out, in_mission, time.perf_counter() - c0)
             return sp
 
         async def control_loop() -> None:
@@ -347,13 +330,15 @@ async def _fly_mavsdk(spec: ConnectionSpec, cfg: FlightConfig, progress: Progres
                     await tr.state_ready.wait()
             except TimeoutError:
                 raise FlightError("no position/attitude telemetry through MAVSDK in 5 s") from None
-            state["phase"] = "prestream"
+            seq.post(StreamStarted())
             wall0, boot0 = time.monotonic(), tr.time_boot_s
             await asyncio.sleep(p.prestream_s)
             _check_realtime(time.monotonic() - wall0, tr.time_boot_s - boot0)
-            if land.is_set():  # a land request before takeoff: do not arm
-                raise FlightError(f"flight aborted before takeoff: {state['failsafe']}")
-            state["phase"] = "arming"
+            if seq.state is State.ABORTED:  # a land request before takeoff: do not arm
+                raise FlightError(f"flight aborted before takeoff: {seq.outcome.failsafe}")
+            seq.pipeline = ControlPipeline(
+                DynamicInversionController(cfg.vehicle, cfg.gains, cfg.limits), mapper)
+            seq.post(PrestreamDone())
             try:
                 await off.start()
             except Exception as exc:
@@ -362,31 +347,19 @@ async def _fly_mavsdk(spec: ConnectionSpec, cfg: FlightConfig, progress: Progres
                 await act.arm()
             except Exception as exc:
                 raise FlightError(f"arming refused (MAVSDK): {exc}") from None
-            assert tr.pos_ned_m is not None
-            here = tr.pos_ned_m
-            ctx["safety"] = SafetySupervisor(p, here)
-            ctx["traj"] = cfg.mission.trajectory(here, tr.state().eta_rad[2])
-            ctx["t0"] = ctx["expected_since"] = clock.now()
-            state["phase"] = "mission"
+            seq.post(ArmAccepted())  # the control loop starts the mission at its next tick
             try:
-                while not land.is_set():
-                    if clock.now() - ctx["t0"] >= ctx["traj"].duration_s:
-                        state["completed"] = True
-                        request_land("mission complete")
-                        break
-                    try:
-                        async with asyncio.timeout(0.05):
-                            await land.wait()
-                    except TimeoutError:
-                        pass
+                await land.wait()  # the mission flies in the control loop's ticks
             finally:
-                state["phase"] = "landing"
                 pos = tr.pos_ned_m
-                ground = (pos[0], pos[1], cfg.mission.header.ground_z_ned_m)
-                if ground[2] > pos[2] + 0.05:
-                    ctx["traj"] = goto_trajectory(pos, ground, speed_m_s=0.7)
+                if pos is not None and seq.run is not None:
+                    ground = (pos[0], pos[1], cfg.mission.header.ground_z_ned_m)
+                    if ground[2] > pos[2] + 0.05:
+                        seq.set_trajectory(goto_trajectory(
+                            pos, ground, speed_m_s=0.7, start_yaw_rad=tr.state().eta_rad[2]))
                 try:
                     await act.land()
+                    seq.post(Px4LandAccepted())
                 except Exception as exc:
                     log.warning("MAVSDK land: %s", exc)
                 try:
@@ -394,10 +367,10 @@ async def _fly_mavsdk(spec: ConnectionSpec, cfg: FlightConfig, progress: Progres
                         await disarmed.wait()
                 except TimeoutError:
                     log.error("not disarmed %.0f s after landing started", p.land_timeout_s)
-                state["phase"] = "done"
+                seq.post(LandingFinished())
                 stop.set()
 
-        t_start = clock.now()
+        t_start = event_log.t_start = report.t_start = clock.now()
         try:
             async with asyncio.TaskGroup() as tg:
                 subs = [
@@ -421,14 +394,7 @@ async def _fly_mavsdk(spec: ConnectionSpec, cfg: FlightConfig, progress: Progres
                         s.cancel()
         except* FlightError as eg:
             raise eg.exceptions[0] from None
-    st = monitor.stats()
-    rms, mx = record.errors()
-    return FlightResult(
-        mission=cfg.mission.name, output="rates", lockstep=False, rms_pos_err_m=rms,
-        max_pos_err_m=mx, loop_rate_hz=st.rate_hz, missed_deadlines=st.missed_deadlines,
-        landed=tr.on_ground, disarmed=not tr.armed, mission_completed=state["completed"],
-        failsafe=state["failsafe"], duration_s=clock.now() - t_start,
-        jitter_p50_ms=st.jitter_p50_ms, jitter_p99_ms=st.jitter_p99_ms,
-        latency_p50_us=st.latency_p50_us, latency_p99_us=st.latency_p99_us,
-        watchdog_sends=0, setpoints_sent=st.sent, telemetry_rates_hz=tr.achieved_rates_hz(),
-        autopilot_version=version, events=events), record
+    return summarize(cfg, lockstep=False, monitor=monitor, record=report.record, tracker=tr,
+                     outcome=seq.outcome, duration_s=clock.now() - t_start,
+                     telemetry_rates_hz=tr.achieved_rates_hz(), autopilot_version=version,
+                     events=event_log.events), report.record
