@@ -17,7 +17,11 @@ from __future__ import annotations
 
 import asyncio
 import time
+from collections import deque
 from typing import Any
+
+STEP_LOG = 4096
+"""Tick-to-tick steps a LockstepClock keeps (the pre-stream's rate check reads them)."""
 
 
 class WallClock:
@@ -58,6 +62,9 @@ class LockstepClock:
         self._event = asyncio.Event()
         self._sleepers: list[tuple[float, asyncio.Event]] = []
         self.acks = 0
+        self.steps_s: deque[float] = deque(maxlen=STEP_LOG)
+        """Simulated time from each tick acknowledgement to the next (the newest STEP_LOG):
+        one quantum each, unless the emulator granted itself time in between."""
         self.resends_in_flight = 0
         """Setpoints re-sent after a tick timeout whose acknowledgement may still come (if
         the first one was only late, not lost): :meth:`wait_grant` waits them out."""
@@ -76,6 +83,8 @@ class LockstepClock:
             # the 1 Hz SYSTEM_TIME stream repeats the quantum's time: one tick per quantum,
             # or every extra setpoint would grant an extra quantum and the state would lag
             return
+        if self.acks:
+            self.steps_s.append(t - self._t_s)
         self._t_s = t
         self.acks += 1
         self._event.set()

@@ -147,9 +147,17 @@ class Flight:
     failsafe: str = _view("seq.outcome.failsafe")
     mission_completed: bool = _view("seq.outcome.mission_completed")
     record: FlightRecord = _view("report.record")
-    sinks: tuple[TelemetrySink, ...] = _view("report.sinks")
     progress: Progress | None = _view("report.progress")
     _traj: Trajectory | None = _view("seq.trajectory")
+
+    @property
+    def sinks(self) -> tuple[TelemetrySink, ...]:
+        """Where the telemetry payloads go (the CLI and MQTT set them after construction)."""
+        return self.report.sinks
+
+    @sinks.setter
+    def sinks(self, sinks: tuple[TelemetrySink, ...]) -> None:
+        self.report.sinks = sinks
 
     @property
     def _t_start(self) -> float:

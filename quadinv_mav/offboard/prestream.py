@@ -38,7 +38,7 @@ async def prestream(link: MavLink, target: Target, tracker: TelemetryTracker,
                  r.requested_hz, r.result, r.achieved_hz)
     await wait_state(tracker, 5.0)
     wall0, boot0 = time.monotonic(), tracker.time_boot_s
-    ticks0 = (clock.now(), clock.acks) if isinstance(clock, LockstepClock) else None
+    acks0 = clock.acks if isinstance(clock, LockstepClock) else None
     await sleep_until(clock, t0 + p.prestream_s, end_early)
     # PX4 counts the stream in its own time (SITL runs at 0.98-0.99x): wait for that too
     try:
@@ -50,9 +50,9 @@ async def prestream(link: MavLink, target: Target, tracker: TelemetryTracker,
     # judged over the whole window (at least prestream_s of the autopilot's time): the
     # flight-clock sleep alone can be empty when interval measuring took that long
     check_clock_kind(clock, p, time.monotonic() - wall0, tracker.time_boot_s - boot0)
-    if ticks0 is not None:
+    if acks0 is not None:
         assert isinstance(clock, LockstepClock)
-        check_lockstep_rate(clock, p, *ticks0)
+        check_lockstep_rate(clock, p, acks0)
     return rates
 
 
@@ -75,19 +75,32 @@ def check_clock_kind(clock: WallClock | LockstepClock, p: OffboardParams, wall_s
             "fly without --lockstep")
 
 
-def check_lockstep_rate(clock: LockstepClock, p: OffboardParams, t0: float, acks0: int) -> None:
+def check_lockstep_rate(clock: LockstepClock, p: OffboardParams, acks0: int) -> None:
     """Lockstep: one setpoint grants one quantum, so the loop cannot run faster than the
     emulator's quantum rate (measured from the ticks of the pre-stream); a faster --rate
     would fly at the quantum rate with every period counted as a missed deadline."""
-    n, dt = clock.acks - acks0, clock.now() - t0
-    if n < 2 or dt <= 0.0:
+    quantum_hz = quantum_rate_hz(clock, clock.acks - acks0)
+    if quantum_hz is None:
         return
-    quantum_hz = n / dt
     if p.rate_hz > quantum_hz * 1.01:
         raise FlightError(
             f"--rate {p.rate_hz:g} Hz is faster than the emulator's lockstep rate "
             f"({quantum_hz:.0f} Hz, one quantum per setpoint): fly at <= {quantum_hz:.0f} "
             f"Hz, or start the emulator with --lockstep-rate {p.rate_hz:g}")
+
+
+def quantum_rate_hz(clock: LockstepClock, n: int) -> float | None:
+    """The emulator's quantum rate from the last ``n`` tick-to-tick steps (None: too few).
+    A step longer than 1.5 of the median is left out: while disarmed the emulator grants
+    itself time (no acknowledgement) when our setpoints stall 20 ms, and counting those
+    steps made a loaded host measure 247-249 Hz for a 250 Hz emulator and refuse the flight."""
+    steps = list(clock.steps_s)[-n:] if n > 0 else []
+    if len(steps) < 2:
+        return None
+    cut = 1.5 * sorted(steps)[len(steps) // 2]
+    own = [s for s in steps if 0.0 < s <= cut]
+    total = sum(own)
+    return len(own) / total if total > 0.0 else None
 
 
 async def wait_state(tracker: TelemetryTracker, timeout_s: float) -> None:

@@ -338,3 +338,15 @@ class SequenceMachine:
         for fn in self.listeners:
             fn(rec)
         return tr.actions
+
+
+def markdown_table() -> str:
+    """The transition table as docs/OFFBOARD.md shows it (a test keeps the two equal)."""
+    lines = ["| state | event | next state | actions |", "|---|---|---|---|"]
+    for s in State:
+        for e in EVENT_TYPES:
+            tr = TABLE.get((s, e))
+            if tr is not None:
+                acts = ", ".join(a.name.lower() for a in tr.actions) or "-"
+                lines.append(f"| {s.value} | {e.__name__} | {tr.next_state.value} | {acts} |")
+    return "\n".join(lines)

@@ -179,3 +179,30 @@ def test_the_mission_monitor() -> None:
     assert isinstance(mission_event(2.0, tr, "OFFBOARD", 0.0, mission), seq.MissionComplete)
     hold_cmd = ReferenceStage(traj, 0.0, is_mission=False, lockstep=False)
     assert mission_event(2.0, tr, "OFFBOARD", 0.0, hold_cmd) is None  # held at its end
+
+
+class Tick:
+    def __init__(self, ms: int) -> None:
+        self.time_boot_ms = ms
+
+    def get_type(self) -> str:
+        return "SYSTEM_TIME"
+
+
+def test_the_quantum_rate_leaves_out_the_emulators_own_grants() -> None:
+    from quadinv_mav.offboard.clock import LockstepClock
+    from quadinv_mav.offboard.prestream import check_lockstep_rate, quantum_rate_hz
+
+    clock = LockstepClock()
+    ms = 1000
+    for i in range(300):  # 250 Hz quanta; our process stalled twice: the emulator's own
+        ms += 4 + (20 if i in (100, 200) else 0)  # grants add time without a tick
+        clock.on_message(Tick(ms))
+    assert clock.acks == 300 and len(clock.steps_s) == 299
+    assert 299 / (clock.now() - 1.004) < 247.0  # what counting every step measured
+    assert quantum_rate_hz(clock, 299) == pytest.approx(250.0)
+    check_lockstep_rate(clock, OffboardParams(rate_hz=250.0), 1)  # not refused
+    from quadinv_mav.errors import FlightError
+    with pytest.raises(FlightError, match=r"--rate 500 Hz is faster .* \(250 Hz"):
+        check_lockstep_rate(clock, OffboardParams(rate_hz=500.0), 1)
+    assert quantum_rate_hz(LockstepClock(), 0) is None

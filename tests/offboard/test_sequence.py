@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import inspect
 import logging
+from pathlib import Path
 
 import pytest
 
@@ -190,3 +191,9 @@ def test_public_phases_are_the_documented_ones() -> None:
     assert S.PX4_HOLD.phase == "hold" and S.PX4_LANDING.phase == "landing"
     assert S.ABORTED.phase == "done"
     assert seq.EXPECTED_MODE == {S.MISSION: "OFFBOARD", S.HOLD: "HOLD", S.PX4_HOLD: "HOLD"}
+
+
+def test_the_documented_state_table_is_the_code_s() -> None:
+    doc = (Path(__file__).resolve().parents[2] / "docs" / "OFFBOARD.md").read_text()
+    assert seq.markdown_table() in doc
+    assert seq.markdown_table().count("\n") == len(TABLE) + 1
