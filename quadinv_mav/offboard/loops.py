@@ -47,7 +47,7 @@ class ControlLoops:
         At most one step per quarter period; the control loop task covers late or missing
         telemetry."""
         f = self.f
-        if self.stop or f.machine.state is State.CONNECT or f.target is None:
+        if self.stop or f.seq.machine.state is State.CONNECT or f.autopilot.target is None:
             return
         if time.monotonic() - f.stream.last_send_wall < 0.25 * self.period_s:
             return
