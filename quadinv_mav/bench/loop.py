@@ -10,17 +10,25 @@ Reference, same run, same emulator: a bare echo loop on the same link layer that
 pacing message with a constant SET_ATTITUDE_TARGET (no controller, mapping, safety or record):
 the ``*_ratio`` keys are ours / reference. With ``QUADINV_BENCH_REFERENCE_TREE=<dir>`` (a
 source tree of another version) the flight and the echo run again against that tree's
-emulator: ``*_reference_tree`` keys (e.g. the previous real-time scheduler).
+emulator: ``*_reference_tree`` keys (e.g. the previous real-time scheduler); and the two
+versions' flights (this tree's and that tree's offboard code, each in a child process whose
+working directory is its tree) fly in turn, ``FLIGHT_ROUNDS`` times, against this tree's
+emulator: ``loop_flight_*`` (median of the rounds, ours), ``loop_flight_*_reference_tree``
+(theirs) and ``loop_flight_*_vs_reference_tree`` (ours / theirs), so only the flight's code
+differs; and each version's control step alone (``bench/step_child.py``, a hover tick on a
+stand-in link: estimate, supervisors, pipeline, record), ``loop_step_us*``.
 """
 
 from __future__ import annotations
 
 import asyncio
 import contextlib
+import json
 import os
 import socket
 import sys
 import time
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -37,6 +45,18 @@ from quadinv_mav.offboard.flight import Flight, FlightConfig
 from quadinv_mav.offboard.params import OffboardParams
 
 RATE_HZ = 250.0
+FLIGHT_ROUNDS = 3
+"""Flights of each version, interleaved, in the flight-code comparison."""
+STEP_ROUNDS = 6
+"""Runs of each version's control step alone (``step_child.py``), interleaved."""
+_FLY_CHILD = ("import asyncio, json, sys\n"
+              "from quadinv_mav.bench.loop import _fly\n"
+              "print(json.dumps(asyncio.run(_fly(int(sys.argv[1]), int(sys.argv[2]), "
+              "float(sys.argv[3])))))")
+_THIS_TREE = str(Path(__file__).resolve().parents[2])
+_FLIGHT_KEYS = ("loop_rate_hz", "loop_jitter_p50_ms", "loop_jitter_p99_ms",
+                "loop_latency_p50_us", "loop_latency_p99_us", "loop_missed_deadlines",
+                "loop_cpu_share")
 
 
 def _free_port() -> int:
@@ -87,6 +107,71 @@ async def _fly(client: int, api: int, hover_s: float) -> dict[str, Any]:
             "loop_telemetry_arrival_hz": round(n_att / wall, 1),
             "loop_flight_landed": res.landed and res.disarmed,
             "loop_rms_pos_err_m": [round(v, 4) for v in res.rms_pos_err_m]}
+
+
+async def _fly_from(tree: str, client: int, api: int, hover_s: float) -> dict[str, Any]:
+    """:func:`_fly` with the code of the source tree ``tree`` (a child process)."""
+    proc = await asyncio.create_subprocess_exec(
+        sys.executable, "-c", _FLY_CHILD, str(client), str(api), str(hover_s), cwd=tree,
+        stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.DEVNULL)
+    out, _ = await proc.communicate()
+    lines = out.decode().strip().splitlines()
+    if proc.returncode != 0 or not lines:
+        raise RuntimeError(f"the flight from {tree} failed (exit {proc.returncode})")
+    return dict(json.loads(lines[-1]))
+
+
+async def _step_cost(tree: str, steps: int) -> dict[str, Any]:
+    """``bench/step_child.py`` (the control step alone) with the code of ``tree``."""
+    env = {**os.environ, "QUADINV_STEP_CHILD_STEPS": str(steps)}
+    proc = await asyncio.create_subprocess_exec(
+        sys.executable, str(Path(__file__).with_name("step_child.py")), cwd=tree, env=env,
+        stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.DEVNULL)
+    out, _ = await proc.communicate()
+    lines = out.decode().strip().splitlines()
+    if proc.returncode != 0 or not lines:
+        raise RuntimeError(f"the step timing in {tree} failed (exit {proc.returncode})")
+    return dict(json.loads(lines[-1]))
+
+
+async def _step_costs(tree: str, quick: bool) -> dict[str, Any]:
+    """The control step of both versions, ``STEP_ROUNDS`` interleaved runs each (median)."""
+    ours: list[float] = []
+    theirs: list[float] = []
+    for _ in range(STEP_ROUNDS):
+        ours.append((await _step_cost(_THIS_TREE, 2000 if quick else 10000))["median_us"])
+        theirs.append((await _step_cost(tree, 2000 if quick else 10000))["median_us"])
+    a, b = float(np.median(ours)), float(np.median(theirs))
+    return {"loop_step_us": round(a, 3), "loop_step_us_reference_tree": round(b, 3),
+            "loop_step_us_vs_reference_tree": round(a / b, 3) if b else None,
+            "loop_step_us_rounds": [ours, theirs]}
+
+
+async def _flights(tree: str, quick: bool) -> dict[str, Any]:
+    """This tree's and ``tree``'s flights in turn against one emulator of this tree."""
+    api, client = _free_port(), _free_port()
+    proc = await _start_sim(api, client)
+    runs: dict[str, list[dict[str, Any]]] = {"ours": [], "theirs": []}
+    try:
+        for _ in range(FLIGHT_ROUNDS):
+            for who, src in (("ours", _THIS_TREE), ("theirs", tree)):
+                runs[who].append(await _fly_from(src, client, api, 2.0 if quick else 10.0))
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            proc.terminate()
+        await proc.wait()
+    out: dict[str, Any] = {}
+    for k in _FLIGHT_KEYS:
+        a = float(np.median([r[k] for r in runs["ours"]]))
+        b = float(np.median([r[k] for r in runs["theirs"]]))
+        name = k.removeprefix("loop_")
+        out[f"loop_flight_{name}"] = a
+        out[f"loop_flight_{name}_reference_tree"] = b
+        if b:
+            out[f"loop_flight_{name}_vs_reference_tree"] = round(a / b, 3)
+    out["loop_flight_rounds_landed"] = all(r["loop_flight_landed"] for v in runs.values()
+                                           for r in v)
+    return out
 
 
 async def _reference(api: int, seconds: float) -> dict[str, Any]:
@@ -150,6 +235,8 @@ async def _bench(quick: bool) -> dict[str, Any]:
         if prev["loop_ref_jitter_p99_ms"]:
             out["loop_ref_jitter_p99_vs_reference_tree"] = round(
                 ref["loop_ref_jitter_p99_ms"] / prev["loop_ref_jitter_p99_ms"], 2)
+        out.update(await _flights(tree, quick))
+        out.update(await _step_costs(tree, quick))
     if ref["loop_ref_latency_p50_us"]:
         out["loop_latency_p50_ratio"] = round(ours["loop_latency_p50_us"]
                                               / ref["loop_ref_latency_p50_us"], 2)

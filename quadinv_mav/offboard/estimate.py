@@ -17,6 +17,7 @@ from quadinv_mav.control.types import State
 
 Vec3 = tuple[float, float, float]
 Quat = tuple[float, float, float, float]
+_new = tuple.__new__
 
 
 class TelemetrySamples(Protocol):
@@ -56,7 +57,7 @@ class StateEstimate(NamedTuple):
 
 def latest_estimate(samples: TelemetrySamples, t_s: float) -> StateEstimate:
     """The estimate from the newest samples (no gating, no prediction yet)."""
-    return StateEstimate(
-        t_s=t_s, age_s=samples.age_s(t_s), pos_ned_m=samples.pos_ned_m,
-        omega_frd_rad_s=samples.omega_frd_rad_s, tilt_rad=samples.tilt_rad(),
-        state=samples.state() if samples.has_state else None)
+    # tuple.__new__: the NamedTuple without its generated __new__ (half the cost, per tick)
+    return _new(StateEstimate, (t_s, samples.age_s(t_s), samples.pos_ned_m,
+                                samples.omega_frd_rad_s, samples.tilt_rad(),
+                                samples.state() if samples.has_state else None))

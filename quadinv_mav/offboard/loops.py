@@ -21,7 +21,7 @@ from typing import TYPE_CHECKING, Any
 
 from quadinv_mav.errors import FlightError
 from quadinv_mav.offboard.clock import LockstepClock
-from quadinv_mav.offboard.sequence import FLYING, State
+from quadinv_mav.offboard.sequence import State
 from quadinv_mav.offboard.watchdog import StallWatchdog
 
 if TYPE_CHECKING:
@@ -29,6 +29,7 @@ if TYPE_CHECKING:
 
 log = logging.getLogger(__name__)
 
+_CONNECT = State.CONNECT
 STREAM_HOLD_GUARD_S = 3.0
 """Lockstep: the longest wall time the stream waits for a command's answer (the command layer
 re-sends every 0.5 s, 4 tries)."""
@@ -47,7 +48,7 @@ class ControlLoops:
         At most one step per quarter period; the control loop task covers late or missing
         telemetry."""
         f = self.f
-        if self.stop or f.seq.machine.state is State.CONNECT or f.autopilot.target is None:
+        if self.stop or f.seq.machine.state is _CONNECT or f.autopilot.target is None:
             return
         if time.monotonic() - f.stream.last_send_wall < 0.25 * self.period_s:
             return
@@ -126,7 +127,7 @@ class ControlLoops:
                 continue
             late = time.monotonic() - last
             if late > max(deadline, 0.005) * 2 and not f.clock.lockstep:
-                sp = f.stream.hover if f.machine.state in FLYING else f.stream.idle
+                sp = f.stream.hover if f.seq.machine.state.flying else f.stream.idle
                 f._send(sp, f.clock.now(), pace=False)
                 f.monitor.watchdog_sends += 1
                 if f.monitor.watchdog_sends == 1:
@@ -147,7 +148,7 @@ class ControlLoops:
             mon.watchdog_sends += 1
 
         def frame() -> bytes:
-            return f.stream.keepalive_frame(f.machine.state in FLYING, f.clock.now())
+            return f.stream.keepalive_frame(f.seq.machine.state.flying, f.clock.now())
 
         wd = StallWatchdog(sock, peer, lambda: f.stream.last_send_wall, frame,
                            period_s=self.period_s,

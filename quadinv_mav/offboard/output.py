@@ -23,6 +23,7 @@ from dataclasses import dataclass
 from quadinv_mav import frames
 from quadinv_mav.config.mixer import Mixer
 from quadinv_mav.config.vehicle import VehicleParams
+from quadinv_mav.control.fastinit import fast_constructor
 from quadinv_mav.control.types import ControlOutput
 from quadinv_mav.offboard.params import OffboardParams
 
@@ -42,6 +43,11 @@ class Setpoint:
     controls: tuple[float, float, float, float]
     """Actuators mode: (roll, pitch, yaw, thrust) normalized; rates mode: (0, 0, 0, thrust)."""
     saturated: bool = False
+
+
+_make_setpoint = fast_constructor(Setpoint)
+"""Setpoint(...) from every field, without the frozen __init__'s per-field object.__setattr__
+(the mapping builds one per control tick)."""
 
 
 class ThrustModel:
@@ -110,8 +116,8 @@ class RatesMapper:
         t_raw = self.thrust.normalized(out.thrust_n)
         t = _clamp(t_raw, self.t_lo, self.t_hi)
         sat = c != cmd_flu or t != t_raw
-        return Setpoint(out.thrust_n, t, frames.flu_to_frd(tau_flu), frames.flu_to_frd(c),
-                        (0.0, 0.0, 0.0, t), sat)
+        return _make_setpoint(out.thrust_n, t, frames.flu_to_frd(tau_flu),
+                              frames.flu_to_frd(c), (0.0, 0.0, 0.0, t), sat)
 
     def hold(self, thrust_norm: float) -> Setpoint:
         """Zero body rates at the given thrust (level hover without state)."""
@@ -137,7 +143,7 @@ class ActuatorsMapper:
         rc, pc, yc = _clamp(r, -1.0, 1.0), _clamp(p, -1.0, 1.0), _clamp(y, -1.0, 1.0)
         t = _clamp(t_raw, self.t_lo, self.t_hi)
         sat = (rc, pc, yc, t) != (r, p, y, t_raw)
-        return Setpoint(out.thrust_n, t, tau_frd, ZERO3, (rc, pc, yc, t), sat)
+        return _make_setpoint(out.thrust_n, t, tau_frd, ZERO3, (rc, pc, yc, t), sat)
 
     def hold(self, thrust_norm: float) -> Setpoint:
         return Setpoint(self.thrust.thrust_n(thrust_norm), thrust_norm, ZERO3, ZERO3,
@@ -156,4 +162,5 @@ def make_mapper(mode: str, vehicle: VehicleParams, params: OffboardParams) -> Ma
 
 
 def finite_output(out: ControlOutput) -> bool:
-    return math.isfinite(out.thrust_n) and all(math.isfinite(v) for v in out.tau_nm)
+    isf, tau = math.isfinite, out.tau_nm
+    return isf(out.thrust_n) and isf(tau[0]) and isf(tau[1]) and isf(tau[2])

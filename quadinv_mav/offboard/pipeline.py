@@ -24,6 +24,8 @@ from quadinv_mav.offboard.law import ControlLaw, control
 from quadinv_mav.offboard.output import ActuatorsMapper, RatesMapper, Setpoint
 from quadinv_mav.offboard.reference import ReferenceSample, ReferenceStage
 
+_new = tuple.__new__
+
 
 class StepOutput(NamedTuple):
     """One controlled tick: what each stage produced."""
@@ -47,14 +49,15 @@ class ControlPipeline:
         self.law.reset()
 
     def step(self, t_s: float, t_law_s: float, estimate: StateEstimate,
-             reference: ReferenceStage) -> StepOutput | str:
-        """The tick at flight time ``t_s`` (``t_law_s``: the law's own time, the mission's);
-        a fault reason when the law gives no usable output. ``estimate.state`` must exist."""
+             reference: ReferenceStage, t_traj_s: float | None = None) -> StepOutput | str:
+        """The tick at flight time ``t_s`` (``t_law_s``: the law's own time, the mission's;
+        ``t_traj_s``: ``reference.elapsed(t_s)`` when the caller has it); a fault reason when
+        the law gives no usable output. ``estimate.state`` must exist."""
         state = estimate.state
         assert state is not None
-        ref = reference.at(t_s)
+        ref = reference.sample(reference.elapsed(t_s) if t_traj_s is None else t_traj_s)
         out = control(self.law, t_law_s, state, ref.ref)
         if isinstance(out, str):
             return out
         sp = self.mapper.map(out, state.eta_rad, estimate.omega_frd_rad_s)
-        return StepOutput(t_s, estimate, ref, out, sp)
+        return _new(StepOutput, (t_s, estimate, ref, out, sp))

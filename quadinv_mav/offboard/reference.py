@@ -16,6 +16,7 @@ from quadinv_mav.control.trajectory import Trajectory
 from quadinv_mav.control.types import Reference
 
 Vec3 = tuple[float, float, float]
+_new = tuple.__new__
 
 
 def since(t_s: float, t0_s: float, *, lockstep: bool) -> float:
@@ -56,12 +57,19 @@ class ReferenceStage:
         self.lockstep = lockstep
 
     def elapsed(self, t_s: float) -> float:
-        return since(t_s, self.t0_s, lockstep=self.lockstep)
+        """Time into the trajectory at flight time ``t_s`` (:func:`since`)."""
+        d = t_s - self.t0_s
+        return round(d * 1e3) * 1e-3 if self.lockstep else d
 
     def ended(self, t_s: float) -> bool:
         return self.elapsed(t_s) >= self.trajectory.duration_s
 
     def at(self, t_s: float) -> ReferenceSample:
-        tt = self.elapsed(t_s)
-        ref = self.trajectory.reference_at(tt)
-        return ReferenceSample(tt, ref, frames.nwu_to_ned(ref.pos_nwu_m), self.trajectory)
+        return self.sample(self.elapsed(t_s))
+
+    def sample(self, t_traj_s: float) -> ReferenceSample:
+        """The reference ``t_traj_s`` into the trajectory (:meth:`elapsed` of the tick)."""
+        ref = self.trajectory.reference_at(t_traj_s)
+        # tuple.__new__: the NamedTuple without its generated __new__ (half the cost, per tick)
+        return _new(ReferenceSample,
+                    (t_traj_s, ref, frames.nwu_to_ned(ref.pos_nwu_m), self.trajectory))

@@ -57,6 +57,13 @@ class State(enum.Enum):
         prestream, arming, mission, hold, landing, done."""
         return _PHASE.get(self, self.value)
 
+    # per-member flags, set below from FLYING / CONTROLLED / EXPECTED_MODE (a member's own
+    # attribute: the tick reads them without hashing the member or looking up the class)
+    flying: bool
+    controlled: bool
+    in_mission: bool
+    expected_mode: str
+
 
 _PHASE = {State.PX4_HOLD: "hold", State.PX4_LANDING: "landing", State.ABORTED: "done"}
 FLYING = frozenset({State.MISSION, State.HOLD, State.PX4_HOLD, State.LANDING,
@@ -66,6 +73,15 @@ CONTROLLED = frozenset({State.MISSION, State.PX4_HOLD, State.LANDING})
 """States in which the control pipeline runs (the controller's setpoints are sent)."""
 EXPECTED_MODE = {State.MISSION: "OFFBOARD", State.HOLD: "HOLD", State.PX4_HOLD: "HOLD"}
 """The PX4 mode we asked for in each state; another one ends the mission (ModeChanged)."""
+IN_MISSION = frozenset({State.MISSION, State.PX4_HOLD})
+"""States whose ticks on the mission's trajectory count in the tracking figures and in which
+the mission monitor runs."""
+for _m in State:
+    _m.flying = _m in FLYING
+    _m.controlled = _m in CONTROLLED
+    _m.in_mission = _m in IN_MISSION
+    _m.expected_mode = EXPECTED_MODE.get(_m, "")
+del _m
 
 
 # --- events ------------------------------------------------------------------------------------

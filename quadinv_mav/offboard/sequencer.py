@@ -25,13 +25,10 @@ from quadinv_mav.offboard.ground import LiftoffDetector
 from quadinv_mav.offboard.output import Setpoint
 from quadinv_mav.offboard.params import OffboardParams
 from quadinv_mav.offboard.pipeline import ControlPipeline, StepOutput
-from quadinv_mav.offboard.reference import ReferenceStage, since
+from quadinv_mav.offboard.reference import ReferenceStage
 from quadinv_mav.offboard.result import Outcome
 from quadinv_mav.offboard.safety import SafetySupervisor
 from quadinv_mav.offboard.sequence import (
-    CONTROLLED,
-    EXPECTED_MODE,
-    FLYING,
     Action,
     ControllerFault,
     Event,
@@ -45,8 +42,7 @@ from quadinv_mav.offboard.telemetry import TelemetryTracker
 
 log = logging.getLogger(__name__)
 
-_IN_MISSION = (State.MISSION, State.PX4_HOLD)
-"""States whose ticks on the mission's trajectory count in the tracking figures."""
+_ARMING, _PX4_LANDING = State.ARMING, State.PX4_LANDING
 Tick = tuple[Setpoint, StepOutput | None, bool]
 """(the setpoint, the pipeline's output when the controller ran, an in-mission sample)."""
 
@@ -136,14 +132,13 @@ class Sequencer:
     def compute(self, t: float) -> Tick:
         """One control period at flight time ``t`` (never raises)."""
         m = self.machine
-        if (m.state is State.ARMING and self.mission_t0_s is not None
-                and t >= self.mission_t0_s):
+        if m.state is _ARMING and self.mission_t0_s is not None and t >= self.mission_t0_s:
             self.post(MissionStartDue())
         state = m.state
-        if state not in FLYING:
+        if not state.flying:
             return self.idle, None, False
         tr, run, pipeline = self.tracker, self.run, self.pipeline
-        if state is State.PX4_LANDING or run is None or pipeline is None:
+        if state is _PX4_LANDING or run is None or pipeline is None:
             # PX4 flies the landing (or a landing came before the mission's first tick):
             # keep-alive setpoints it ignores outside offboard
             return (self.idle if tr.on_ground else self.hover), None, False
@@ -153,9 +148,11 @@ class Sequencer:
             self.post(event)
         if not fly:
             return self.hover, None, False
-        if m.state in _IN_MISSION:  # the mission's last setpoint still flies its trajectory
-            event = mission_event(t, tr, EXPECTED_MODE[m.state], run.expected_since_s,
-                                  run.reference)
+        reference = run.reference
+        t_traj = reference.elapsed(t)
+        if m.state.in_mission:  # the mission's last setpoint still flies its trajectory
+            event = mission_event(t, tr, m.state.expected_mode, run.expected_since_s,
+                                  reference, t_traj)
             if event is not None:
                 self.post(event)
         assert est.pos_ned_m is not None
@@ -164,12 +161,14 @@ class Sequencer:
             # held the vehicle (its commands had no effect there; PX4 does the same with
             # its landed state).
             self.post(LiftedOff())
-        if m.state not in CONTROLLED:
+        if not m.state.controlled:
             return self.hover, None, False
-        out = pipeline.step(t, since(t, run.t0_s, lockstep=self.lockstep), est, run.reference)
+        d = t - run.t0_s  # the law's time: the mission's (whole ms in lockstep, as reference)
+        out = pipeline.step(t, round(d * 1e3) * 1e-3 if self.lockstep else d, est,
+                            reference, t_traj)
         if isinstance(out, str):
             self.post(ControllerFault(out))
             return self.hover, None, False
-        in_mission = (run.reference.is_mission and state in _IN_MISSION
-                      and out.reference.within)
+        in_mission = (reference.is_mission and state.in_mission
+                      and t_traj <= reference.trajectory.duration_s)
         return out.setpoint, out, in_mission

@@ -62,8 +62,10 @@ class Supervisor:
 
 
 def mission_event(t_s: float, tracker: TelemetryTracker, expected_mode: str,
-                  expected_since_s: float, reference: ReferenceStage) -> Event | None:
-    """The mission monitor at a tick: PX4 leaving our mode, a disarm, the trajectory's end."""
+                  expected_since_s: float, reference: ReferenceStage,
+                  t_traj_s: float | None = None) -> Event | None:
+    """The mission monitor at a tick: PX4 leaving our mode, a disarm, the trajectory's end
+    (``t_traj_s``: ``reference.elapsed(t_s)`` when the caller has it)."""
     tr = tracker
     mode = tr.mode_name
     settled = t_s - expected_since_s > MODE_GRACE_S
@@ -73,7 +75,8 @@ def mission_event(t_s: float, tracker: TelemetryTracker, expected_mode: str,
                            f"{px4.autopilot_said(tr)}")
     if not tr.armed and tr.heartbeat_seen and settled:
         return AutopilotDisarmed()
-    if not reference.ended(t_s):
+    tt = reference.elapsed(t_s) if t_traj_s is None else t_traj_s
+    if tt < reference.trajectory.duration_s:
         return None
     if reference.is_mission:
         return MissionComplete()

@@ -22,6 +22,7 @@ from collections.abc import Callable
 from typing import Any
 
 from quadinv_mav import frames
+from quadinv_mav.control.fastinit import fast_constructor
 from quadinv_mav.control.types import State
 from quadinv_mav.mavlink.dialect import mavlink2
 
@@ -45,6 +46,13 @@ _SENSOR_NAMES: tuple[tuple[int, str], ...] = tuple(
     (bit, e.name.removeprefix("MAV_SYS_STATUS_").removeprefix("SENSOR_").lower())
     for bit, e in sorted(mavlink2.enums["MAV_SYS_STATUS_SENSOR"].items())
     if bit > 0 and bit & (bit - 1) == 0 and not e.name.endswith("_ENUM_END"))
+_make_state = fast_constructor(State)
+"""State(pos_nwu_m, vel_nwu_m_s, eta_rad, eta_dot_rad_s) without the frozen __init__'s
+per-field object.__setattr__ (one per control tick)."""
+_MODE_NAMES = {(6, 0): "OFFBOARD", (4, 3): "HOLD", (4, 6): "LAND", (4, 5): "RTL",
+               (4, 4): "MISSION", (4, 2): "TAKEOFF", (3, 0): "POSCTL", (2, 0): "ALTCTL",
+               (1, 0): "MANUAL", (7, 0): "STABILIZED", (5, 0): "ACRO"}
+"""PX4 (main mode, sub mode of AUTO) -> its name."""
 _ATTITUDE_MSGS = {"ATTITUDE_QUATERNION", "ODOMETRY", "ATTITUDE"}
 
 
@@ -230,10 +238,7 @@ class TelemetryTracker:
 
     @property
     def mode_name(self) -> str:
-        names = {(6, 0): "OFFBOARD", (4, 3): "HOLD", (4, 6): "LAND", (4, 5): "RTL",
-                 (4, 4): "MISSION", (4, 2): "TAKEOFF", (3, 0): "POSCTL", (2, 0): "ALTCTL",
-                 (1, 0): "MANUAL", (7, 0): "STABILIZED", (5, 0): "ACRO"}
-        return names.get((self.main_mode, self.sub_mode if self.main_mode == 4 else 0),
+        return _MODE_NAMES.get((self.main_mode, self.sub_mode if self.main_mode == 4 else 0),
                          f"{self.main_mode}/{self.sub_mode}")
 
     @property
@@ -245,9 +250,8 @@ class TelemetryTracker:
         assert self.pos_ned_m is not None and self.q_ned_frd is not None
         eta = frames.q_ned_frd_to_paper_angles(self.q_ned_frd)
         eta_dot = frames.omega_frd_to_paper_rates(eta[0], eta[1], eta[2], self.omega_frd_rad_s)
-        return State(pos_nwu_m=frames.ned_to_nwu(self.pos_ned_m),
-                     vel_nwu_m_s=frames.ned_to_nwu(self.vel_ned_m_s),
-                     eta_rad=eta, eta_dot_rad_s=eta_dot)
+        return _make_state(frames.ned_to_nwu(self.pos_ned_m),
+                           frames.ned_to_nwu(self.vel_ned_m_s), eta, eta_dot)
 
     def tilt_rad(self) -> float:
         """Angle between body z and world z (0 level)."""
