@@ -54,7 +54,7 @@ class _Msg:
     def get_type(self) -> str:
         return self._kind
 
-    def get_srcSystem(self) -> int:  # noqa: N802 - pymavlink's name
+    def get_srcSystem(self) -> int:
         return 1
 
 
@@ -107,8 +107,9 @@ def main() -> None:
     gc.enable()
     a = np.asarray(ns[500:]) * 1e-3
     assert f.phase == "mission", f.phase
-    print(json.dumps({"median_us": round(float(np.median(a)), 3),
-                      "p99_us": round(float(np.percentile(a, 99)), 3), "steps": len(a)}))
+    sys.stdout.write(json.dumps({"median_us": round(float(np.median(a)), 3),
+                                 "p99_us": round(float(np.percentile(a, 99)), 3),
+                                 "steps": len(a)}) + "\n")
 
 
 if __name__ == "__main__":
