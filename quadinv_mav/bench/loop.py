@@ -109,29 +109,29 @@ async def _fly(client: int, api: int, hover_s: float) -> dict[str, Any]:
             "loop_rms_pos_err_m": [round(v, 4) for v in res.rms_pos_err_m]}
 
 
-async def _fly_from(tree: str, client: int, api: int, hover_s: float) -> dict[str, Any]:
-    """:func:`_fly` with the code of the source tree ``tree`` (a child process)."""
+async def _child_json(tree: str, args: list[str], env: dict[str, str] | None = None
+                      ) -> dict[str, Any]:
+    """Run ``python ARGS`` with the working directory at the source tree ``tree`` (its code
+    comes first on the child's path); the JSON object of its last output line."""
     proc = await asyncio.create_subprocess_exec(
-        sys.executable, "-c", _FLY_CHILD, str(client), str(api), str(hover_s), cwd=tree,
-        stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.DEVNULL)
+        sys.executable, *args, cwd=tree, env=env, stdout=asyncio.subprocess.PIPE,
+        stderr=asyncio.subprocess.DEVNULL)
     out, _ = await proc.communicate()
     lines = out.decode().strip().splitlines()
     if proc.returncode != 0 or not lines:
-        raise RuntimeError(f"the flight from {tree} failed (exit {proc.returncode})")
+        raise RuntimeError(f"{args[0]} in {tree} failed (exit {proc.returncode})")
     return dict(json.loads(lines[-1]))
+
+
+async def _fly_from(tree: str, client: int, api: int, hover_s: float) -> dict[str, Any]:
+    """:func:`_fly` with the code of the source tree ``tree`` (a child process)."""
+    return await _child_json(tree, ["-c", _FLY_CHILD, str(client), str(api), str(hover_s)])
 
 
 async def _step_cost(tree: str, steps: int) -> dict[str, Any]:
     """``bench/step_child.py`` (the control step alone) with the code of ``tree``."""
-    env = {**os.environ, "QUADINV_STEP_CHILD_STEPS": str(steps)}
-    proc = await asyncio.create_subprocess_exec(
-        sys.executable, str(Path(__file__).with_name("step_child.py")), cwd=tree, env=env,
-        stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.DEVNULL)
-    out, _ = await proc.communicate()
-    lines = out.decode().strip().splitlines()
-    if proc.returncode != 0 or not lines:
-        raise RuntimeError(f"the step timing in {tree} failed (exit {proc.returncode})")
-    return dict(json.loads(lines[-1]))
+    return await _child_json(tree, [str(Path(__file__).with_name("step_child.py"))],
+                             {**os.environ, "QUADINV_STEP_CHILD_STEPS": str(steps)})
 
 
 async def _step_costs(tree: str, quick: bool) -> dict[str, Any]:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from types import SimpleNamespace
 from typing import Any
 
 import pytest
@@ -32,18 +33,9 @@ GP = gains_path("sih_quadx")
 HOME = (0.0, 0.0, -2.0)
 
 
-class Msg:
-    """A MAVLink message as the tracker sees one (type, source, fields)."""
-
-    def __init__(self, kind: str, **fields: Any) -> None:
-        self._kind = kind
-        self.__dict__.update(fields)
-
-    def get_type(self) -> str:
-        return self._kind
-
-    def get_srcSystem(self) -> int:
-        return 1
+def Msg(kind: str, **fields: Any) -> Any:
+    """A MAVLink message as the tracker sees one (type, source system 1, fields)."""
+    return SimpleNamespace(get_type=lambda: kind, get_srcSystem=lambda: 1, **fields)
 
 
 def tracker_at(pos_ned_m: tuple[float, float, float], q: tuple[float, ...], t_s: float,
