@@ -32,7 +32,7 @@ from operator import attrgetter
 from typing import Any
 
 from quadinv_mav.control.controller import DynamicInversionController
-from quadinv_mav.control.trajectory import Trajectory, goto_trajectory
+from quadinv_mav.control.trajectory import Trajectory
 from quadinv_mav.errors import FlightError, LinkError, QuadinvError
 from quadinv_mav.mavlink.dialect import mavlink2
 from quadinv_mav.mavlink.discovery import Target, discover
@@ -40,6 +40,7 @@ from quadinv_mav.mavlink.intervals import StreamRate
 from quadinv_mav.mavlink.link import MavLink
 from quadinv_mav.mavlink.params import set_param
 from quadinv_mav.offboard import px4
+from quadinv_mav.offboard import sequence as sq
 from quadinv_mav.offboard.clock import LockstepClock, WallClock
 from quadinv_mav.offboard.commands import _accel_peak_times as _accel_peak_times
 from quadinv_mav.offboard.commands import _fence_points as _fence_points
@@ -59,28 +60,12 @@ from quadinv_mav.offboard.params import OffboardParams
 from quadinv_mav.offboard.pipeline import ControlPipeline
 from quadinv_mav.offboard.preflight import Finding, check_params, read_preflight_params
 from quadinv_mav.offboard.prestream import prestream
-from quadinv_mav.offboard.rate_loop import read_rate_loop_bandwidth
+from quadinv_mav.offboard.rate_loop import configure_rate_mapping
 from quadinv_mav.offboard.record import FlightRecord
 from quadinv_mav.offboard.reporting import EventLog, StepReporter
 from quadinv_mav.offboard.result import FlightConfig as FlightConfig
 from quadinv_mav.offboard.result import FlightResult as FlightResult
 from quadinv_mav.offboard.result import Outcome, summarize
-from quadinv_mav.offboard.sequence import (
-    Action,
-    ArmAccepted,
-    ArmFailed,
-    ControllerFault,
-    DisturbanceOn,
-    Event,
-    LandingFinished,
-    MissionComplete,
-    OperatorLand,
-    PrestreamDone,
-    Px4LandAccepted,
-    SequenceMachine,
-    State,
-    StreamStarted,
-)
 from quadinv_mav.offboard.sequencer import Sequencer
 from quadinv_mav.offboard.stream import SetpointStream
 from quadinv_mav.offboard.telemetry import TelemetryTracker
@@ -135,7 +120,7 @@ class Flight:
         link.add_listener(self._on_command_ack)
 
     # --- views for the CLI, MQTT and tests ----------------------------------------------------
-    machine: SequenceMachine = _view("seq.machine")
+    machine: sq.SequenceMachine = _view("seq.machine")
     outcome: Outcome = _view("seq.outcome")
     phase: str = _view("seq.machine.phase", "connect, prestream, arming, mission, hold, "
                        "landing, done (sequence.State.phase)")
@@ -168,27 +153,27 @@ class Flight:
         self.event_log.t_start = self.report.t_start = t
 
     # --- the sequence's events and actions ----------------------------------------------------
-    def _post(self, event: Event) -> None:
+    def _post(self, event: sq.Event) -> None:
         self.seq.post(event)
 
-    def _act(self, a: Action, event: Event) -> None:
+    def _act(self, a: sq.Action, event: sq.Event) -> None:
         """The sequence's actions that need the link, the clock or the tasks."""
-        if a is Action.SCHEDULE_MISSION:
+        if a is sq.Action.SCHEDULE_MISSION:
             self.seq.mission_t0_s = self.clock.now() + ARM_SETTLE_S
             if isinstance(self.clock, LockstepClock):
                 self.clock.resync()
-        elif a is Action.START_MISSION and self.autopilot.disturbance_case:
+        elif a is sq.Action.START_MISSION and self.autopilot.disturbance_case:
             self.stream.hold()  # lockstep: the disturbance starts at this very quantum
             self._spawn(self._start_disturbance(), "emulator disturbance")
-        elif a is Action.REQUEST_PX4_HOLD:
+        elif a is sq.Action.REQUEST_PX4_HOLD:
             self._spawn(self._request_mode("hold"), "px4 hold")
-        elif a is Action.HOLD_STREAM:
+        elif a is sq.Action.HOLD_STREAM:
             # the hand-over to PX4's land at the very tick of the decision: simulated time
             # stands still (no setpoint) until the land command is answered
             if self.clock.lockstep and not self.autopilot.land_hold:
                 self.autopilot.land_hold = True
                 self.stream.hold()
-        elif a is Action.START_LANDING or a is Action.ABORT:
+        elif a is sq.Action.START_LANDING or a is sq.Action.ABORT:
             self._land_event.set()
 
     def _on_command_ack(self, msg: Any) -> None:
@@ -198,12 +183,12 @@ class Flight:
                 and msg.command == mavlink2.MAV_CMD_COMPONENT_ARM_DISARM
                 and msg.result == mavlink2.MAV_RESULT_ACCEPTED and self.target is not None
                 and msg.get_srcSystem() == self.target.sysid
-                and self.machine.state is State.ARMING and self.seq.mission_t0_s is None):
+                and self.machine.state is sq.State.ARMING and self.seq.mission_t0_s is None):
             # Handled here, in the listener, not when the sequence task resumes: in lockstep
             # this is the simulated instant of arming (the autopilot answers commands without
             # advancing time, in order with the tick acknowledgements), so the mission's first
             # tick does not depend on wall-clock scheduling.
-            self._post(ArmAccepted())
+            self._post(sq.ArmAccepted())
 
     # --- VehicleCommander --------------------------------------------------------------------
     @property
@@ -228,7 +213,7 @@ class Flight:
                                            else "land"))
             return CommandResult(True)
         run = self.seq.run
-        if self.machine.state is not State.MISSION or run is None or not self.tracker.has_state:
+        if self.machine.state is not sq.State.MISSION or run is None or not self.tracker.has_state:
             return CommandResult(False, f"not flying a mission (phase {self.phase})")
         here = self.tracker.pos_ned_m
         assert here is not None
@@ -249,9 +234,9 @@ class Flight:
         """End the mission now and land (idempotent; first reason wins). A landing that is
         not ``planned`` (the mission's end, reason "mission complete", is) is a failsafe."""
         if reason == "mission complete":
-            self._post(MissionComplete())
+            self._post(sq.MissionComplete())
         else:
-            self._post(OperatorLand(reason, planned=planned))
+            self._post(sq.OperatorLand(reason, planned=planned))
 
     # --- run ---------------------------------------------------------------------------------
     async def connect(self) -> Target:
@@ -273,7 +258,7 @@ class Flight:
         if cfg.output == "actuators":
             px4.check_actuator_output_supported(target, ap.version)
         if isinstance(self.mapper, RatesMapper):
-            await self._configure_rate_mapping(self.mapper)
+            await configure_rate_mapping(self.link, target, cfg.vehicle, self.p, self.mapper)
         await self._preflight()
         self._t_start = self.clock.now()
         stall_watchdog = self.loops.start_stall_watchdog()
@@ -315,18 +300,6 @@ class Flight:
             log.warning("mission disturbance %s: the autopilot has no SIM_DIST_CASE (not the "
                         "bundled emulator); flying without it", dist)
 
-    async def _configure_rate_mapping(self, mapper: RatesMapper) -> None:
-        assert self.target is not None
-        if self.p.rate_loop_bandwidth_rad_s > 0:
-            return
-        b = await read_rate_loop_bandwidth(self.link, self.target, self.cfg.vehicle)
-        if b is None or not all(v > 0 for v in b):
-            f = self.p.fallback_bandwidth_rad_s
-            log.warning("autopilot rate gains unknown: assuming a %.1f rad/s rate loop", f)
-            b = (f, f, f)
-        mapper.set_bandwidth(b)
-        log.info("rate-loop bandwidth roll/pitch/yaw %.2f / %.2f / %.2f rad/s", *b)
-
     async def _sequence(self) -> None:
         link, target, p, ap = self.link, self.autopilot.target, self.p, self.autopilot
         assert target is not None
@@ -337,11 +310,11 @@ class Flight:
             # pre-stream would count from 0 instead of the stream's start.
             await self.clock.sleep(1e-6, wall_timeout_s=2.0)
             self._t_start = self.clock.now()
-        self._post(StreamStarted())
+        self._post(sq.StreamStarted())
         ap.rates = await prestream(link, target, self.tracker, self.clock, p, self._land_event)
-        if self.machine.state is State.ABORTED:
+        if self.machine.state is sq.State.ABORTED:
             raise FlightError(f"flight aborted before takeoff: {self.failsafe}")
-        self._post(PrestreamDone())
+        self._post(sq.PrestreamDone())
         self.seq.pipeline = ControlPipeline(
             DynamicInversionController(self.cfg.vehicle, self.cfg.gains, self.cfg.limits),
             self.mapper)
@@ -352,7 +325,7 @@ class Flight:
             # no ACK at all: the vehicle may have armed all the same (the ACKs were lost);
             # it is still on the ground, so disarm (harmless if it did not arm) and fail
             log.error("no answer to ARM: disarming in case it armed")
-            self._post(ArmFailed("no answer to ARM"))  # idle; a late ARM ACK starts nothing
+            self._post(sq.ArmFailed("no answer to ARM"))  # idle; a late ARM ACK starts nothing
             with contextlib.suppress(QuadinvError):
                 await px4.disarm(link, target)
             raise
@@ -373,40 +346,35 @@ class Flight:
         finally:
             self.stream.release()
         if got is None or int(got) != case:
-            self._post(ControllerFault(f"SIM_DIST_CASE: set {case}, got {got}"))
+            self._post(sq.ControllerFault(f"SIM_DIST_CASE: set {case}, got {got}"))
         else:
-            self._post(DisturbanceOn(case))
+            self._post(sq.DisturbanceOn(case))
 
     async def _land_and_disarm(self) -> None:
-        target, ap = self.autopilot.target, self.autopilot
+        target = self.autopilot.target
         assert target is not None
         if not self.tracker.armed and self.seq.run is None:
-            if ap.land_hold:
-                ap.land_hold = False
-                self.stream.release()
-            self._post(LandingFinished())
+            self._release_land_hold()
+            self._post(sq.LandingFinished())
             return
-        here = self.tracker.pos_ned_m
-        if here is not None and self.seq.run is not None:
-            psi = self.tracker.state().eta_rad[2]
-            ground = (here[0], here[1], self.cfg.mission.header.ground_z_ned_m)
-            if ground[2] > here[2] + 0.05:
-                self.seq.set_trajectory(goto_trajectory(here, ground, speed_m_s=0.7,
-                                                     start_yaw_rad=psi))
+        self.seq.descend_to(self.cfg.mission.header.ground_z_ned_m)
         deadline = self.clock.now() + self.p.land_timeout_s
         try:
             await px4.set_mode(self.link, target, "land", self.tracker)
-            self._post(Px4LandAccepted())
+            self._post(sq.Px4LandAccepted())
         except QuadinvError as exc:
             log.warning("AUTO.LAND not taken (%s): descending in offboard", exc)
         finally:
-            if ap.land_hold:
-                ap.land_hold = False
-                self.stream.release()
+            self._release_land_hold()
         await wait_landed(self.link, target, self.tracker, self.clock, self.p, deadline)
         # a little more stream so the final state (disarmed, landed) comes back in lockstep
         await self.clock.sleep(0.2, wall_timeout_s=2.0)
-        self._post(LandingFinished())
+        self._post(sq.LandingFinished())
+
+    def _release_land_hold(self) -> None:
+        if self.autopilot.land_hold:
+            self.autopilot.land_hold = False
+            self.stream.release()
 
     # --- the control step --------------------------------------------------------------------
     def _on_pacing(self) -> None:

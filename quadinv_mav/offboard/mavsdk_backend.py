@@ -26,7 +26,6 @@ from collections.abc import Callable, Iterator, Mapping
 from typing import Any
 
 from quadinv_mav.control.controller import DynamicInversionController
-from quadinv_mav.control.trajectory import goto_trajectory
 from quadinv_mav.errors import FlightError, LinkError
 from quadinv_mav.mavlink.connection import ConnectionSpec
 from quadinv_mav.offboard.clock import WallClock
@@ -351,12 +350,7 @@ async def _fly_mavsdk(spec: ConnectionSpec, cfg: FlightConfig, progress: Progres
             try:
                 await land.wait()  # the mission flies in the control loop's ticks
             finally:
-                pos = tr.pos_ned_m
-                if pos is not None and seq.run is not None:
-                    ground = (pos[0], pos[1], cfg.mission.header.ground_z_ned_m)
-                    if ground[2] > pos[2] + 0.05:
-                        seq.set_trajectory(goto_trajectory(
-                            pos, ground, speed_m_s=0.7, start_yaw_rad=tr.state().eta_rad[2]))
+                seq.descend_to(cfg.mission.header.ground_z_ned_m)
                 try:
                     await act.land()
                     seq.post(Px4LandAccepted())

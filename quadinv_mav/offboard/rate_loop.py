@@ -19,6 +19,8 @@ from quadinv_mav.config.vehicle import VehicleParams
 from quadinv_mav.mavlink.discovery import Target
 from quadinv_mav.mavlink.link import MavLink
 from quadinv_mav.mavlink.params import read_param
+from quadinv_mav.offboard.output import RatesMapper
+from quadinv_mav.offboard.params import OffboardParams
 
 log = logging.getLogger(__name__)
 
@@ -54,3 +56,18 @@ async def read_rate_loop_bandwidth(link: MavLink, target: Target,
         return (vals[f"MC_ROLLRATE_{g}"], vals[f"MC_PITCHRATE_{g}"], vals[f"MC_YAWRATE_{g}"])
 
     return rate_loop_bandwidth(vehicle, trio("P"), trio("D"), trio("K"))
+
+
+async def configure_rate_mapping(link: MavLink, target: Target, vehicle: VehicleParams,
+                                 params: OffboardParams, mapper: RatesMapper) -> None:
+    """The rates mapping's bandwidth: ``[offboard] rate_loop_bandwidth_rad_s`` when given,
+    else from the autopilot's rate gains, else ``fallback_bandwidth_rad_s`` (logged)."""
+    if params.rate_loop_bandwidth_rad_s > 0:
+        return
+    b = await read_rate_loop_bandwidth(link, target, vehicle)
+    if b is None or not all(v > 0 for v in b):
+        f = params.fallback_bandwidth_rad_s
+        log.warning("autopilot rate gains unknown: assuming a %.1f rad/s rate loop", f)
+        b = (f, f, f)
+    mapper.set_bandwidth(b)
+    log.info("rate-loop bandwidth roll/pitch/yaw %.2f / %.2f / %.2f rad/s", *b)

@@ -18,7 +18,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from quadinv_mav.control.mission import Mission
-from quadinv_mav.control.trajectory import Trajectory
+from quadinv_mav.control.trajectory import Trajectory, goto_trajectory
 from quadinv_mav.errors import QuadinvError
 from quadinv_mav.offboard.estimate import latest_estimate
 from quadinv_mav.offboard.ground import LiftoffDetector
@@ -124,6 +124,16 @@ class Sequencer:
         assert self.run is not None
         self.run.reference = ReferenceStage(traj, self.now(), is_mission=False,
                                             lockstep=self.lockstep)
+
+    def descend_to(self, ground_z_ned_m: float) -> None:
+        """Our landing: a 0.7 m/s descent from here to the mission's ground height (flown
+        until PX4 takes AUTO.LAND, or all the way if it does not)."""
+        here = self.tracker.pos_ned_m
+        if here is None or self.run is None or ground_z_ned_m <= here[2] + 0.05:
+            return
+        self.set_trajectory(goto_trajectory(here, (here[0], here[1], ground_z_ned_m),
+                                            speed_m_s=0.7,
+                                            start_yaw_rad=self.tracker.state().eta_rad[2]))
 
     @property
     def trajectory(self) -> Trajectory | None:
