@@ -13,6 +13,15 @@ class FlightError(QuadinvError):
     """The flight sequence was refused or aborted (offboard rejected, arming denied, ...)."""
 
 
+class LockstepDetected(FlightError):
+    """The autopilot's clock ran far from wall time while we streamed: a lockstep emulator
+    flown on the wall clock (raised before arming; ``fly`` then flies again on its clock)."""
+
+    def __init__(self, message: str, ratio: float) -> None:
+        super().__init__(message)
+        self.ratio = ratio
+
+
 class LogFormatError(QuadinvError):
     """A log file cannot be read at all (not a tlog/ulog, unreadable)."""
 

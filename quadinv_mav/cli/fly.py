@@ -22,7 +22,7 @@ from quadinv_mav.config.vehicle import load_vehicle, vehicle_path
 from quadinv_mav.control.gains import gains_path, load_gains
 from quadinv_mav.control.limits import load_limits
 from quadinv_mav.control.mission import load_mission, mission_path
-from quadinv_mav.errors import QuadinvError
+from quadinv_mav.errors import LockstepDetected, QuadinvError
 from quadinv_mav.mavlink.connection import parse_connection
 from quadinv_mav.mavlink.dialect import DEFAULT_COMPID, DEFAULT_SYSID
 from quadinv_mav.offboard.flight import FlightConfig, FlightResult
@@ -197,9 +197,22 @@ async def fly(args: argparse.Namespace, cfg: FlightConfig, connect: str, *, lock
                     spec, cfg, tap=tap, on_flight=holder.append,
                     progress=None if args.quiet or args.json else print_progress)
     else:
-        res, record = await _fly_pymavlink(args, cfg, spec, lockstep, sysid, compid,
-                                           tlog_path, LINK_VEHICLE, LINK_OUTGOING, TlogWriter,
-                                           handle_sigint, signing)
+        try:
+            res, record = await _fly_pymavlink(args, cfg, spec, lockstep, sysid, compid,
+                                               tlog_path, LINK_VEHICLE, LINK_OUTGOING,
+                                               TlogWriter, handle_sigint, signing)
+        except LockstepDetected as exc:
+            if lockstep:
+                raise
+            # found before arming: keep that recording, fly again on the emulator's clock
+            with contextlib.suppress(OSError):
+                tlog_path.replace(tlog_path.with_suffix(".wallclock.tlog"))
+            print(f"fly: the autopilot's clock ran {exc.ratio:.2f}x wall time: it is a "
+                  "lockstep emulator; flying on its clock (as with --lockstep)",
+                  file=sys.stderr)
+            res, record = await _fly_pymavlink(args, cfg, spec, True, sysid, compid,
+                                               tlog_path, LINK_VEHICLE, LINK_OUTGOING,
+                                               TlogWriter, handle_sigint, signing)
     record.write_csv(tlog_path.with_name("control.csv"))
     figure = None
     if not args.no_figure:

@@ -14,7 +14,7 @@ import contextlib
 import logging
 import time
 
-from quadinv_mav.errors import FlightError
+from quadinv_mav.errors import FlightError, LockstepDetected
 from quadinv_mav.mavlink.discovery import Target
 from quadinv_mav.mavlink.intervals import StreamRate, set_message_intervals
 from quadinv_mav.mavlink.link import MavLink
@@ -64,10 +64,10 @@ def check_clock_kind(clock: WallClock | LockstepClock, p: OffboardParams, wall_s
         return
     ratio = autopilot_s / wall_s
     if not clock.lockstep and not 0.85 <= ratio <= 1.15:
-        raise FlightError(
+        raise LockstepDetected(
             f"the autopilot's clock ran {ratio:.2f}x wall time while we streamed: it is "
             "sim_bridge in --lockstep (time advances with our setpoints); fly with "
-            "--lockstep, or run the emulator with --speed 1")
+            "--lockstep, or run the emulator with --speed 1", ratio)
     if isinstance(clock, LockstepClock) and clock.acks < 0.5 * p.prestream_s * 50:
         raise FlightError(
             f"only {clock.acks} lockstep tick acknowledgements in "
