@@ -15,7 +15,7 @@ from dataclasses import dataclass
 from quadinv_mav import frames
 from quadinv_mav.control import minjerk
 from quadinv_mav.control.fastinit import fast_constructor
-from quadinv_mav.control.paths import Curve
+from quadinv_mav.control.paths import Curve, ramped_phase
 from quadinv_mav.control.types import Reference, Vec3
 from quadinv_mav.errors import QuadinvError
 
@@ -97,19 +97,7 @@ def piece_end_nwu_m(p: Piece) -> Vec3:
 
 def _circle_angle(c: Circle, tau: float, dur: float) -> tuple[float, float, float, float, float]:
     """Angle from north (rad) and its first four derivatives at tau in [0, dur]."""
-    w, tr = c.omega_rad_s, c.ramp_s
-    if tau < tr:
-        x = tau / tr
-        x2 = x * x
-        return (w * tr * x2 * x2 * (2.5 - x * (3.0 - x)),
-                w * x2 * x * (10.0 - x * (15.0 - 6.0 * x)),
-                w * x2 * (30.0 - x * (60.0 - 30.0 * x)) / tr,
-                w * x * (60.0 - x * (180.0 - 120.0 * x)) / (tr * tr),
-                w * (60.0 - x * (360.0 - 360.0 * x)) / (tr * tr * tr))
-    if tau > dur - tr:
-        a, da, dda, d3a, d4a = _circle_angle(c, dur - tau, dur)
-        return (w * (dur - tr) - a, da, -dda, d3a, -d4a)
-    return (w * tr * 0.5 + w * (tau - tr), w, 0.0, 0.0, 0.0)
+    return ramped_phase(c.omega_rad_s, c.ramp_s, tau, dur)
 
 
 def _circle_reference(c: Circle, tau: float, dur: float) -> tuple[Vec3, Vec3, Vec3, Vec3, Vec3]:
