@@ -25,6 +25,9 @@ SKIP_ALLOW_LIST: tuple[tuple[str, str], ...] = (
     # data: third-party logs; skip only without QUADINV_REQUIRE_SHARED_DATA=1, which CI sets and
     # under which they fail instead (tests/logs/conftest.py)
     (r"shared test log .* is absent", "data"),
+    # fuzz: the Hypothesis run of each target stands in only where atheris is missing; with
+    # atheris (CI) the coverage-guided run of the same targets runs (tests/fuzz/test_fuzz.py)
+    (r"atheris installed: the coverage-guided run covers", "fuzz"),
 )
 _ALLOWED = re.compile("|".join(f"(?:{p})" for p, _ in SKIP_ALLOW_LIST))
 _KEY = pytest.StashKey[list[str]]()

@@ -250,6 +250,11 @@ class Flight:
             log.info("target %d/%d autopilot %d", t.sysid, t.compid, t.autopilot)
         return self.autopilot.target  # type: ignore[return-value]
 
+    @property
+    def preflight(self) -> list[Finding]:
+        """The preflight step's findings (empty before it ran)."""
+        return self.autopilot.preflight
+
     async def run(self) -> FlightResult:
         cfg, ap = self.cfg, self.autopilot
         target = await self.connect()

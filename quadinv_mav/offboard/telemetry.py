@@ -128,7 +128,7 @@ class TelemetryTracker:
     def _local_position(self, m: Any) -> None:
         now = self._now()
         pos, vel = (m.x, m.y, m.z), (m.vx, m.vy, m.vz)
-        if self.gate.position(now, pos, vel, m.time_boot_ms) is not None:
+        if self.gate.position(now, pos, vel, getattr(m, "time_boot_ms", None)) is not None:
             return  # counted by the gate; the state keeps the last good sample
         self.pos_ned_m = pos
         self.vel_ned_m_s = vel
@@ -142,7 +142,7 @@ class TelemetryTracker:
                     fut.set_result(None)
             self._update_waiters.clear()
         if self._set_attitude((m.q1, m.q2, m.q3, m.q4), (m.rollspeed, m.pitchspeed, m.yawspeed),
-                              m.time_boot_ms):
+                              getattr(m, "time_boot_ms", None)):
             self.t_primary_att_s = self.t_att_s
 
     def _attitude(self, m: Any) -> None:
@@ -152,7 +152,8 @@ class TelemetryTracker:
             self.gate.attitude(self._now(), (math.nan,) * 4, (0.0, 0.0, 0.0))  # counted
             return
         self._set_attitude(frames.euler_zyx_to_q_ned_frd(m.roll, m.pitch, m.yaw),
-                           (m.rollspeed, m.pitchspeed, m.yawspeed), m.time_boot_ms)
+                           (m.rollspeed, m.pitchspeed, m.yawspeed),
+                           getattr(m, "time_boot_ms", None))
 
     def _set_attitude(self, q: Quat, omega_frd: Vec3, boot_ms: int | None = None) -> bool:
         """Take an attitude sample through the gate; False when it was rejected."""

@@ -105,7 +105,9 @@ def test_summary_of_our_own_lockstep_flight(demo_tlog, capsys):
     # record stamps = recording start + simulated time: the log lasts as long as the vehicle's
     # clock ran (the hover flight ~24 s), not the few seconds of wall time it took
     assert px4["vehicle_clock_s"] > 20.0
-    assert abs(s["duration_s"] - px4["vehicle_clock_s"]) < 0.1
+    # (the vehicle's clock also ran, at wall pace, through discovery's 1.1 s listening window
+    # before the first tick, which the record stamps count as the start)
+    assert abs(s["duration_s"] - px4["vehicle_clock_s"]) < 1.3
     assert ("OFFBOARD", True) in [(e["mode"], e["armed"]) for e in s["timeline"]]
     assert s["by_type"]["SET_ATTITUDE_TARGET"] > 5000 and not s["skipped"]
 

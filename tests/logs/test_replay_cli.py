@@ -151,7 +151,8 @@ def test_a_corrupt_input_gives_a_clear_report_never_a_traceback(kind, capsys, tm
     assert "Traceback" not in out + err
     if kind in ("directory", "missing", "empty_ulg", "random"):
         assert rc == 2 and out == "" and len(err.strip().splitlines()) == 1
-        assert {"directory": "is a directory", "missing": "does not exist",
+        # a directory is an archive (one row per log in it): this one holds none
+        assert {"directory": "no .tlog or .ulg file in", "missing": "does not exist",
                 "empty_ulg": "cannot read ULog", "random": "is not a tlog"}[kind] in err
         return
     s = json.loads(out)

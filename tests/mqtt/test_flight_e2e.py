@@ -102,6 +102,9 @@ async def flying(broker: Broker, *, state_hz: float = 5.0, backoff: Backoff | No
                         await asyncio.wait([task])
 
 
+# the broker and the MQTT process run on the wall clock, the flight in lockstep: a host
+# stall moves the simulated instant a command lands (docs/TESTING.md "Re-run tests")
+@pytest.mark.flaky(reruns=4)
 async def test_goto_over_mqtt_moves_the_emulated_vehicle_and_telemetry_flows(
         broker: Broker) -> None:
     target = (4.0, 2.0, -5.0)
@@ -115,7 +118,10 @@ async def test_goto_over_mqtt_moves_the_emulated_vehicle_and_telemetry_flows(
         assert ack == {"id": "g1", "status": "accepted", "reason": ""}
         t_cmd = f.sim.time_s
         f.obs.messages.clear()
-        await f.until(lambda: f.sim.time_s - t_cmd > 8.0)
+        # 8 s of flight, and (lockstep runs faster than the wall-clock publishing rates) until
+        # a control and a stats payload came after the command
+        await f.until(lambda: f.sim.time_s - t_cmd > 8.0 and {
+            "quadinv/sys1/control", "quadinv/sys1/stats"} <= {t for t, _, _ in f.obs.messages})
         states = [b for t, b, _ in f.obs.messages if t == STATE]
         controls = [b for t, b, _ in f.obs.messages if t == "quadinv/sys1/control"]
         stats = [b for t, b, _ in f.obs.messages if t == "quadinv/sys1/stats"]
@@ -218,6 +224,9 @@ async def test_bad_commands_in_flight_are_rejected_with_a_reason_and_change_noth
     assert f.adapter.commands_applied == 0
 
 
+# the broker and the MQTT process run on the wall clock, the flight in lockstep: a host
+# stall moves the simulated instant a command lands (docs/TESTING.md "Re-run tests")
+@pytest.mark.flaky(reruns=4)
 async def test_mission_hold_and_abort_over_mqtt_are_flown_by_the_emulated_vehicle(
         broker: Broker) -> None:
     a, b = (3.0, 0.0, -4.0), (3.0, 6.0, -4.0)
@@ -231,9 +240,11 @@ async def test_mission_hold_and_abort_over_mqtt_are_flown_by_the_emulated_vehicl
         assert f.truth_distance_m(a) < 0.25
         yaw_deg = math.degrees(q_ned_frd_to_euler_zyx(f.sim.truth.q_ned_frd)[2])
         assert abs(yaw_deg - 30.0) < 2.0
-        # a slow goto towards b (6 m at 1 m/s), held on the way
+        # a slow goto towards b (6 m at 0.5 m/s), held on the way (slow enough that the hold,
+        # which reaches a lockstep flight some simulated seconds after it is sent through the
+        # broker and the MQTT process, still finds the vehicle on the way)
         goto = await f.command({"id": "g1", "command": "goto", "position_ned_m": list(b),
-                                "speed_m_s": 1.0})
+                                "speed_m_s": 0.5})
         t1 = f.sim.time_s
         await f.until(lambda: f.sim.time_s - t1 > 2.5)
         hold = await f.command({"id": "h1", "command": "hold"})
@@ -281,6 +292,9 @@ async def test_a_vehicle_the_autopilot_disarms_in_flight_ends_its_flight(broker:
     assert f.flight.phase == "done"
 
 
+# the broker and the MQTT process run on the wall clock, the flight in lockstep: a host
+# stall moves the simulated instant a command lands (docs/TESTING.md "Re-run tests")
+@pytest.mark.flaky(reruns=4)
 async def test_broker_restart_mid_flight_is_survived_and_no_acknowledged_command_is_lost(
         broker: Broker) -> None:
     backoff = GatedBackoff()

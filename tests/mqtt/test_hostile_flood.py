@@ -121,7 +121,8 @@ async def fly(broker: Broker, *, flood_n: int, until_s: float | None) -> Run:
                 # when the mission starts after arming depends on how the sequence's
                 # commands interleave with the ticks: the same flight is the same in
                 # mission time
-                return clock.now() - flight._mission_clock0
+                run = flight.seq.run
+                return clock.now() - run.t0_s if run is not None else -1.0
 
             async def until(pred: Any) -> None:
                 await obs.wait_for(lambda m: task.done() or bool(pred()), timeout_s=300)
@@ -139,7 +140,8 @@ async def fly(broker: Broker, *, flood_n: int, until_s: float | None) -> Run:
                 missed = flight.monitor.missed - missed0
                 events = flight.events[n_events:]
                 rows = flight.record.array()
-                rows[:, 0] -= flight._mission_clock0 - flight._t_start
+                assert flight.seq.run is not None
+                rows[:, 0] -= flight.seq.run.t0_s - flight._t_start
             finally:
                 if not task.done():
                     flight.request_land("test over")

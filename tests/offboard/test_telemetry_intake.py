@@ -131,7 +131,8 @@ def test_euler_attitude_is_only_a_fallback() -> None:
     tr(_msg("attitude_encode", 10, 0.1, -0.2, 0.3, 0.01, 0.02, 0.03))
     assert tr.q_ned_frd == pytest.approx(frames.euler_zyx_to_q_ned_frd(0.1, -0.2, 0.3))
     assert tr.omega_frd_rad_s == pytest.approx((0.01, 0.02, 0.03))
-    q = frames.euler_zyx_to_q_ned_frd(0.0, 0.0, 1.0)
+    # (close to the euler sample: the telemetry gate takes no jump between the two sources)
+    q = frames.euler_zyx_to_q_ned_frd(0.1, -0.2, 0.33)
     tr(_att_q(q, (0.4, 0.5, 0.6)))
     tr(_msg("attitude_encode", 20, 0.1, -0.2, 0.3, 0.01, 0.02, 0.03))  # ignored from now on
     assert tr.q_ned_frd == pytest.approx(q) and tr.omega_frd_rad_s == pytest.approx((0.4, 0.5, 0.6))
@@ -141,15 +142,13 @@ def test_euler_attitude_is_only_a_fallback() -> None:
     assert odo.q_ned_frd == pytest.approx(q)
 
 
-def test_a_degenerate_quaternion_is_ignored_with_a_warning(caplog) -> None:
+def test_a_degenerate_quaternion_is_rejected_by_the_gate_and_counted() -> None:
     tr = _tracker()
     q = frames.euler_zyx_to_q_ned_frd(0.2, 0.0, 0.0)
     tr(_att_q(q, (0.1, 0.0, 0.0)))
-    with caplog.at_level(logging.WARNING, logger="quadinv_mav.offboard.telemetry"):
-        tr(_att_q((0.0, 0.0, 0.0, 0.0), (9.0, 9.0, 9.0)))
+    tr(_att_q((0.0, 0.0, 0.0, 0.0), (9.0, 9.0, 9.0)))
     assert tr.q_ned_frd == pytest.approx(q) and tr.omega_frd_rad_s == pytest.approx((0.1, 0, 0))
-    assert [r.getMessage() for r in caplog.records] == [
-        "ignoring attitude with a degenerate quaternion (0.0, 0.0, 0.0, 0.0)"]
+    assert tr.gate.rejected == {"not a unit quaternion": 1}
 
 
 def test_odometry_in_a_frame_not_ours_is_ignored() -> None:
@@ -186,9 +185,11 @@ def test_fallback_sources_stand_in_only_once_the_primary_is_older_than_0_1_s(
     tr(_pos())
     tr(_att_q(q, (0.4, 0.5, 0.6)))
     clock[0] = dt
-    tr(_odom(q=(1.0, 0.0, 0.0, 0.0)))
-    assert (tr.pos_ned_m == (4.0, -1.0, -6.0)) is fallback_used
-    assert (tr.q_ned_frd == pytest.approx((1.0, 0.0, 0.0, 0.0))) is fallback_used
+    # a stand-in sample the telemetry gate takes (close to the primary's)
+    q_odo = frames.euler_zyx_to_q_ned_frd(0.0, 0.0, 0.52)
+    tr(_odom(pos=(1.05, 2.0, -3.0), q=q_odo))
+    assert (tr.pos_ned_m == (1.05, 2.0, -3.0)) is fallback_used
+    assert (tr.q_ned_frd == pytest.approx(q_odo)) is fallback_used
     tr2 = _tracker(clock)
     clock[0] = 0.0
     tr2(_att_q(q, (0.4, 0.5, 0.6)))
@@ -302,9 +303,10 @@ def test_tilt_is_the_angle_of_body_z_from_vertical(roll: float, pitch: float, ti
 
 def test_tilt_upside_down_survives_the_rounding_of_a_normalised_quaternion() -> None:
     """This quaternion normalises to x^2 + y^2 = 1 + 2e-16: 1 - 2 (x^2 + y^2) is just below -1,
-    which acos refuses; the clamp makes it pi."""
+    which acos refuses; the clamp makes it pi. (Sent normalised: the telemetry gate refuses
+    a quaternion that is not a unit one.)"""
     tr = _tracker()
-    tr(_att_q((0.0, 0.6715302078397394, -0.13446586418989326, 0.0)))
+    tr(_att_q(frames.quat_normalize((0.0, 0.6715302078397394, -0.13446586418989326, 0.0))))
     assert tr.tilt_rad() == math.pi
 
 
