@@ -292,8 +292,13 @@ def core_rtf(flight_s: float) -> float:
             ap.body.reset((0.0, 0.0, -5.0))
             ap.commander.landed = False
             ap.commander.arm(0.0, 0.0, True)
-            ap.commander.mode = Mode.OFFBOARD
             ap.setpoint = Setpoint("rates", rates_frd=(0.0, 0.0, 0.0), thrust=0.4905)
+            # through the commander (a mode set directly is undone by its failsafe framework,
+            # which then flies the user's intended mode, Hold: the position controller's work)
+            ap.commander.setpoint_received(ap.time_s)
+            ok, why = ap.commander.set_mode(ap.time_s, Mode.OFFBOARD)
+            if not ok:
+                raise RuntimeError(f"bench: offboard refused: {why}")
             n = int(flight_s * RATE_HZ)
             t0 = time.perf_counter()
             for _ in range(n):
