@@ -6,10 +6,9 @@ from __future__ import annotations
 
 import asyncio
 import math
-from collections.abc import AsyncIterator
 
 import pytest
-from simclient import LockstepClient, mavlink, start
+from simclient import LockstepClient, mavlink
 
 from sim_bridge import SimBridge
 from sim_bridge.mission_nav import EARTH_R_M
@@ -82,19 +81,9 @@ class Recorder:
         raise AssertionError(f"not {until} after {limit_s} s: {sim.mode}, {sim.truth}")
 
 
-@pytest.fixture
-async def lockstep_sim() -> AsyncIterator[tuple[SimBridge, LockstepClient]]:
-    sim, client, tr = await start()
-    try:
-        yield sim, client
-    finally:
-        await sim.aclose()
-        tr.close()
-
-
 async def test_mission_flies_takeoff_three_waypoints_and_land_to_each_target(
-        lockstep_sim) -> None:
-    sim, c = lockstep_sim
+        lockstep) -> None:
+    sim, c = lockstep
     items = [(TAKEOFF, 0.0, 0.0, 5.0), (WAYPOINT, 10.0, 0.0, 5.0), (WAYPOINT, 10.0, 10.0, 8.0),
              (WAYPOINT, 0.0, 10.0, 5.0), (LAND, 0.0, 0.0, 0.0)]
     assert await upload(c, items) == 0
@@ -116,8 +105,8 @@ async def test_mission_flies_takeoff_three_waypoints_and_land_to_each_target(
 
 
 async def test_mission_start_command_arms_and_an_rtl_item_switches_to_return(
-        lockstep_sim) -> None:
-    sim, c = lockstep_sim
+        lockstep) -> None:
+    sim, c = lockstep
     items = [(TAKEOFF, 0.0, 0.0, 4.0), (CHANGE_SPEED, 8.0, 0.0, 0.0),
              (WAYPOINT, 15.0, 0.0, 4.0), (RTL, 0.0, 0.0, 0.0)]
     assert await upload(c, items) == 0
@@ -131,8 +120,8 @@ async def test_mission_start_command_arms_and_an_rtl_item_switches_to_return(
 
 
 async def test_mission_mode_is_refused_without_a_mission_and_mission_start_is_denied(
-        lockstep_sim) -> None:
-    sim, c = lockstep_sim
+        lockstep) -> None:
+    sim, c = lockstep
     assert (await c.command(176, 1, 4, 4)).result == 1  # TEMPORARILY_REJECTED
     assert sim.mode.name == "HOLD"
     assert (await c.command(300, 0, 0)).result == 2  # DENIED
@@ -143,8 +132,8 @@ async def test_mission_mode_is_refused_without_a_mission_and_mission_start_is_de
 
 
 @pytest.mark.parametrize("how", ["MISSION_SET_CURRENT", "DO_SET_MISSION_CURRENT"])
-async def test_mission_set_current_in_flight_skips_to_that_item(lockstep_sim, how: str) -> None:
-    sim, c = lockstep_sim
+async def test_mission_set_current_in_flight_skips_to_that_item(lockstep, how: str) -> None:
+    sim, c = lockstep
     items = [(TAKEOFF, 0.0, 0.0, 3.0), (WAYPOINT, 30.0, 0.0, 3.0), (WAYPOINT, 0.0, 6.0, 3.0),
              (LAND, 0.0, 6.0, 0.0)]
     assert await upload(c, items) == 0
