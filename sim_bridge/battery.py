@@ -16,6 +16,7 @@ from sim_bridge.failsafe import (
     BAT_WARNING_EMERGENCY,
     BAT_WARNING_LOW,
     BAT_WARNING_NONE,
+    since_s,
 )
 
 
@@ -31,7 +32,7 @@ class SimBattery:
         p = self.params
         if armed:
             if self._last_t is not None:
-                self.remaining -= (t - self._last_t) / p["SIM_BAT_DRAIN"]
+                self.remaining -= since_s(t, self._last_t) / p["SIM_BAT_DRAIN"]
             self._last_t = t
         else:
             self.remaining = 1.0

@@ -15,7 +15,7 @@ from typing import Any
 
 from quadinv_mav import native
 from sim_bridge.battery import SimBattery
-from sim_bridge.failsafe import Action, FailsafeState, Flags
+from sim_bridge.failsafe import Action, FailsafeState, Flags, since_s
 from sim_bridge.modes import Mode
 from sim_bridge.params import ParamStore
 
@@ -77,11 +77,11 @@ class Commander:
     def offboard_available(self, t: float) -> bool:
         """PX4's offboardCheck.cpp (OffboardChecks::checkAndReport): offboard is available while
         the latest offboard setpoint is younger than COM_OF_LOSS_T; no minimum stream length."""
-        return t < self.last_setpoint_s + self.params["COM_OF_LOSS_T"]
+        return since_s(t, self.last_setpoint_s) < self.params["COM_OF_LOSS_T"]
 
     def manual_control_lost(self, t: float) -> bool:
         """PX4's rcAndDataLinkCheck.cpp: no manual control input for COM_RC_LOSS_T."""
-        return t - self.last_manual_control_s > self.params["COM_RC_LOSS_T"]
+        return since_s(t, self.last_manual_control_s) > self.params["COM_RC_LOSS_T"]
 
     def announce(self, text: str, severity: int = SEV_INFO) -> None:
         """Queue a STATUSTEXT / console line."""
@@ -162,7 +162,8 @@ class Commander:
                 self._ground_since_s = t
             # landed stays landed (arming does not make a takeoff); back on the ground, landed
             # after _LANDED_HOLD_S
-            landed = self.landed or not self.armed or t - self._ground_since_s >= _LANDED_HOLD_S
+            landed = (self.landed or not self.armed
+                      or since_s(t, self._ground_since_s) >= _LANDED_HOLD_S)
         else:
             self._ground_since_s = None
             landed = False
@@ -184,13 +185,13 @@ class Commander:
         if self.landed:
             if self.took_off:
                 lim = p["COM_DISARM_LAND"]
-                if lim > 0 and t - self._landed_since_s >= lim:
+                if lim > 0 and since_s(t, self._landed_since_s) >= lim:
                     self.disarm(t, True, "Disarmed by landing")
                     self._evaluate(t)
                     return
             else:
                 lim = p["COM_DISARM_PRFLT"]
-                if lim > 0 and t - self.arm_time_s >= lim:
+                if lim > 0 and since_s(t, self.arm_time_s) >= lim:
                     self.disarm(t, True, "Disarmed by auto preflight disarming")
                     self._evaluate(t)
                     return
@@ -199,7 +200,7 @@ class Commander:
     def gcs_connection_lost(self, t: float) -> bool:
         """Commander's data link check: a GCS heartbeat once seen, none for COM_DL_LOSS_T."""
         return math.isfinite(self.last_gcs_heartbeat_s) \
-            and t - self.last_gcs_heartbeat_s > self.params["COM_DL_LOSS_T"]
+            and since_s(t, self.last_gcs_heartbeat_s) > self.params["COM_DL_LOSS_T"]
 
     def geofence_breached(self, t: float) -> bool:
         """geofence.cpp, Geofence::isCloserThanMaxDistToHome / isBelowMaxAltitude (home: the
@@ -216,7 +217,7 @@ class Commander:
             text = f"Maximum altitude above home reached ({ver:.5f})"
         if not text:
             return False
-        if t - self._gf_warned_s > _GEOFENCE_WARNING_S:
+        if since_s(t, self._gf_warned_s) > _GEOFENCE_WARNING_S:
             self._gf_warned_s = t
             self._emit("text", text, SEV_CRITICAL)
         return True

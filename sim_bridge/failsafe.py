@@ -13,11 +13,21 @@ estimator-validity mode requirements (the emulator's estimate is always valid).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from enum import IntEnum
 
 from sim_bridge.modes import Mode
+
+
+def since_s(t: float, t0: float) -> float:
+    """``t - t0`` (s) in whole microseconds (``inf`` when ``t0`` is ``-inf``): the emulator's
+    times are whole microseconds, and a duration that does not depend on the rounding of the
+    instants keeps a lockstep flight bit-identical whatever simulated instant it began at (a
+    hold of exactly COM_DISARM_LAND trips on the same quantum in every run)."""
+    d = t - t0
+    return round(d * 1e6) / 1e6 if math.isfinite(d) else d
 
 
 class Action(IntEnum):
@@ -323,7 +333,7 @@ class FailsafeState:
     def update(self, t: float, armed: bool, intended: Mode, intended_updated: bool,
                flags: Flags) -> Mode:
         """One pass; returns the user-intended mode (changed by a takeover)."""
-        dt = 0.0 if self._last_t is None else max(0.0, t - self._last_t)
+        dt = 0.0 if self._last_t is None else max(0.0, since_s(t, self._last_t))
         if armed != self._last_armed:
             self._remove_all(Clear.ON_DISARM)
             self._remove_all(Clear.ON_MODE_CHANGE_OR_DISARM)

@@ -120,3 +120,29 @@ def test_auto_disarm_after_landing_and_before_takeoff() -> None:
     assert c.armed
     c.update(32.4, on_ground=True, thrust_low=True)
     assert not c.armed  # COM_DISARM_LAND 2 s after landing
+
+
+def _quanta_to_land_and_disarm(t0_us: int) -> tuple[int, int]:
+    """Quanta of 4 ms (times as the autopilot gives them: ``time_us * 1e-6``) from touchdown
+    at ``t0_us`` to landed, and to disarmed."""
+    c = Commander(ParamStore({"NAV_RCL_ACT": 0}))
+    assert c.arm(t0_us * 1e-6, 0.0, force=False)[0]
+    c.update(t0_us * 1e-6, on_ground=False, thrust_low=False)  # took off
+    landed_at = disarmed_at = -1
+    for k in range(1, 2000):
+        c.update((t0_us + 4000 * k) * 1e-6, on_ground=True, thrust_low=True)
+        if c.landed and landed_at < 0:
+            landed_at = k
+        if not c.armed:
+            disarmed_at = k
+            break
+    return landed_at, disarmed_at
+
+
+def test_landing_and_auto_disarm_take_the_same_quanta_whatever_instant_the_flight_began() -> None:
+    # a lockstep flight begins wherever wall time left the idle emulator; the landed hold
+    # (0.3 s) and COM_DISARM_LAND (2 s) must end on the same quantum from every start, or a
+    # lockstep flight does not repeat bit for bit (it did not: one start in eight differed)
+    starts = [1_836_000, 1_872_000, 1_900_000, 1_936_000, 1_964_000, 2_048_000, 123_456_000]
+    counts = {_quanta_to_land_and_disarm(t0) for t0 in starts}
+    assert counts == {(1 + 75, 1 + 75 + 500)}, counts  # first ground quantum + 0.3 s, + 2 s
