@@ -37,6 +37,7 @@ HOT_MODULES: tuple[str, ...] = (
     "sim_bridge.telemetry",  # stream contents
     "sim_bridge.streams",  # due-stream scheduling and MAVLink 2 framing
     "sim_bridge.inbound",  # the lockstep client's setpoint datagram
+    "sim_bridge.failsafe",  # PX4's failsafe framework, one pass per commander pass
     "sim_bridge.commander",  # modes, arming, failsafes per quantum
     "sim_bridge.lockstep",  # the quanta a lockstep client grants, its datagram fast path
 )

@@ -18,6 +18,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from enum import IntEnum
 
+from quadinv_mav import native
 from sim_bridge.modes import Mode
 
 
@@ -431,3 +432,11 @@ class FailsafeState:
         if self.selected > Action.WARN:
             return mode_from_action(self.selected, intended)
         return intended
+
+
+# The compiled twin (mypyc, built by setup.py from this very file) when it is present and
+# current; this module's own definitions otherwise (quadinv_mav/native.py).
+NATIVE = native.bind_twin(globals(), (
+    "since_s", "Action", "Clear", "Takeover", "Cause", "ActionOptions", "Flags",
+    "from_nav_dll_or_rcl_act", "from_gf_action", "from_battery_warning",
+    "from_offboard_loss_act", "is_failsafe_ignored", "mode_from_action", "FailsafeState"))
