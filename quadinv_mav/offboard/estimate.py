@@ -11,13 +11,26 @@ between :func:`latest_estimate` and the controller. No clock, no I/O: ``t_s`` is
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple, Protocol
 
+from quadinv_mav import frames
+from quadinv_mav.control.fastinit import fast_constructor
 from quadinv_mav.control.types import State
 
 Vec3 = tuple[float, float, float]
 Quat = tuple[float, float, float, float]
 _new = tuple.__new__
+_make_state = fast_constructor(State)
+
+
+def state_from_ned(pos_ned_m: Vec3, vel_ned_m_s: Vec3, q_ned_frd: Quat,
+                   omega_frd_rad_s: Vec3) -> State:
+    """The controller's state (NWU position and velocity, the paper's angles and their
+    rates) from a NED/FRD sample."""
+    eta = frames.q_ned_frd_to_paper_angles(q_ned_frd)
+    eta_dot = frames.omega_frd_to_paper_rates(eta[0], eta[1], eta[2], omega_frd_rad_s)
+    return _make_state(frames.ned_to_nwu(pos_ned_m), frames.ned_to_nwu(vel_ned_m_s), eta, eta_dot)
 
 
 class TelemetrySamples(Protocol):
@@ -53,6 +66,11 @@ class StateEstimate(NamedTuple):
     state: State | None
     """The controller's state (NWU, paper angles, their rates); None until position and
     attitude both arrived."""
+    sample_age_s: float = math.nan
+    """Age of the older sample in the autopilot's time (offboard/predict.py), s; NaN where
+    not measured."""
+    horizon_s: float = 0.0
+    """How far the state was predicted forward to ``t_s`` (0: the samples as they are), s."""
 
 
 def latest_estimate(samples: TelemetrySamples, t_s: float) -> StateEstimate:
@@ -60,4 +78,5 @@ def latest_estimate(samples: TelemetrySamples, t_s: float) -> StateEstimate:
     # tuple.__new__: the NamedTuple without its generated __new__ (half the cost, per tick)
     return _new(StateEstimate, (t_s, samples.age_s(t_s), samples.pos_ned_m,
                                 samples.omega_frd_rad_s, samples.tilt_rad(),
-                                samples.state() if samples.has_state else None))
+                                samples.state() if samples.has_state else None,
+                                math.nan, 0.0))

@@ -58,6 +58,7 @@ from quadinv_mav.offboard.loops import ControlLoops
 from quadinv_mav.offboard.output import ActuatorsMapper, RatesMapper, Setpoint, make_mapper
 from quadinv_mav.offboard.params import OffboardParams
 from quadinv_mav.offboard.pipeline import ControlPipeline
+from quadinv_mav.offboard.predict import predictor_for
 from quadinv_mav.offboard.preflight import Finding
 from quadinv_mav.offboard.preflight_link import flight_preflight
 from quadinv_mav.offboard.prestream import prestream
@@ -323,6 +324,8 @@ class Flight:
         self.seq.pipeline = ControlPipeline(
             DynamicInversionController(self.cfg.vehicle, self.cfg.gains, self.cfg.limits),
             self.mapper)
+        self.seq.predictor = predictor_for(self.cfg.vehicle, self.mapper,
+                                           p.predict_max_horizon_s, self.clock.lockstep)
         await px4.set_mode(link, target, "offboard", self.tracker)
         try:
             await px4.arm(link, target, self.tracker)

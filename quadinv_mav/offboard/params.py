@@ -36,6 +36,10 @@ class OffboardParams:
                                unit="s", default=1.2, min=0.0, max=10.0)
     telemetry_timeout_s: float = param("Telemetry older than this holds the vehicle", unit="s",
                                        default=0.2, min=0.01, max=5.0)
+    predict_max_horizon_s: float = param(
+        "Latency compensation: the state is predicted forward over the telemetry's age, in "
+        "the autopilot's time, up to this long (offboard/predict.py); 0 = off", unit="s",
+        default=0.25, min=0.0, max=1.0)
     stale_land_after_s: float = param("Telemetry stale this long after the hold: land",
                                       unit="s", default=1.0, min=0.0, max=30.0)
     geofence_radius_m: float = param("Horizontal distance from the start that lands the vehicle",

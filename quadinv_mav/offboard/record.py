@@ -25,7 +25,10 @@ COLUMNS = (
     "torque_x_frd_nm", "torque_y_frd_nm", "torque_z_frd_nm",
     "omega_cmd_x_frd_rad_s", "omega_cmd_y_frd_rad_s", "omega_cmd_z_frd_rad_s",
     "ctl_roll", "ctl_pitch", "ctl_yaw", "ctl_thrust", "saturated",
+    "sample_age_s", "horizon_s",
 )
+"""``pos_*``: the position the controller used (predicted over ``horizon_s``, the telemetry's
+age ``sample_age_s`` in the autopilot's time, offboard/predict.py; NaN: not measured)."""
 
 
 class FlightRecord:
@@ -33,10 +36,11 @@ class FlightRecord:
         self.rows: list[tuple[float, ...]] = []
 
     def add(self, t_s: float, ref_ned: Vec3, pos_ned: Vec3, sp: Setpoint, out: ControlOutput,
-            in_mission: bool) -> None:
+            in_mission: bool, sample_age_s: float = math.nan, horizon_s: float = 0.0) -> None:
         self.rows.append((t_s, float(in_mission), *ref_ned, *pos_ned, sp.thrust_n,
                           sp.thrust_norm, *out.tau_nm, *sp.torque_frd_nm,
-                          *sp.omega_cmd_frd_rad_s, *sp.controls, float(sp.saturated)))
+                          *sp.omega_cmd_frd_rad_s, *sp.controls, float(sp.saturated),
+                          sample_age_s, horizon_s))
 
     def array(self) -> np.ndarray:
         if not self.rows:

@@ -86,10 +86,11 @@ class StepReporter:
         c[0] += compute_s
         c[1] += 1
         if step is not None:
-            pos = step.estimate.pos_ned_m
+            est = step.estimate
+            pos = est.pos_ned_m
             assert pos is not None
             self.record.add(t_s - self.t_start, step.reference.ref_ned_m, pos, sp,
-                            step.output, in_mission)
+                            step.output, in_mission, est.sample_age_s, est.horizon_s)
         if self.sinks or self.progress is not None:
             self._report(t_s, sp)
 

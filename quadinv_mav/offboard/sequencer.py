@@ -25,6 +25,7 @@ from quadinv_mav.offboard.ground import LiftoffDetector
 from quadinv_mav.offboard.output import Setpoint
 from quadinv_mav.offboard.params import OffboardParams
 from quadinv_mav.offboard.pipeline import ControlPipeline, StepOutput
+from quadinv_mav.offboard.predict import LatencyPredictor
 from quadinv_mav.offboard.reference import ReferenceStage
 from quadinv_mav.offboard.result import Outcome
 from quadinv_mav.offboard.safety import SafetySupervisor
@@ -75,6 +76,8 @@ class Sequencer:
         self.outcome = Outcome()
         self.pipeline: ControlPipeline | None = None
         """The control pipeline (its law is built at arming)."""
+        self.predictor: LatencyPredictor | None = None
+        """Latency compensation (offboard/predict.py), built with the pipeline; None = off."""
         self.run: MissionRun | None = None
         self.mission_t0_s: float | None = None
         """Flight-clock time from which the control loop starts the mission (after arming)."""
@@ -140,7 +143,14 @@ class Sequencer:
         return self.run.reference.trajectory if self.run is not None else None
 
     def compute(self, t: float) -> Tick:
-        """One control period at flight time ``t`` (never raises)."""
+        """One control period at flight time ``t`` (never raises); the setpoint it gives is
+        the one sent (the predictor integrates it over the next samples' age)."""
+        tick = self._compute(t)
+        if self.predictor is not None:
+            self.predictor.sent(t, tick[0])
+        return tick
+
+    def _compute(self, t: float) -> Tick:
         m = self.machine
         if m.state is _ARMING and self.mission_t0_s is not None and t >= self.mission_t0_s:
             self.post(MissionStartDue())
@@ -153,6 +163,9 @@ class Sequencer:
             # keep-alive setpoints it ignores outside offboard
             return (self.idle if tr.on_ground else self.hover), None, False
         est = latest_estimate(tr, t)
+        if self.predictor is not None:
+            lo = run.liftoff
+            est = self.predictor.estimate(tr, est, lo.home_z_ned_m if lo.grounded else None)
         event, fly = run.supervisor.check(est)
         if event is not None:
             self.post(event)

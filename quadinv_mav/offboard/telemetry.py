@@ -22,9 +22,9 @@ from collections.abc import Callable
 from typing import Any
 
 from quadinv_mav import frames
-from quadinv_mav.control.fastinit import fast_constructor
 from quadinv_mav.control.types import State
 from quadinv_mav.mavlink.dialect import mavlink2
+from quadinv_mav.offboard.estimate import state_from_ned
 from quadinv_mav.offboard.gate import TelemetryGate
 
 log = logging.getLogger(__name__)
@@ -47,9 +47,6 @@ _SENSOR_NAMES: tuple[tuple[int, str], ...] = tuple(
     (bit, e.name.removeprefix("MAV_SYS_STATUS_").removeprefix("SENSOR_").lower())
     for bit, e in sorted(mavlink2.enums["MAV_SYS_STATUS_SENSOR"].items())
     if bit > 0 and bit & (bit - 1) == 0 and not e.name.endswith("_ENUM_END"))
-_make_state = fast_constructor(State)
-"""State(pos_nwu_m, vel_nwu_m_s, eta_rad, eta_dot_rad_s) without the frozen __init__'s
-per-field object.__setattr__ (one per control tick)."""
 _MODE_NAMES = {(6, 0): "OFFBOARD", (4, 3): "HOLD", (4, 6): "LAND", (4, 5): "RTL",
                (4, 4): "MISSION", (4, 2): "TAKEOFF", (3, 0): "POSCTL", (2, 0): "ALTCTL",
                (1, 0): "MANUAL", (7, 0): "STABILIZED", (5, 0): "ACRO"}
@@ -79,6 +76,11 @@ class TelemetryTracker:
         self.omega_frd_rad_s: Vec3 = (0.0, 0.0, 0.0)
         self.t_pos_s = -math.inf
         self.t_att_s = -math.inf
+        self.pos_sample_s = math.nan
+        """The autopilot's time of the position sample in use (time_boot_ms), s; NaN when the
+        source carries none."""
+        self.att_sample_s = math.nan
+        """The autopilot's time of the attitude sample in use, s."""
         self.t_primary_pos_s = -math.inf
         """Receive time of the newest LOCAL_POSITION_NED (the primary position source)."""
         self.t_primary_att_s = -math.inf
@@ -133,6 +135,8 @@ class TelemetryTracker:
         self.pos_ned_m = pos
         self.vel_ned_m_s = vel
         self.t_pos_s = self.t_primary_pos_s = now
+        boot_ms = getattr(m, "time_boot_ms", None)
+        self.pos_sample_s = boot_ms * 1e-3 if boot_ms is not None else math.nan
 
     def _attitude_quaternion(self, m: Any) -> None:
         self.time_boot_s = m.time_boot_ms * 1e-3
@@ -163,6 +167,7 @@ class TelemetryTracker:
         self.q_ned_frd = frames.quat_normalize(q)
         self.omega_frd_rad_s = omega_frd
         self.t_att_s = now
+        self.att_sample_s = boot_ms * 1e-3 if boot_ms is not None else math.nan
         return True
 
     def _odometry(self, m: Any) -> None:
@@ -170,8 +175,9 @@ class TelemetryTracker:
         if m.frame_id not in (mavlink2.MAV_FRAME_LOCAL_NED, mavlink2.MAV_FRAME_LOCAL_FRD, 0):
             return  # a vision/mocap odometry in another frame: not ours to fuse
         now = self._now()
-        if now - self.t_primary_att_s > PRIMARY_STALE_S:
-            self._set_attitude(q, (m.rollspeed, m.pitchspeed, m.yawspeed))
+        if now - self.t_primary_att_s > PRIMARY_STALE_S \
+                and self._set_attitude(q, (m.rollspeed, m.pitchspeed, m.yawspeed)):
+            self.att_sample_s = getattr(m, "time_usec", math.nan) * 1e-6
         if now - self.t_primary_pos_s <= PRIMARY_STALE_S:
             return
         if self.q_ned_frd is None:
@@ -184,6 +190,7 @@ class TelemetryTracker:
         self.pos_ned_m = (m.x, m.y, m.z)
         self.vel_ned_m_s = vel
         self.t_pos_s = now
+        self.pos_sample_s = getattr(m, "time_usec", math.nan) * 1e-6
 
     def _highres_imu(self, m: Any) -> None:
         if self.t_att_s == -math.inf:
@@ -266,10 +273,8 @@ class TelemetryTracker:
     def state(self) -> State:
         """The controller's state (NWU, paper angles); requires :attr:`has_state`."""
         assert self.pos_ned_m is not None and self.q_ned_frd is not None
-        eta = frames.q_ned_frd_to_paper_angles(self.q_ned_frd)
-        eta_dot = frames.omega_frd_to_paper_rates(eta[0], eta[1], eta[2], self.omega_frd_rad_s)
-        return _make_state(frames.ned_to_nwu(self.pos_ned_m),
-                           frames.ned_to_nwu(self.vel_ned_m_s), eta, eta_dot)
+        return state_from_ned(self.pos_ned_m, self.vel_ned_m_s, self.q_ned_frd,
+                              self.omega_frd_rad_s)
 
     def tilt_rad(self) -> float:
         """Angle between body z and world z (0 level)."""

@@ -48,10 +48,11 @@ async def test_case1_path_scaled_to_the_sih_quadx_tracks_within_2_cm(output: str
 
 
 @pytest.mark.parametrize(("vehicle", "flight", "latency_ms", "rms_m"), [
-    ("sih_quadx", "hover", 50.0, 0.15),
-    # the paper's vehicle (1 rad/s^2 of torque headroom) diverges from about 20 ms on
-    # (docs/OFFBOARD.md, "The paper's vehicle on the wall clock")
-    ("paper", "paper_case1", 12.0, 1 * CM)])
+    # with the latency prediction (offboard/predict.py), measured 2026-12-18: sih_quadx hover
+    # 0.77 mm RMS (z) at 50 ms (43 mm without it); the paper's vehicle, which diverged from
+    # about 20 ms without it (docs/OFFBOARD.md), 0.055 mm at 50 ms; bounds 3x
+    ("sih_quadx", "hover", 50.0, 2.5e-3),
+    ("paper", "paper_case1", 50.0, 0.2e-3)])
 async def test_telemetry_arriving_late_still_flies_within_each_vehicles_margin(
         vehicle: str, flight: str, latency_ms: float, rms_m: float) -> None:
     """SIM_FI_LAT_MS delays every telemetry frame by that much simulated time: the controller
