@@ -46,6 +46,7 @@ from quadinv_mav.offboard.commands import _accel_peak_times as _accel_peak_times
 from quadinv_mav.offboard.commands import _fence_points as _fence_points
 from quadinv_mav.offboard.commands import command_trajectory, outside_fence, too_fast
 from quadinv_mav.offboard.deadline import DeadlineMonitor
+from quadinv_mav.offboard.hover import HoverThrustStage
 from quadinv_mav.offboard.interfaces import (
     AbortCommand,
     Command,
@@ -326,6 +327,11 @@ class Flight:
             self.mapper)
         self.seq.predictor = predictor_for(self.cfg.vehicle, self.mapper,
                                            p.predict_max_horizon_s, self.clock.lockstep)
+        if p.hover_thrust_estimation:
+            v = self.cfg.vehicle
+            self.seq.hover_thrust = HoverThrustStage(
+                self.mapper.thrust.hover_norm,
+                (v.linear_drag_n_s_m / v.mass_kg, v.quadratic_drag_n_s2_m2 / v.mass_kg))
         await px4.set_mode(link, target, "offboard", self.tracker)
         try:
             await px4.arm(link, target, self.tracker)

@@ -40,6 +40,10 @@ class OffboardParams:
         "Latency compensation: the state is predicted forward over the telemetry's age, in "
         "the autopilot's time, up to this long (offboard/predict.py); 0 = off", unit="s",
         default=0.25, min=0.0, max=1.0)
+    hover_thrust_estimation: bool = param(
+        "Learn the hover thrust in flight (PX4's hover thrust estimator on HIGHRES_IMU, "
+        "offboard/hover.py) and map the law's thrust through it instead of the config's",
+        default=False)
     stale_land_after_s: float = param("Telemetry stale this long after the hold: land",
                                       unit="s", default=1.0, min=0.0, max=30.0)
     geofence_radius_m: float = param("Horizontal distance from the start that lands the vehicle",

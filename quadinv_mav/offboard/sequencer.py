@@ -22,6 +22,7 @@ from quadinv_mav.control.trajectory import Trajectory, goto_trajectory
 from quadinv_mav.errors import QuadinvError
 from quadinv_mav.offboard.estimate import latest_estimate
 from quadinv_mav.offboard.ground import LiftoffDetector
+from quadinv_mav.offboard.hover import HoverThrustStage
 from quadinv_mav.offboard.output import Setpoint
 from quadinv_mav.offboard.params import OffboardParams
 from quadinv_mav.offboard.pipeline import ControlPipeline, StepOutput
@@ -78,6 +79,9 @@ class Sequencer:
         """The control pipeline (its law is built at arming)."""
         self.predictor: LatencyPredictor | None = None
         """Latency compensation (offboard/predict.py), built with the pipeline; None = off."""
+        self.hover_thrust: HoverThrustStage | None = None
+        """Hover thrust estimation (offboard/hover.py); None = the config's."""
+        self._last_thrust_norm: float | None = None
         self.run: MissionRun | None = None
         self.mission_t0_s: float | None = None
         """Flight-clock time from which the control loop starts the mission (after arming)."""
@@ -148,6 +152,7 @@ class Sequencer:
         tick = self._compute(t)
         if self.predictor is not None:
             self.predictor.sent(t, tick[0])
+        self._last_thrust_norm = tick[0].thrust_norm
         return tick
 
     def _compute(self, t: float) -> Tick:
@@ -166,6 +171,9 @@ class Sequencer:
         if self.predictor is not None:
             lo = run.liftoff
             est = self.predictor.estimate(tr, est, lo.home_z_ned_m if lo.grounded else None)
+        if self.hover_thrust is not None:
+            h = self.hover_thrust.step(tr, self._last_thrust_norm, not run.liftoff.grounded)
+            pipeline.mapper.thrust.hover_override = h
         event, fly = run.supervisor.check(est)
         if event is not None:
             self.post(event)

@@ -81,6 +81,10 @@ class TelemetryTracker:
         source carries none."""
         self.att_sample_s = math.nan
         """The autopilot's time of the attitude sample in use, s."""
+        self.accel_frd_m_s2: Vec3 = (0.0, 0.0, 0.0)
+        """Specific force FRD (HIGHRES_IMU xacc..zacc), m/s^2: about (0, 0, -g) in hover."""
+        self.t_imu_s = -math.inf
+        """Flight time of the newest finite HIGHRES_IMU."""
         self.t_primary_pos_s = -math.inf
         """Receive time of the newest LOCAL_POSITION_NED (the primary position source)."""
         self.t_primary_att_s = -math.inf
@@ -193,6 +197,10 @@ class TelemetryTracker:
         self.pos_sample_s = getattr(m, "time_usec", math.nan) * 1e-6
 
     def _highres_imu(self, m: Any) -> None:
+        acc = (m.xacc, m.yacc, m.zacc)
+        if all(map(math.isfinite, acc)):
+            self.accel_frd_m_s2 = acc
+            self.t_imu_s = self._now()
         if self.t_att_s == -math.inf:
             return  # rates without an attitude are of no use
         if self._now() - self.t_primary_att_s <= PRIMARY_STALE_S:
