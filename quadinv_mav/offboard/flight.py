@@ -63,6 +63,7 @@ from quadinv_mav.offboard.predict import predictor_for
 from quadinv_mav.offboard.preflight import Finding
 from quadinv_mav.offboard.preflight_link import flight_preflight
 from quadinv_mav.offboard.prestream import prestream
+from quadinv_mav.offboard.rate_id import RateLoopIdentifier
 from quadinv_mav.offboard.rate_loop import configure_rate_mapping
 from quadinv_mav.offboard.record import FlightRecord
 from quadinv_mav.offboard.reporting import EventLog, StepReporter
@@ -327,6 +328,8 @@ class Flight:
             self.mapper)
         self.seq.predictor = predictor_for(self.cfg.vehicle, self.mapper,
                                            p.predict_max_horizon_s, self.clock.lockstep)
+        if p.rate_loop_identification and isinstance(self.mapper, RatesMapper):
+            self.seq.rate_id = RateLoopIdentifier(self.mapper.bandwidth_rad_s, 1.0 / p.rate_hz)
         if p.hover_thrust_estimation:
             v = self.cfg.vehicle
             self.seq.hover_thrust = HoverThrustStage(

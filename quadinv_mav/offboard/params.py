@@ -40,6 +40,10 @@ class OffboardParams:
         "Latency compensation: the state is predicted forward over the telemetry's age, in "
         "the autopilot's time, up to this long (offboard/predict.py); 0 = off", unit="s",
         default=0.25, min=0.0, max=1.0)
+    rate_loop_identification: bool = param(
+        "Rates mode: identify the autopilot's rate-loop bandwidth per axis in flight from the "
+        "body rates against the commands (offboard/rate_id.py) and use it in the mapping and "
+        "the prediction instead of the computed or fallback one", default=False)
     hover_thrust_estimation: bool = param(
         "Learn the hover thrust in flight (PX4's hover thrust estimator on HIGHRES_IMU, "
         "offboard/hover.py) and map the law's thrust through it instead of the config's",

@@ -23,10 +23,11 @@ from quadinv_mav.errors import QuadinvError
 from quadinv_mav.offboard.estimate import latest_estimate
 from quadinv_mav.offboard.ground import LiftoffDetector
 from quadinv_mav.offboard.hover import HoverThrustStage
-from quadinv_mav.offboard.output import Setpoint
+from quadinv_mav.offboard.output import RatesMapper, Setpoint
 from quadinv_mav.offboard.params import OffboardParams
 from quadinv_mav.offboard.pipeline import ControlPipeline, StepOutput
 from quadinv_mav.offboard.predict import LatencyPredictor
+from quadinv_mav.offboard.rate_id import RateLoopIdentifier
 from quadinv_mav.offboard.reference import ReferenceStage
 from quadinv_mav.offboard.result import Outcome
 from quadinv_mav.offboard.safety import SafetySupervisor
@@ -82,6 +83,9 @@ class Sequencer:
         self.hover_thrust: HoverThrustStage | None = None
         """Hover thrust estimation (offboard/hover.py); None = the config's."""
         self._last_thrust_norm: float | None = None
+        self.rate_id: RateLoopIdentifier | None = None
+        """Rate-loop identification (offboard/rate_id.py); None = the mapping's bandwidth."""
+        self._rid_t_att = -1.0
         self.run: MissionRun | None = None
         self.mission_t0_s: float | None = None
         """Flight-clock time from which the control loop starts the mission (after arming)."""
@@ -153,7 +157,24 @@ class Sequencer:
         if self.predictor is not None:
             self.predictor.sent(t, tick[0])
         self._last_thrust_norm = tick[0].thrust_norm
+        if self.rate_id is not None:
+            self._identify(tick[0])
         return tick
+
+    def _identify(self, sp: Setpoint) -> None:
+        """Feed the rate-loop identifier (airborne, controlled ticks) and give the mapping
+        what it identified."""
+        tr, run, rid = self.tracker, self.run, self.rate_id
+        assert rid is not None
+        new = tr.t_att_s != self._rid_t_att
+        self._rid_t_att = tr.t_att_s
+        if run is None or run.liftoff.grounded or not self.machine.state.controlled \
+                or self.pipeline is None:
+            return
+        rid.step(tr.omega_frd_rad_s, new, sp.omega_cmd_frd_rad_s)
+        mapper = self.pipeline.mapper
+        if isinstance(mapper, RatesMapper):
+            mapper.set_bandwidth(rid.bandwidth())
 
     def _compute(self, t: float) -> Tick:
         m = self.machine
