@@ -821,12 +821,18 @@ class SimBridge:
     # --- handlers --------------------------------------------------------------------------
 
     def _h_heartbeat(self, link: _Link, m: Any, addr: Any) -> None:
-        if m.type == 6 or m.autopilot == 8:  # GCS or a non-autopilot component
+        # mavlink_receiver.cpp MavlinkReceiver::handle_message_heartbeat: only MAV_TYPE_GCS
+        # is the data link (telemetry_status.heartbeat_type_gcs, Commander::dataLinkCheck);
+        # an onboard controller's (quadinv-mav's own, MAVSDK as a companion) is not
+        if m.type == 6:
             self.autopilot.commander.last_gcs_heartbeat_s = self.autopilot.time_s
 
     def _h_manual_control(self, link: _Link, m: Any, addr: Any) -> None:
-        if self._for_us(m.target):
-            self.autopilot.commander.last_manual_control_s = self.autopilot.time_s
+        # ManualControlSelector.cpp isInputValid: COM_RC_IN_MODE 0 (RC only) and 4 (disabled)
+        # take no MAVLink manual control
+        if self._for_us(m.target) and int(self.params["COM_RC_IN_MODE"]) not in (0, 4):
+            self.autopilot.commander.manual_control_received(self.autopilot.time_s, m.x, m.y,
+                                                             m.z, m.r)
 
     def _ack(self, link: _Link, m: Any, addr: Any, command: int, result: int,
              param2: int = 0) -> None:

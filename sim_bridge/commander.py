@@ -18,6 +18,7 @@ from sim_bridge.battery import SimBattery
 from sim_bridge.failsafe import Action, FailsafeState, Flags, since_s
 from sim_bridge.modes import Mode
 from sim_bridge.params import ParamStore
+from sim_bridge.sticks import StickMovement
 
 # MAV_SEVERITY
 SEV_CRITICAL = 2
@@ -31,6 +32,7 @@ _CAUSES = {"rc": "Manual control lost", "dl": "Data link lost", "gf": "Geofence 
            "bat1": "Low battery", "bat2": "Critical battery", "bat3": "Emergency battery",
            "fallback": "Offboard signal lost"}
 _RC_IN_MODE_DISABLED = 4  # COM_RC_IN_MODE 4: RcInMode::DisableManualControl
+_AUTO_MODES = (Mode.MISSION, Mode.HOLD, Mode.RTL, Mode.LAND, Mode.TAKEOFF)
 
 
 @dataclass(frozen=True)
@@ -64,6 +66,9 @@ class Commander:
         self.last_setpoint_s = -math.inf
         self.last_manual_control_s = -math.inf
         self.last_gcs_heartbeat_s = -math.inf
+        """The last HEARTBEAT of type MAV_TYPE_GCS (the data link; -inf: none yet)."""
+        self.sticks = StickMovement()
+        self._stick_override_request = False
         self._landed_since_s = 0.0
         self._ground_since_s: float | None = 0.0
         self.mission_valid = False
@@ -78,6 +83,26 @@ class Commander:
         """PX4's offboardCheck.cpp (OffboardChecks::checkAndReport): offboard is available while
         the latest offboard setpoint is younger than COM_OF_LOSS_T; no minimum stream length."""
         return since_s(t, self.last_setpoint_s) < self.params["COM_OF_LOSS_T"]
+
+    def manual_control_received(self, t: float, x: int, y: int, z: int, r: int) -> None:
+        """A MANUAL_CONTROL sample. Moving sticks in an auto mode or offboard take over as
+        Commander.cpp ``Commander::manualControlCheck`` (COM_RC_OVERRIDE bit 0 auto modes,
+        bit 1 offboard): Position at once without a failsafe ("Pilot took over using sticks"),
+        during one a takeover request to the failsafe framework (sim_bridge/failsafe.py)."""
+        self.last_manual_control_s = t
+        moving = self.sticks.update(t, x, y, z, r, self.params["COM_RC_STICK_OV"])
+        if not (moving and self.armed):
+            return
+        bits = int(self.params["COM_RC_OVERRIDE"])
+        if not ((self.mode in _AUTO_MODES and bits & 1)
+                or (self.mode is Mode.OFFBOARD and bits & 2)):
+            return
+        if self.fs.selected <= Action.WARN:
+            self.set_mode(t, Mode.POSCTL)
+            self._emit("text", "Pilot took over using sticks", SEV_INFO)
+        else:
+            self._stick_override_request = True
+            self._evaluate(t)
 
     def manual_control_lost(self, t: float) -> bool:
         """PX4's rcAndDataLinkCheck.cpp: no manual control input for COM_RC_LOSS_T."""
@@ -102,6 +127,9 @@ class Commander:
             return f"Arming denied: {self.mode.label} mode not armable"
         if self.mode is Mode.OFFBOARD and not self.offboard_available(t):
             return "Arming denied: offboard setpoints missing"
+        if self.params["NAV_DLL_ACT"] > 0 and self.gcs_connection_lost(t):
+            # rcAndDataLinkCheck.cpp (PX4 1.14+): a GCS link is required when NAV_DLL_ACT > 0
+            return "Preflight Fail: No connection to the ground control station"
         return None
 
     def arm(self, t: float, tilt_rad: float, force: bool) -> tuple[bool, str]:
@@ -109,6 +137,9 @@ class Commander:
             return True, "already armed"
         why = None if force else self.prearm_failure(t, tilt_rad)
         if why is not None:
+            if why.startswith("Preflight Fail"):  # a health check's report, then the denial
+                self._emit("text", why, SEV_WARNING)
+                why = "Arming denied: Resolve system health failures first"
             self._emit("text", why, SEV_CRITICAL)
             return False, why
         self.armed = True
@@ -198,9 +229,10 @@ class Commander:
         self._evaluate(t)
 
     def gcs_connection_lost(self, t: float) -> bool:
-        """Commander's data link check: a GCS heartbeat once seen, none for COM_DL_LOSS_T."""
-        return math.isfinite(self.last_gcs_heartbeat_s) \
-            and since_s(t, self.last_gcs_heartbeat_s) > self.params["COM_DL_LOSS_T"]
+        """Commander.cpp ``Commander::dataLinkCheck``: lost from boot until a GCS heartbeat
+        (the constructor's "mark all signals lost as long as they haven't been found"), and
+        again after none for COM_DL_LOSS_T."""
+        return since_s(t, self.last_gcs_heartbeat_s) > self.params["COM_DL_LOSS_T"]
 
     def geofence_breached(self, t: float) -> bool:
         """geofence.cpp, Geofence::isCloserThanMaxDistToHome / isBelowMaxAltitude (home: the
@@ -230,8 +262,10 @@ class Commander:
                       offboard_lost=not self.offboard_available(t),
                       battery_warning=self.battery.warning,
                       geofence_breached=self.geofence_breached(t))
-        self.user_mode = fs.update(t, self.armed, self.user_mode, self._intended_updated, flags)
+        self.user_mode = fs.update(t, self.armed, self.user_mode, self._intended_updated, flags,
+                                   self._stick_override_request)
         self._intended_updated = False
+        self._stick_override_request = False
         for text, sev in fs.notifications:
             self._emit("failsafe", text, sev)
         fs.notifications.clear()

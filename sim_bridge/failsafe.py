@@ -4,10 +4,11 @@ Pure state machine on simulated time; no I/O. :class:`FailsafeState` follows
 ``FailsafeBase::update`` (framework.cpp): the checks of ``Failsafe::checkStateAndMode``
 (failsafe.cpp) add, keep or remove *actions*; the worst one is selected
 (``getSelectedAction``), delayed by a Hold of COM_FAIL_ACT_T (the "hold delay"), overridden by a
-user takeover (a mode switch) where its ``allow_user_takeover`` permits, and announced with PX4's
-STATUSTEXT (``notifyUser``). docs/SIM_BRIDGE.md, "Failsafes: PX4's rules", cites each rule.
+user takeover (a mode switch, or moving sticks: ``rc_sticks_takeover_request``) where its
+``allow_user_takeover`` permits, and announced with PX4's STATUSTEXT (``notifyUser``).
+docs/SIM_BRIDGE.md, "Failsafes: PX4's rules", cites each rule.
 
-Not reproduced: stick takeover (no RC sticks here), deferral, VTOL/mission-specific checks,
+Not reproduced: deferral, VTOL/mission-specific checks,
 estimator-validity mode requirements (the emulator's estimate is always valid).
 """
 
@@ -331,8 +332,9 @@ class FailsafeState:
     # --- FailsafeBase::update -----------------------------------------------------------------
 
     def update(self, t: float, armed: bool, intended: Mode, intended_updated: bool,
-               flags: Flags) -> Mode:
-        """One pass; returns the user-intended mode (changed by a takeover)."""
+               flags: Flags, sticks_takeover: bool = False) -> Mode:
+        """One pass; returns the user-intended mode (changed by a takeover). ``sticks_takeover``:
+        Commander's ``_failsafe_user_override_request`` (sticks moved during a failsafe)."""
         dt = 0.0 if self._last_t is None else max(0.0, since_s(t, self._last_t))
         if armed != self._last_armed:
             self._remove_all(Clear.ON_DISARM)
@@ -351,7 +353,8 @@ class FailsafeState:
         if self.selected > Action.HOLD or self.user_takeover_active:  # clearDelayIfNeeded
             self._delay_s = 0.0
         action, delayed, cause, new_intended, takeover = self._select(armed, intended,
-                                                                      intended_updated)
+                                                                      intended_updated,
+                                                                      sticks_takeover)
         # updateStartDelay: shrinks while delaying, recovers at a quarter of the rate
         if delayed is not Action.NONE:
             self._start_delay_s = max(0.0, self._start_delay_s - dt)
@@ -372,8 +375,8 @@ class FailsafeState:
         self._last_armed = armed
         return new_intended
 
-    def _select(self, armed: bool, intended: Mode, intended_updated: bool
-                ) -> tuple[Action, Action, Cause, Mode, bool]:
+    def _select(self, armed: bool, intended: Mode, intended_updated: bool,
+                sticks: bool = False) -> tuple[Action, Action, Cause, Mode, bool]:
         """FailsafeBase::getSelectedAction."""
         if self.selected is Action.TERMINATE:
             return Action.TERMINATE, Action.NONE, Cause.GENERIC, intended, False
@@ -396,10 +399,17 @@ class FailsafeState:
                 and allow <= Takeover.MODE_SWITCH_ONLY and can_delay):
             delayed, selected, allow = selected, Action.HOLD, Takeover.MODE_SWITCH_ONLY
         want_switch = intended_updated and self.selected > Action.WARN
-        takeover_ok = allow in (Takeover.ALWAYS, Takeover.MODE_SWITCH_ONLY) and (
-            self.user_takeover_active or want_switch)
+        # sticks take over only where the action allows it Always (not ModeSwitchOnly)
+        takeover_ok = ((allow is Takeover.ALWAYS
+                        and (self.user_takeover_active or want_switch or sticks))
+                       or (allow is Takeover.MODE_SWITCH_ONLY
+                           and (self.user_takeover_active or want_switch)))
         takeover = False
         if selected in (Action.HOLD, Action.RTL, Action.LAND, Action.DESCEND) and takeover_ok:
+            if not self.user_takeover_active and sticks:
+                intended = Mode.POSCTL  # updated_user_intended_mode = NAVIGATION_STATE_POSCTL
+                # PX4's event "Pilot took over using sticks" (no events here: a STATUSTEXT)
+                self.notifications.append(("Pilot took over using sticks", 6))
             selected, takeover, delayed = Action.WARN, True, Action.NONE
         # UX: already landing / returning: no Return on top
         if intended is Mode.LAND and (selected is Action.RTL or delayed is Action.RTL):

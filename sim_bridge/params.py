@@ -61,6 +61,8 @@ DEFINITIONS: tuple[ParamDef, ...] = (
     _f("COM_DISARM_PRFLT", 10.0, -1.0, 20.0, "auto-disarm if no takeoff (< 0 off)", "s"),
     _i("COM_RC_IN_MODE", 1, 0, 4, "manual control input: 1 MAVLink joystick only (SITL rcS), "
        "4 disabled"),
+    _i("COM_RC_OVERRIDE", 1, 0, 7, "stick takeover: bit 0 in auto modes, bit 1 in offboard"),
+    _f("COM_RC_STICK_OV", 30.0, 5.0, 80.0, "stick movement that takes over (per second)", "%"),
     _i("COM_DLL_EXCEPT", 0, 0, 7, "data link loss exceptions bitmask: 1 mission 2 hold 4 offboard"),
     _f("COM_FAIL_ACT_T", 5.0, 0.0, 25.0, "failsafe hold delay before the action", "s"),
     _i("COM_LOW_BAT_ACT", 0, 0, 3, "low battery action: 0 warning 1 Return 2 Land "
