@@ -414,10 +414,7 @@ class Autopilot:
         cmd = self.commander
         nav = self.mission_nav
         p = self.params
-        pos_sp, vel_sp, acc_sp = nav.update(dt, pos, cmd.landed, NavParams(
-            p["MPC_XY_CRUISE"], p["MPC_ACC_HOR"], p["MPC_Z_V_AUTO_UP"], p["MPC_Z_V_AUTO_DN"],
-            p["MPC_TKO_SPEED"], p["MPC_LAND_SPEED"], p["NAV_ACC_RAD"], p["NAV_MC_ALT_RAD"],
-            p["MIS_TAKEOFF_ALT"]))
+        pos_sp, vel_sp, acc_sp = nav.update(dt, pos, vel, cmd.landed, NavParams.from_params(p))
         if nav.yaw_rad == nav.yaw_rad:
             self._hold_yaw = nav.yaw_rad
         self.q_sp, self.thrust_sp = self.pos_ctrl.update(dt, pos, vel, acc, pos_sp, vel_sp,

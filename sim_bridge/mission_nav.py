@@ -8,13 +8,17 @@ its progress (``current``, ``reached``, ``finished``) as PX4's ``mission_result`
 Items (the phase machine of each is in :meth:`MissionNavigator.update`):
 
 - NAV_TAKEOFF: climb at MPC_TKO_SPEED above the position where the item started to the item's
-  altitude (at least MIS_TAKEOFF_ALT).
-- NAV_WAYPOINT, NAV_LOITER_TIME, NAV_LOITER_UNLIM: a straight line from where the item started
-  to the item's position, speed MPC_XY_CRUISE (or DO_CHANGE_SPEED's), accelerating and braking
-  at MPC_ACC_HOR; reached when the line is flown and the vehicle is within the acceptance
-  radius (the item's param2, NAV_ACC_RAD when 0 or not set) and NAV_MC_ALT_RAD
-  (MissionBlock::is_mission_item_reached_or_completed); then the hold time (param1 of a
-  waypoint or LOITER_TIME); LOITER_UNLIM holds for ever.
+  altitude (at least MIS_TAKEOFF_ALT); reached on altitude alone, within NAV_MC_ALT_RAD (half
+  the takeoff altitude when that is smaller), as MissionBlock::is_mission_item_reached for a
+  multicopter.
+- NAV_WAYPOINT, NAV_LOITER_TIME, NAV_LOITER_UNLIM: PX4's auto trajectory
+  (sim_bridge/mission_traj.py) from the previous waypoint to the item's position at
+  MPC_XY_CRUISE (or DO_CHANGE_SPEED's), towards the next waypoint when the item flies through
+  (no hold time, the next item a waypoint: the triplet's ``next``; MissionBase gives no next
+  to an item with a hold time, so the vehicle stops there); reached as soon as the *vehicle* is
+  within the acceptance radius (the item's param2, NAV_ACC_RAD when 0 or not set) and
+  NAV_MC_ALT_RAD (mission_block.cpp, MissionBlock::is_mission_item_reached); then the hold
+  time (param1 of a waypoint or LOITER_TIME); LOITER_UNLIM holds for ever.
 - NAV_LAND: fly to the item's position (latitude/longitude 0: where it is) at the current
   altitude, then descend at MPC_LAND_SPEED; done when the commander detects the landing.
 - NAV_RETURN_TO_LAUNCH: asks the caller to switch to Return (PX4 sends itself
@@ -24,13 +28,15 @@ Items (the phase machine of each is in :meth:`MissionNavigator.update`):
 
 Started on the ground with no NAV_TAKEOFF first, the vehicle climbs vertically to the first
 position item's altitude before flying to it, as PX4 does (MissionBase "vertical takeoff").
-After the last item PX4 loiters at its position (mission finished).
+After the last item PX4 loiters at the last position setpoint (MissionBase's end-of-mission
+loiter item): the trajectory goes on to the last item's position.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 from sim_bridge.mission import (
     FRAME_GLOBAL,
@@ -44,6 +50,10 @@ from sim_bridge.mission import (
     NAV_WAYPOINT,
     MissionItem,
 )
+from sim_bridge.mission_traj import TrajLimits, WaypointTrajectory
+
+if TYPE_CHECKING:
+    from sim_bridge.params import ParamStore
 
 Vec3 = tuple[float, float, float]
 NAN = float("nan")
@@ -89,53 +99,39 @@ def nav_item(it: MissionItem, home: tuple[float, float, float]) -> NavItem:
 @dataclass(frozen=True)
 class NavParams:
     cruise_m_s: float
+    xy_vel_max_m_s: float
     acc_hor_m_s2: float
+    jerk_m_s3: float
+    xy_traj_p: float
     z_up_m_s: float
     z_down_m_s: float
+    acc_up_m_s2: float
+    acc_down_m_s2: float
+    xy_err_max_m: float
     takeoff_speed_m_s: float
     land_speed_m_s: float
     acceptance_radius_m: float
     alt_radius_m: float
     takeoff_alt_m: float
 
+    @classmethod
+    def from_params(cls, p: ParamStore) -> NavParams:
+        return cls(p["MPC_XY_CRUISE"], p["MPC_XY_VEL_MAX"], p["MPC_ACC_HOR"], p["MPC_JERK_AUTO"],
+                   p["MPC_XY_TRAJ_P"], p["MPC_Z_V_AUTO_UP"], p["MPC_Z_V_AUTO_DN"],
+                   p["MPC_ACC_UP_MAX"], p["MPC_ACC_DOWN_MAX"], p["MPC_XY_ERR_MAX"],
+                   p["MPC_TKO_SPEED"], p["MPC_LAND_SPEED"], p["NAV_ACC_RAD"], p["NAV_MC_ALT_RAD"],
+                   p["MIS_TAKEOFF_ALT"])
 
-class _Line:
-    """A straight segment flown with a trapezoidal speed profile (the emulator's flight task)."""
+    def limits(self, cruise_m_s: float) -> TrajLimits:
+        """FlightTaskAuto's constraints (the cruise speed at most MPC_XY_VEL_MAX)."""
+        return TrajLimits(min(cruise_m_s, self.xy_vel_max_m_s), self.acc_hor_m_s2,
+                          self.jerk_m_s3, self.xy_traj_p, self.z_up_m_s, self.z_down_m_s,
+                          self.acc_up_m_s2, self.acc_down_m_s2, self.xy_err_max_m,
+                          self.alt_radius_m)
 
-    def __init__(self, start: Vec3, end: Vec3, speed: float, acc: float) -> None:
-        self.start = start
-        self.end = end
-        d = (end[0] - start[0], end[1] - start[1], end[2] - start[2])
-        self.length = math.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
-        n = self.length if self.length > 1e-9 else 1.0
-        self.dir: Vec3 = (d[0] / n, d[1] / n, d[2] / n)
-        self.speed = speed
-        self.acc = acc
-        self.s = 0.0
-        self.v = 0.0
 
-    @property
-    def done(self) -> bool:
-        return self.s >= self.length
-
-    def step(self, dt: float) -> tuple[Vec3, Vec3, Vec3]:
-        """Advance by ``dt``: (position, velocity, acceleration) setpoints."""
-        left = self.length - self.s
-        left = max(left, 0.0)
-        # brake at acc, and over the last metres no faster than 1 m/s per metre left (at
-        # least 0.5 m/s): the vehicle settles onto the point instead of being dragged past it
-        v_goal = min(self.speed, math.sqrt(2.0 * self.acc * left), max(left, 0.5))
-        dv = max(-self.acc * dt, min(self.acc * dt, v_goal - self.v))
-        self.v = max(0.0, self.v + dv)
-        self.s = min(self.length, self.s + self.v * dt)
-        if self.s >= self.length:
-            self.v = 0.0
-            dv = 0.0
-        a = dv / dt if dt > 0 else 0.0
-        d = self.dir
-        pos = (self.start[0] + d[0] * self.s, self.start[1] + d[1] * self.s,
-               self.start[2] + d[2] * self.s)
-        return pos, (d[0] * self.v, d[1] * self.v, d[2] * self.v), (d[0] * a, d[1] * a, d[2] * a)
+_THROUGH = (NAV_WAYPOINT, NAV_LOITER_TIME, NAV_LOITER_UNLIM)
+"""Items the trajectory may turn towards as the triplet's next (FlightTaskAuto: not Land)."""
 
 
 class MissionNavigator:
@@ -150,7 +146,14 @@ class MissionNavigator:
         """Set when a NAV_RETURN_TO_LAUNCH item is reached: the caller switches to Return."""
         self.changed = False
         """Set when current / reached / finished changed (cleared by the caller)."""
-        self._line: _Line | None = None
+        self._traj: WaypointTrajectory | None = None
+        self._start: Vec3 = (0.0, 0.0, 0.0)
+        """Where Mission mode was entered."""
+        self._prev: Vec3 | None = None
+        """The triplet's previous: the last item's target (None: the trajectory's position)."""
+        self._target: Vec3 | None = None
+        """The current item's target (fixed when the item starts)."""
+        self._item_start: Vec3 = (0.0, 0.0, 0.0)
         self._takeoff_first = False
         self._hold_left_s = 0.0
         self._in_hold = False
@@ -167,7 +170,9 @@ class MissionNavigator:
         self.current = current if 0 <= current < len(items) else 0
         self.reached = -1
         self.finished = False
-        self._line = None
+        self._target = None
+        self._in_hold = False
+        self._landing = False
         self.changed = True
 
     def activate(self, pos: Vec3, landed: bool) -> None:
@@ -177,8 +182,10 @@ class MissionNavigator:
             self.reached = -1
             self.finished = False
             self.changed = True
-        self._sp = pos
-        self._line = None
+        self._sp = self._start = pos
+        self._traj = None
+        self._prev = None
+        self._target = None
         self._in_hold = False
         self._landing = False
         self._cruise = NAN
@@ -197,14 +204,32 @@ class MissionNavigator:
                 return it
         return None
 
+    def _next_waypoint(self, target: Vec3) -> Vec3:
+        """The triplet's next for the current item (``target`` when there is none)."""
+        it = self.items[self.current]
+        if it.command != NAV_WAYPOINT or it.hold_s > 0.0:
+            return target
+        for nxt in self.items[self.current + 1:]:
+            if nxt.command in _THROUGH:
+                return _filled(nxt.position_ned_m, target)
+            if nxt.command < 100:  # another NAV_ command (land, takeoff, return): no next
+                return target
+        return target
+
     # --- one step ----------------------------------------------------------------------------
 
-    def update(self, dt: float, pos: Vec3, landed: bool, p: NavParams
+    def update(self, dt: float, pos: Vec3, vel: Vec3, landed: bool, p: NavParams
                ) -> tuple[Vec3, Vec3, Vec3]:
         """(position, velocity, acceleration) setpoints NED for this step (NaN = free)."""
         zero: Vec3 = (0.0, 0.0, 0.0)
-        if self.finished or not self.items:
+        if self._traj is None:
+            self._traj = WaypointTrajectory(pos, zero if landed else vel)
+        if not self.items:
             return self._sp, zero, zero
+        if self.finished:  # loiter at the last position setpoint
+            if self._target is None:
+                return self._sp, zero, zero
+            return self._fly(dt, pos, self._target, self._target, p, NAN)
         # items completed at once (DO_*, RTL) in one go
         while self.current < len(self.items):
             it = self.items[self.current]
@@ -223,50 +248,53 @@ class MissionNavigator:
         if self._takeoff_first:  # vertical climb to the first item's altitude
             target_z = min(it.position_ned_m[2], -p.takeoff_alt_m) \
                 if math.isfinite(it.position_ned_m[2]) else -p.takeoff_alt_m
-            target = (self._sp[0], self._sp[1], target_z)
-            out = self._fly(dt, target, p, p.takeoff_speed_m_s)
-            if self._arrived(pos, target, p.acceptance_radius_m, p):
+            target = (self._start[0], self._start[1], target_z)
+            out = self._fly(dt, pos, target, target, p, p.takeoff_speed_m_s)
+            if _takeoff_reached(pos, target, self._start, p):
                 self._takeoff_first = False
-                self._line = None
+                self._prev = target
             return out
         if it.command == NAV_TAKEOFF:
-            z = it.position_ned_m[2]
-            target_z = min(z, -p.takeoff_alt_m) if math.isfinite(z) else -p.takeoff_alt_m
-            if self._line is None and landed:
-                self._sp = pos
-            origin = self._line.start if self._line is not None else self._sp
-            target = (origin[0], origin[1], target_z)
-            out = self._fly(dt, target, p, p.takeoff_speed_m_s)
-            if self._arrived(pos, target, p.acceptance_radius_m, p):
+            if self._target is None:
+                z = it.position_ned_m[2]
+                origin = pos if landed else self._sp
+                self._item_start = origin
+                self._target = (origin[0], origin[1],
+                                min(z, -p.takeoff_alt_m) if math.isfinite(z)
+                                else -p.takeoff_alt_m)
+            target = self._target
+            out = self._fly(dt, pos, target, target, p, p.takeoff_speed_m_s)
+            if _takeoff_reached(pos, target, self._item_start, p):
                 self._advance()
             return out
         if it.command == NAV_LAND:
-            n, e, _ = it.position_ned_m
+            if self._target is None:
+                self._target = _filled((it.position_ned_m[0], it.position_ned_m[1], NAN),
+                                       self._sp)
+            target = self._target
             if not self._landing:
-                target = (n if math.isfinite(n) else self._sp[0],
-                          e if math.isfinite(e) else self._sp[1], self._sp[2])
-                out = self._fly(dt, target, p, NAN)
-                if self._arrived(pos, target, p.acceptance_radius_m, p):
+                out = self._fly(dt, pos, target, target, p, NAN)
+                if math.hypot(pos[0] - target[0], pos[1] - target[1]) <= p.acceptance_radius_m:
                     self._landing = True
                 return out
             if landed:
                 self._advance()
-                return (self._sp[0], self._sp[1], pos[2]), zero, zero
-            return (self._sp[0], self._sp[1], NAN), (0.0, 0.0, p.land_speed_m_s), zero
+                return (target[0], target[1], pos[2]), zero, zero
+            return (target[0], target[1], NAN), (0.0, 0.0, p.land_speed_m_s), zero
         # waypoints and loiters
-        target = it.position_ned_m
-        target = (target[0] if math.isfinite(target[0]) else self._sp[0],
-                  target[1] if math.isfinite(target[1]) else self._sp[1],
-                  target[2] if math.isfinite(target[2]) else self._sp[2])
+        if self._target is None:
+            self._target = _filled(it.position_ned_m, self._sp)
+        target = self._target
         radius = it.acceptance_radius_m if it.acceptance_radius_m > 0 else p.acceptance_radius_m
         if math.isfinite(it.yaw_rad):
             self.yaw_rad = it.yaw_rad
-        out = self._fly(dt, target, p, NAN)
+        out = self._fly(dt, pos, target, self._next_waypoint(target), p, NAN, radius)
         if self._in_hold:
             self._hold_left_s -= dt
             if self._hold_left_s <= 0.0 and it.command != NAV_LOITER_UNLIM:
                 self._advance()
-        elif self._arrived(pos, target, radius, p):
+        elif math.hypot(pos[0] - target[0], pos[1] - target[1]) <= radius \
+                and abs(pos[2] - target[2]) <= p.alt_radius_m:
             self._in_hold = True
             self._hold_left_s = it.hold_s
             if it.command == NAV_LOITER_UNLIM:
@@ -275,29 +303,16 @@ class MissionNavigator:
                 self._advance()
         return out
 
-    def _fly(self, dt: float, target: Vec3, p: NavParams, speed: float
-             ) -> tuple[Vec3, Vec3, Vec3]:
-        line = self._line
-        if line is None or line.end != target:
-            if not math.isfinite(speed):
-                speed = self._cruise if math.isfinite(self._cruise) else p.cruise_m_s
-            start = self._sp
-            dz = target[2] - start[2]
-            d = math.dist(start, target)
-            if d > 1e-6 and abs(dz) > 1e-6:  # keep the vertical part within the auto limits
-                vz_max = p.z_down_m_s if dz > 0 else p.z_up_m_s
-                speed = min(speed, vz_max * d / abs(dz))
-            line = self._line = _Line(start, target, speed, p.acc_hor_m_s2)
-        pos_sp, vel_sp, acc_sp = line.step(dt)
-        self._sp = pos_sp
-        return pos_sp, vel_sp, acc_sp
-
-    def _arrived(self, pos: Vec3, target: Vec3, radius: float, p: NavParams) -> bool:
-        """The line is flown and the vehicle within ``radius`` and NAV_MC_ALT_RAD of it."""
-        if self._line is None or not self._line.done:
-            return False
-        return math.hypot(pos[0] - target[0], pos[1] - target[1]) <= radius and \
-            abs(pos[2] - target[2]) <= p.alt_radius_m
+    def _fly(self, dt: float, pos: Vec3, target: Vec3, nxt: Vec3, p: NavParams, z_max: float,
+             radius: float = NAN) -> tuple[Vec3, Vec3, Vec3]:
+        traj = self._traj
+        assert traj is not None
+        cruise = self._cruise if math.isfinite(self._cruise) else p.cruise_m_s
+        prev = self._prev if self._prev is not None else self._start
+        accept = radius if math.isfinite(radius) else p.acceptance_radius_m
+        out = traj.step(dt, pos, prev, target, nxt, accept, p.limits(cruise), z_max)
+        self._sp = out[0]
+        return out
 
     def _mark_reached(self) -> None:
         if self.reached != self.current:
@@ -306,11 +321,30 @@ class MissionNavigator:
 
     def _advance(self) -> None:
         self._mark_reached()
-        self._line = None
+        if self._target is not None:
+            self._prev = self._target
         self._in_hold = False
         self._landing = False
         if self.current + 1 >= len(self.items):
-            self.finished = True
+            self.finished = True  # the trajectory goes on to the last target (loiter)
         else:
             self.current += 1
+            self._target = None
         self.changed = True
+
+
+def _filled(v: Vec3, fallback: Vec3) -> Vec3:
+    """``v`` with its NaN components from ``fallback``."""
+    return (v[0] if math.isfinite(v[0]) else fallback[0],
+            v[1] if math.isfinite(v[1]) else fallback[1],
+            v[2] if math.isfinite(v[2]) else fallback[2])
+
+
+def _takeoff_reached(pos: Vec3, target: Vec3, start: Vec3, p: NavParams) -> bool:
+    """MissionBlock::is_mission_item_reached, a multicopter's takeoff: altitude only, within
+    NAV_MC_ALT_RAD (half the takeoff altitude when that is smaller)."""
+    height = start[2] - target[2]
+    rad = p.alt_radius_m
+    if 0.0 < height < rad:
+        rad = height / 2.0
+    return pos[2] < target[2] + rad

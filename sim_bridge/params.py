@@ -107,6 +107,11 @@ DEFINITIONS: tuple[ParamDef, ...] = (
     _f("MPC_ACC_HOR", 3.0, 2.0, 15.0, "auto-mode horizontal acceleration", "m/s^2"),
     _f("MPC_Z_V_AUTO_UP", 3.0, 0.5, 8.0, "auto-mode climb rate", "m/s"),
     _f("MPC_Z_V_AUTO_DN", 1.5, 0.5, 4.0, "auto-mode descent rate", "m/s"),
+    _f("MPC_ACC_UP_MAX", 4.0, 2.0, 15.0, "auto-mode upward acceleration", "m/s^2"),
+    _f("MPC_ACC_DOWN_MAX", 3.0, 2.0, 15.0, "auto-mode downward acceleration", "m/s^2"),
+    _f("MPC_JERK_AUTO", 4.0, 1.0, 80.0, "auto-mode jerk limit", "m/s^3"),
+    _f("MPC_XY_TRAJ_P", 0.5, 0.1, 1.0, "auto-mode corner acceleration scale"),
+    _f("MPC_XY_ERR_MAX", 2.0, 0.1, 10.0, "auto-mode trajectory lead over the vehicle", "m"),
     _f("MPC_TKO_SPEED", 1.5, 1.0, 5.0, "takeoff climb rate", "m/s"),
     _f("MPC_LAND_SPEED", 0.7, 0.6, 4.0, "landing descent rate", "m/s"),
     # multicopter attitude control

@@ -30,9 +30,10 @@ ACCEPT_M = 0.3
 vehicle is within it (NAV_ACC_RAD, 2 m, when 0): 0.3 m makes the vehicle reach each one."""
 
 
-async def upload(c: LockstepClient, items: list[tuple[int, float, float, float]]) -> int:
+async def upload(c: LockstepClient, items: list[tuple[int, float, float, float]],
+                 accept_m: float = ACCEPT_M) -> int:
     """(command, north m, east m, altitude above home m) items; returns MISSION_ACK.type.
-    Waypoints get the acceptance radius ACCEPT_M, DO_CHANGE_SPEED the speed ``north``."""
+    Waypoints get the acceptance radius ``accept_m``, DO_CHANGE_SPEED the speed ``north``."""
     ack = c.expect("MISSION_ACK")
     c.send(mavlink.MAVLink_mission_count_message(1, 1, len(items), 0))
     for i, (command, n, e, alt) in enumerate(items):
@@ -42,7 +43,7 @@ async def upload(c: LockstepClient, items: list[tuple[int, float, float, float]]
         assert req.done() or req_int.done(), f"item {i} never requested"
         frame = MISSION_FRAME if command in (RTL, CHANGE_SPEED) else REL_INT
         x, y = latlon_e7(n, e) if frame == REL_INT else (0, 0)
-        p2 = n if command == CHANGE_SPEED else (ACCEPT_M if command == WAYPOINT else 0.0)
+        p2 = n if command == CHANGE_SPEED else (accept_m if command == WAYPOINT else 0.0)
         c.send(mavlink.MAVLink_mission_item_int_message(
             1, 1, i, frame, command, int(i == 0), 1, 0.0, p2, 0.0, math.nan, x, y, alt, 0))
     return int((await asyncio.wait_for(ack, 2.0)).type)
@@ -95,8 +96,10 @@ async def test_mission_flies_takeoff_three_waypoints_and_land_to_each_target(
     await rec.fly("disarmed", 120.0)
     assert rec.reached == [0, 1, 2, 3, 4]
     assert rec.current[-1] == 4 and set(rec.current) >= {1, 2, 3, 4}
-    # the vehicle came within 0.5 m of every item's position, and landed on the last
-    assert max(rec.closest) < 0.5, rec.closest
+    # a multicopter's takeoff is reached on altitude, within NAV_MC_ALT_RAD (mission_block.cpp);
+    # the vehicle came within 0.5 m of every other item's position, and landed on the last
+    assert rec.closest[0] < sim.params["NAV_MC_ALT_RAD"], rec.closest
+    assert max(rec.closest[1:]) < 0.5, rec.closest
     n, e, d = sim.truth.position_ned_m
     assert math.hypot(n, e) < 0.5 and d == pytest.approx(0.0, abs=0.05)
     assert any(m.get_type() == "STATUSTEXT" and m.text == "Disarmed by landing" for m in c.log)
@@ -115,7 +118,8 @@ async def test_mission_start_command_arms_and_an_rtl_item_switches_to_return(
     assert ack.result == 0 and sim.armed and sim.mode.name == "MISSION"
     rec = Recorder(sim, c, [(0.0, 0.0, -4.0), (15.0, 0.0, -4.0)])
     await rec.fly("rtl", 60.0)
-    assert rec.reached[-1] in (2, 3) and max(rec.closest) < 0.5, rec.closest
+    assert rec.reached[-1] in (2, 3), rec.reached
+    assert rec.closest[0] < sim.params["NAV_MC_ALT_RAD"] and rec.closest[1] < 0.5, rec.closest
     assert any(m.get_type() == "STATUSTEXT" and m.text == "Mode: Return" for m in c.log)
 
 
@@ -152,3 +156,57 @@ async def test_mission_set_current_in_flight_skips_to_that_item(lockstep, how: s
     assert rec.closest[0] > 20.0  # never went to the 30 m waypoint
     assert rec.closest[1] < 0.5
     assert 2 in rec.reached and 1 not in rec.reached
+
+
+# MAVSDK-Python's examples/mission.py, as MAVSDK (4.x) uploads it: three fly-through waypoints at
+# 25 m with param2 (acceptance radius) 3 m, DO_CHANGE_SPEED 10 m/s after each, then Return
+MAVSDK_ACCEPT_M = 3.0
+MAVSDK_EXAMPLE = ((47.398039859999997, 8.5455725400000002),
+                  (47.398036222362471, 8.5450146439425509),
+                  (47.397825620791885, 8.5450092830163271))
+
+
+def ned(lat: float, lon: float) -> tuple[float, float]:
+    return (math.radians(lat - HOME[0]) * EARTH_R_M,
+            math.radians(lon - HOME[1]) * EARTH_R_M * math.cos(math.radians(HOME[0])))
+
+
+async def test_fly_through_waypoints_are_rounded_inside_nav_acc_rad_as_px4(lockstep) -> None:
+    """PX4's rule (docs/SIM_BRIDGE.md, "Missions"): a waypoint is reached as soon as the vehicle
+    is within its acceptance radius (MAVSDK's 3 m), and the trajectory slows only to the
+    corner speed of a turn inside that radius: the vehicle rounds each corner, it does not stop
+    on the point. The last one is reached 3 m out and Return starts there. Figures of this
+    flight (lockstep, deterministic; MAVSDK's own run of the example gives the same):
+    closest approach 1.08 / 0.78 / 2.40 m, lowest speed near the corners 1.64 / 1.79 m/s."""
+    sim, c = lockstep
+    targets = [(*ned(lat, lon), -25.0) for lat, lon in MAVSDK_EXAMPLE]
+    items: list[tuple[int, float, float, float]] = []
+    for n, e, _ in targets:
+        items += [(WAYPOINT, n, e, 25.0), (CHANGE_SPEED, 10.0, 0.0, 0.0)]
+    assert await upload(c, [*items, (RTL, 0.0, 0.0, 0.0)], accept_m=MAVSDK_ACCEPT_M) == 0
+    await c.command(176, 1, 4, 4)
+    assert (await c.command(400, 1)).result == 0
+    closest = [math.inf] * 3
+    corner_speed = [math.inf] * 3  # the lowest ground speed within 3 m of each waypoint
+    at_return = t_rtl = math.nan
+    while math.isnan(t_rtl) or sim.time_s < t_rtl + 5.0:
+        assert sim.time_s < 120.0, (sim.mode, sim.truth)
+        await c.rates()
+        p = sim.truth.position_ned_m
+        v = sim.autopilot.body
+        for i, tg in enumerate(targets):
+            d = math.dist(p, tg)
+            closest[i] = min(closest[i], d)
+            if d < 3.0:
+                corner_speed[i] = min(corner_speed[i], math.hypot(v.vx, v.vy))
+        if sim.mode.name == "RTL" and math.isnan(at_return):
+            at_return, t_rtl = math.dist(p, targets[2]), sim.time_s
+    acc_rad = MAVSDK_ACCEPT_M
+    assert closest[0] == pytest.approx(1.08, abs=0.1), closest
+    assert closest[1] == pytest.approx(0.78, abs=0.1), closest
+    # the corners flown near PX4's corner speed sqrt(MPC_XY_TRAJ_P * MPC_ACC_HOR * 3 m *
+    # tan(45 deg)) = 2.1 m/s for 90 deg, not stopped on
+    assert min(corner_speed[:2]) > 1.4, corner_speed
+    # the last waypoint: reached at the acceptance radius, Return from there
+    assert acc_rad - 0.1 < at_return <= acc_rad
+    assert 1.0 < closest[2] < acc_rad, closest

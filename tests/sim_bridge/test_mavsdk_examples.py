@@ -9,7 +9,8 @@ Python flavours a user may have installed (docs/SIM_BRIDGE.md, "MAVSDK"):
 MAVSDK runs on the wall clock, so the emulator runs in real time at SPEED x (MAVSDK's offboard
 stream is 20 Hz of wall time: lockstep would give it 80 ms of simulated time per second). The
 examples' sleeps are replaced by waits on telemetry (with timeouts), and at each target the
-emulator's ground truth is checked: within 0.5 m.
+emulator's ground truth is checked: within 0.5 m (offboard); the mission's fly-through
+waypoints as PX4 flies them (rounded inside NAV_ACC_RAD, see the mission test).
 """
 
 from __future__ import annotations
@@ -187,6 +188,15 @@ async def test_mission_example_flies_three_waypoints_and_returns(drone) -> None:
     closest = [math.inf] * len(targets)
     progress: list[tuple[int, int]] = []
     in_air_seen = False
+    run_quantum = sim.run_quantum
+
+    def observed_quantum() -> None:  # the ground truth after every quantum
+        run_quantum()
+        p = sim.truth.position_ned_m
+        for i, tg in enumerate(targets):
+            closest[i] = min(closest[i], math.dist(p, tg))
+
+    sim.run_quantum = observed_quantum  # type: ignore[method-assign]
 
     async def watch() -> None:
         async for p in d.mission.subscribe_mission_progress() if d.name == "mavsdk" \
@@ -197,17 +207,21 @@ async def test_mission_example_flies_three_waypoints_and_returns(drone) -> None:
     try:
         async with asyncio.timeout(400.0 / SPEED):
             async for in_air in d.subscribe("in_air"):  # the example's observe_is_in_air
-                p = sim.truth.position_ned_m
-                for i, tg in enumerate(targets):
-                    closest[i] = min(closest[i], math.dist(p, tg))
                 in_air_seen = in_air_seen or in_air
                 if in_air_seen and not in_air:
                     break
     finally:
         watcher.cancel()
     assert await d.mission.is_mission_finished()
-    # each waypoint passed within the acceptance radius (NAV_ACC_RAD 2 m, MAVSDK sends none)
-    assert max(closest) < sim.params["NAV_ACC_RAD"], closest
+    # PX4's rule (docs/SIM_BRIDGE.md, "Missions"): MAVSDK uploads each fly-through waypoint
+    # with param2 (acceptance radius) 3 m, and PX4 takes a waypoint as reached once the
+    # vehicle is within it; the corners are rounded inside it (1.08 and 0.78 m, the same in
+    # lockstep: test_auto_mission_flight.py
+    # test_fly_through_waypoints_are_rounded_inside_nav_acc_rad_as_px4) and Return starts
+    # 3 m before the last one (2.40 m): 0.5 m is not PX4's behaviour for this mission
+    assert closest[0] == pytest.approx(1.08, abs=0.2), closest
+    assert closest[1] == pytest.approx(0.78, abs=0.2), closest
+    assert 2.0 < closest[2] < 3.0, closest
     assert progress and progress[-1][0] == progress[-1][1] == 3
     # Return landed it at home
     n, e, down = sim.truth.position_ned_m
