@@ -232,3 +232,15 @@ async def test_moving_sticks_do_not_end_a_failsafe_that_allows_only_a_mode_switc
         assert mode(f) == flying and "Pilot took over using sticks" not in f.texts()
     finally:
         await f.close()
+
+
+@pytest.mark.parametrize("rc_in_mode", [0, 4])
+async def test_com_rc_in_mode_0_or_4_ignores_mavlink_manual_control(rc_in_mode: int) -> None:
+    f = await airborne(("COM_RC_IN_MODE", rc_in_mode))
+    try:
+        assert await f.command(176, 1, 4, 3) == 0  # Hold
+        await move_sticks(f, HOVER)
+        assert mode(f) == "HOLD"
+        assert f.sim.autopilot.commander.last_manual_control_s == float("-inf")
+    finally:
+        await f.close()

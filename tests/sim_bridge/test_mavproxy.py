@@ -214,8 +214,9 @@ async def test_mavproxy_uploads_and_flies_a_three_waypoint_mission_and_lands(
         assert "Loaded 5 waypoints" in text and "Sent all 5 waypoints" in text, text
         assert "Armed by external command" in events and "Mode: Mission" in events, events
         assert not any("Failsafe" in e for e in events), events
-        # every item's position reached (within 0.5 m), landed on the LAND item
-        assert max(closest) < 0.5, closest
+        # the takeoff reached on altitude within NAV_MC_ALT_RAD (a multicopter's rule,
+        # mission_block.cpp), every other item's position within 0.5 m, landed on the LAND item
+        assert closest[0] < sim.params["NAV_MC_ALT_RAD"] and max(closest[1:]) < 0.5, closest
         n, e, d = sim.truth.position_ned_m
         assert math.hypot(n, e) < 0.5 and d == pytest.approx(0.0, abs=0.05)
         assert sim.autopilot.mission_nav.reached == 4 and not sim.armed
