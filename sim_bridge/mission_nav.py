@@ -279,7 +279,9 @@ class MissionNavigator:
                 return out
             if landed:
                 self._advance()
-                return (target[0], target[1], pos[2]), zero, zero
+                self._target = None  # done: the setpoint stays on the ground
+                self._sp = (target[0], target[1], pos[2])
+                return self._sp, zero, zero
             return (target[0], target[1], NAN), (0.0, 0.0, p.land_speed_m_s), zero
         # waypoints and loiters
         if self._target is None:
