@@ -171,7 +171,8 @@ def ned(lat: float, lon: float) -> tuple[float, float]:
             math.radians(lon - HOME[1]) * EARTH_R_M * math.cos(math.radians(HOME[0])))
 
 
-async def test_fly_through_waypoints_are_rounded_inside_nav_acc_rad_as_px4(lockstep) -> None:
+async def test_fly_through_waypoints_are_rounded_inside_the_acceptance_radius_as_px4(
+        lockstep) -> None:
     """PX4's rule (docs/SIM_BRIDGE.md, "Missions"): a waypoint is reached as soon as the vehicle
     is within its acceptance radius (MAVSDK's 3 m), and the trajectory slows only to the
     corner speed of a turn inside that radius: the vehicle rounds each corner, it does not stop

@@ -217,7 +217,7 @@ async def test_mission_example_flies_three_waypoints_and_returns(drone) -> None:
     # with param2 (acceptance radius) 3 m, and PX4 takes a waypoint as reached once the
     # vehicle is within it; the corners are rounded inside it (1.08 and 0.78 m, the same in
     # lockstep: test_auto_mission_flight.py
-    # test_fly_through_waypoints_are_rounded_inside_nav_acc_rad_as_px4) and Return starts
+    # test_fly_through_waypoints_are_rounded_inside_the_acceptance_radius_as_px4) and Return starts
     # 3 m before the last one (2.40 m): 0.5 m is not PX4's behaviour for this mission
     assert closest[0] == pytest.approx(1.08, abs=0.2), closest
     assert closest[1] == pytest.approx(0.78, abs=0.2), closest
