@@ -7,10 +7,10 @@ its progress (``current``, ``reached``, ``finished``) as PX4's ``mission_result`
 
 Items (the phase machine of each is in :meth:`MissionNavigator.update`):
 
-- NAV_TAKEOFF: climb at MPC_TKO_SPEED above the position where the item started to the item's
-  altitude (at least MIS_TAKEOFF_ALT); reached on altitude alone, within NAV_MC_ALT_RAD (half
-  the takeoff altitude when that is smaller), as MissionBlock::is_mission_item_reached for a
-  multicopter.
+- NAV_TAKEOFF: climb at MPC_TKO_SPEED (up to MPC_LAND_ALT1, then MPC_Z_V_AUTO_UP) above the
+  position where the item started to the item's altitude (at least MIS_TAKEOFF_ALT); reached
+  on altitude alone, within NAV_MC_ALT_RAD (half the takeoff altitude when that is smaller),
+  as MissionBlock::is_mission_item_reached for a multicopter.
 - NAV_WAYPOINT, NAV_LOITER_TIME, NAV_LOITER_UNLIM: PX4's auto trajectory
   (sim_bridge/mission_traj.py) from the previous waypoint to the item's position at
   MPC_XY_CRUISE (or DO_CHANGE_SPEED's), towards the next waypoint when the item flies through
@@ -109,6 +109,7 @@ class NavParams:
     acc_down_m_s2: float
     xy_err_max_m: float
     takeoff_speed_m_s: float
+    land_alt1_m: float
     land_speed_m_s: float
     acceptance_radius_m: float
     alt_radius_m: float
@@ -119,8 +120,8 @@ class NavParams:
         return cls(p["MPC_XY_CRUISE"], p["MPC_XY_VEL_MAX"], p["MPC_ACC_HOR"], p["MPC_JERK_AUTO"],
                    p["MPC_XY_TRAJ_P"], p["MPC_Z_V_AUTO_UP"], p["MPC_Z_V_AUTO_DN"],
                    p["MPC_ACC_UP_MAX"], p["MPC_ACC_DOWN_MAX"], p["MPC_XY_ERR_MAX"],
-                   p["MPC_TKO_SPEED"], p["MPC_LAND_SPEED"], p["NAV_ACC_RAD"], p["NAV_MC_ALT_RAD"],
-                   p["MIS_TAKEOFF_ALT"])
+                   p["MPC_TKO_SPEED"], p["MPC_LAND_ALT1"], p["MPC_LAND_SPEED"], p["NAV_ACC_RAD"],
+                   p["NAV_MC_ALT_RAD"], p["MIS_TAKEOFF_ALT"])
 
     def limits(self, cruise_m_s: float) -> TrajLimits:
         """FlightTaskAuto's constraints (the cruise speed at most MPC_XY_VEL_MAX)."""
@@ -249,7 +250,7 @@ class MissionNavigator:
             target_z = min(it.position_ned_m[2], -p.takeoff_alt_m) \
                 if math.isfinite(it.position_ned_m[2]) else -p.takeoff_alt_m
             target = (self._start[0], self._start[1], target_z)
-            out = self._fly(dt, pos, target, target, p, p.takeoff_speed_m_s)
+            out = self._fly(dt, pos, target, target, p, _takeoff_z_max(pos, self._start, p))
             if _takeoff_reached(pos, target, self._start, p):
                 self._takeoff_first = False
                 self._prev = target
@@ -263,7 +264,8 @@ class MissionNavigator:
                                 min(z, -p.takeoff_alt_m) if math.isfinite(z)
                                 else -p.takeoff_alt_m)
             target = self._target
-            out = self._fly(dt, pos, target, target, p, p.takeoff_speed_m_s)
+            out = self._fly(dt, pos, target, target, p,
+                            _takeoff_z_max(pos, self._item_start, p))
             if _takeoff_reached(pos, target, self._item_start, p):
                 self._advance()
             return out
@@ -350,3 +352,9 @@ def _takeoff_reached(pos: Vec3, target: Vec3, start: Vec3, p: NavParams) -> bool
     if 0.0 < height < rad:
         rad = height / 2.0
     return pos[2] < target[2] + rad
+
+
+def _takeoff_z_max(pos: Vec3, start: Vec3, p: NavParams) -> float:
+    """FlightTaskAuto::_updateTrajConstraints: a takeoff climbs at MPC_TKO_SPEED while below
+    MPC_LAND_ALT1 above where it started, then at MPC_Z_V_AUTO_UP (NaN: the auto limit)."""
+    return p.takeoff_speed_m_s if start[2] - pos[2] < p.land_alt1_m else NAN

@@ -113,6 +113,8 @@ DEFINITIONS: tuple[ParamDef, ...] = (
     _f("MPC_XY_TRAJ_P", 0.5, 0.1, 1.0, "auto-mode corner acceleration scale"),
     _f("MPC_XY_ERR_MAX", 2.0, 0.1, 10.0, "auto-mode trajectory lead over the vehicle", "m"),
     _f("MPC_TKO_SPEED", 1.5, 1.0, 5.0, "takeoff climb rate", "m/s"),
+    _f("MPC_LAND_ALT1", 10.0, 0.0, 122.0, "auto takeoff climbs at MPC_TKO_SPEED below this",
+       "m"),
     _f("MPC_LAND_SPEED", 0.7, 0.6, 4.0, "landing descent rate", "m/s"),
     # multicopter attitude control
     _f("MC_ROLL_P", 6.5, 0.0, 12.0, "roll attitude P", "1/s"),

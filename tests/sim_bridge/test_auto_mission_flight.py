@@ -178,7 +178,7 @@ async def test_fly_through_waypoints_are_rounded_inside_the_acceptance_radius_as
     corner speed of a turn inside that radius: the vehicle rounds each corner, it does not stop
     on the point. The last one is reached 3 m out and Return starts there. Figures of this
     flight (lockstep, deterministic; MAVSDK's own run of the example gives the same):
-    closest approach 1.08 / 0.78 / 2.40 m, lowest speed near the corners 1.64 / 1.79 m/s."""
+    closest approach 1.08 / 0.78 / 2.39 m, lowest speed near the corners 1.64 / 1.80 m/s."""
     sim, c = lockstep
     targets = [(*ned(lat, lon), -25.0) for lat, lon in MAVSDK_EXAMPLE]
     items: list[tuple[int, float, float, float]] = []
