@@ -42,6 +42,9 @@ class ControlLoops:
         self.stop = False
         self.tasks: list[asyncio.Task[Any]] = []
         self._next_control_t = -math.inf
+        self.hold_guard_s = STREAM_HOLD_GUARD_S
+        """Lockstep: the longest wall time a stream hold lasts before streaming on (a test
+        that pauses a lockstep flight by holding the stream raises it)."""
 
     def on_pacing(self) -> None:
         """Wall clock: the pacing telemetry message just arrived; step and send right here.
@@ -70,11 +73,11 @@ class ControlLoops:
                 # a command is taking effect at this simulated instant (stream.hold); a
                 # wall-time guard keeps the stream alive if its answer never comes
                 try:
-                    async with asyncio.timeout(STREAM_HOLD_GUARD_S):
+                    async with asyncio.timeout(self.hold_guard_s):
                         await gate.wait()
                 except TimeoutError:
                     log.warning("lockstep stream held %.1f s for a command: streaming on",
-                                STREAM_HOLD_GUARD_S)
+                                self.hold_guard_s)
                 if self.stop:
                     break
             t = clock.now()

@@ -2,7 +2,12 @@
 
 The flight (``offboard.Flight``, the real VehicleCommander) flies sim_bridge in lockstep, so
 simulated time only advances with the control loop; the MqttAdapter is its telemetry sink
-and command intake, on a real mosquitto. Waits are on messages, not on wall-clock sleeps.
+and command intake, on a real mosquitto. The broker and the MQTT side run on the wall clock,
+the flight 20-30x faster in simulated time, so a test never lets the flight run while a
+command is on its way: it flies to a flight state (mission time, at a tick) and is paused
+there (``testkit.LockstepPause``), sends the command, which the flight applies at that very
+instant, and flies on to the next state. Waits are on flight state and on messages, never on
+wall-clock sleeps; the flights repeat whatever the host's load.
 """
 
 from __future__ import annotations
@@ -18,7 +23,7 @@ from typing import Any
 
 import pytest
 from mqtt_testkit import AckWaiter, Broker, GatedBackoff, observer
-from testkit import free_udp_port
+from testkit import LockstepPause, free_udp_port
 
 from quadinv_mav.cli.demo import emulator_params
 from quadinv_mav.config.vehicle import load_vehicle, vehicle_path
@@ -39,6 +44,24 @@ sim_bridge = pytest.importorskip("sim_bridge")
 
 CMD, ACK, STATE = "quadinv/sys1/cmd", "quadinv/sys1/ack", "quadinv/sys1/state"
 HOVER_NED_M = (0.0, 0.0, -3.0)
+# Measured on the pure build at 1938b7c + this change (2026-12-18), the same to the last bit
+# in every run, idle or at a load of 9 to 12: the flights are in lockstep and every command
+# lands at a paused tick. Bounds 3x the figure, the hold's overshoot 1.3x.
+HOVER_ERR_M = 0.0015
+"""The hover 5 s into the mission (and through 3 s without a broker): 0.48 mm off."""
+ARRIVED_ERR_M = 0.005
+"""A 2 m/s goto (4.9 m, with yaw), 8 s after it began: 1.4 mm from its target."""
+RESTART_ARRIVED_ERR_M = 0.08
+"""The 2 m/s goto after the broker restart (3.3 m, keeping yaw), 6 s on: 25.8 mm."""
+HOP_ERR_M, HOP_YAW_ERR_DEG = 0.021, 0.1
+"""The commanded hop, 5 s after it began: 6.9 mm off, yaw 0.031 deg off."""
+HOLD_DRIFT_M = 0.35
+"""A hold at the 0.94 m/s peak speed of a move: at most 0.272 m from where it found the
+vehicle (its overshoot), at every tick of the 5 s after it."""
+HOLD_SETTLED_M = 0.035
+"""... and 11 mm from there 5 s after it."""
+HALFWAY_ERR_M = 0.035
+"""6 s into the 12 s move from a to b: 11 mm from 3 m off each."""
 
 
 @dataclass
@@ -49,17 +72,28 @@ class Flying:
     task: asyncio.Task[FlightResult]
     client: Any
     obs: AckWaiter
+    pause: LockstepPause
 
     async def command(self, doc: dict[str, Any] | str) -> dict[str, Any]:
-        """Send a command (a dict, or raw JSON text) and wait for the ack of its id."""
+        """Send a command (a dict, or raw JSON text) and wait for the ack of its id (sent
+        while the flight is paused: applied at the paused instant)."""
         payload = doc if isinstance(doc, str) else json.dumps(doc)
         topics = self.adapter.topics
         await self.client.publish(topics.cmd, payload, qos=1)
         return await self.obs.ack_for(topics.ack, json.loads(payload)["id"], timeout_s=30)
 
-    async def until(self, pred: Any, timeout_s: float = 60.0) -> None:
-        """Wait until ``pred()`` holds, re-checked at every telemetry message."""
-        await self.obs.wait_for(lambda m: bool(pred()), timeout_s)
+    async def fly_until(self, until: Any = None, *, mission_s: float | None = None) -> None:
+        """Fly on until ``until()`` holds, or the mission time reaches ``mission_s`` (whole
+        ms), at a tick; paused there."""
+        await self.pause.fly_until(until, mission_s=mission_s, task=self.task)
+
+    def resume(self) -> None:
+        self.pause.resume()
+
+    @property
+    def flight_s(self) -> float:
+        """The flight time of the paused instant (the ``t_s`` of the telemetry payloads)."""
+        return float(self.flight.clock.now() - self.flight._t_start)
 
     def truth_distance_m(self, target: tuple[float, float, float]) -> float:
         return math.dist(self.sim.truth.position_ned_m, target)
@@ -90,21 +124,23 @@ async def flying(broker: Broker, *, state_hz: float = 5.0, backoff: Backoff | No
                                backoff=backoff, isolation=isolation) as adapter, \
                 observer(broker, f"quadinv/{vehicle_id}/+") as (client, obs):
             flight.sinks = (adapter,)
+            pause = LockstepPause(flight)
             task = asyncio.create_task(flight.run(), name="flight")
-            f = Flying(sim, flight, adapter, task, client, obs)
+            f = Flying(sim, flight, adapter, task, client, obs, pause)
             try:
-                await f.until(lambda: flight.phase == "mission" and sim.time_s > 5.0)
+                # 5 s into the mission (3 s to the hover point, 2 s of hover), paused: the
+                # mission's time, not the emulator's (which idled at wall pace until the
+                # flight drove it, so its 5 s may still be on the way up)
+                await f.fly_until(lambda: flight.phase == "mission", mission_s=5.0)
                 yield f
             finally:
+                pause.resume()
                 if not task.done():
                     flight.request_land("test over")
                     async with asyncio.timeout(120):
                         await asyncio.wait([task])
 
 
-# the broker and the MQTT process run on the wall clock, the flight in lockstep: a host
-# stall moves the simulated instant a command lands (docs/TESTING.md "Re-run tests")
-@pytest.mark.flaky(reruns=4)
 async def test_goto_over_mqtt_moves_the_emulated_vehicle_and_telemetry_flows(
         broker: Broker) -> None:
     target = (4.0, 2.0, -5.0)
@@ -112,25 +148,41 @@ async def test_goto_over_mqtt_moves_the_emulated_vehicle_and_telemetry_flows(
             GroundTruthPublisher(broker.url, "sys1", rate_hz=20.0) as truth, \
             asyncio.TaskGroup() as tg:
         feed = tg.create_task(feed_ground_truth(f.sim, truth), name="ground-truth")
-        assert f.truth_distance_m(HOVER_NED_M) < 0.3
+        assert f.truth_distance_m(HOVER_NED_M) < HOVER_ERR_M
+        # before arming the emulator grants itself time at wall pace (a stalled process
+        # shows as a missed deadline there); from arming on only our setpoints do
+        misses = f.flight.monitor.missed
+        t_cmd = f.flight.clock.now()
         ack = await f.command({"id": "g1", "command": "goto", "position_ned_m": list(target),
                                "yaw_deg": 0.0, "speed_m_s": 2.0})
         assert ack == {"id": "g1", "status": "accepted", "reason": ""}
-        t_cmd = f.sim.time_s
+        # applied at the paused instant (4.9 m at 2 m/s: a 2.45 s goto from there)
+        reference = f.flight.seq.run.reference
+        assert reference.t0_s == t_cmd and reference.trajectory.duration_s == pytest.approx(
+            math.dist(HOVER_NED_M, target) / 2.0, abs=0.01)
         f.obs.messages.clear()
-        # 8 s of flight, and (lockstep runs faster than the wall-clock publishing rates) until
-        # a control and a stats payload came after the command
-        await f.until(lambda: f.sim.time_s - t_cmd > 8.0 and {
-            "quadinv/sys1/control", "quadinv/sys1/stats"} <= {t for t, _, _ in f.obs.messages})
-        states = [b for t, b, _ in f.obs.messages if t == STATE]
-        controls = [b for t, b, _ in f.obs.messages if t == "quadinv/sys1/control"]
-        stats = [b for t, b, _ in f.obs.messages if t == "quadinv/sys1/stats"]
-        truths = [b for t, b, _ in f.obs.messages if t == "quadinv/sys1/ground_truth"]
-        assert f.truth_distance_m(target) < 0.25  # the emulator's true position
-        assert truths and math.dist(truths[-1]["position_ned_m"], target) < 0.3
+        await f.fly_until(mission_s=13.0)  # 8 s of flight
+        assert f.truth_distance_m(target) < ARRIVED_ERR_M  # the emulator's true position
+        # The telemetry of the hover on target: fly on until the broker delivered a state, a
+        # control, a stats and a ground-truth payload of an instant from here on (by their
+        # flight-clock and simulated-time stamps, not by when they came: lockstep runs faster
+        # than the wall-clock publishing rates, a payload may come long after its instant).
+        t_arrived, sim_arrived = f.flight_s, f.sim.time_s
+
+        def since_arrival(topic: str) -> list[dict[str, Any]]:
+            t0 = sim_arrived if topic.endswith("ground_truth") else t_arrived
+            return [b for t, b, _ in f.obs.messages
+                    if t == topic and isinstance(b, dict) and b["t_s"] >= t0 - 1e-3]
+
+        kinds = ("state", "control", "stats", "ground_truth")
+        await f.fly_until(lambda: all(since_arrival(f"quadinv/sys1/{k}") for k in kinds)
+                          and len(since_arrival(STATE)) >= 2)
+        st, ctl, stats, tru = (since_arrival(f"quadinv/sys1/{k}")[0] for k in kinds)
+        assert math.dist(tru["position_ned_m"], target) < 0.3
         feed.cancel()
         land = await f.command({"id": "l1", "command": "land"})
         assert land["status"] == "accepted"
+        f.resume()
         async with asyncio.timeout(120):
             result = await f.task
     assert result.landed and result.disarmed and result.failsafe == "remote land"
@@ -138,13 +190,14 @@ async def test_goto_over_mqtt_moves_the_emulated_vehicle_and_telemetry_flows(
     # Telemetry at most at the configured 5 Hz, and it did flow. The publisher keeps a 0.2 s
     # grid (one late send may be followed by an on-time one), so the bound is on counts:
     # n + 1 messages span at least (n - 1) periods (publisher stamps, ms resolution).
-    all_states = [b for b in states if isinstance(b, dict)]
-    assert len(all_states) >= 2
-    stamps = [b["sent_unix_s"] for b in all_states]
+    states = [b for t, b, _ in f.obs.messages if t == STATE and isinstance(b, dict)]
+    assert len(states) >= 2
+    stamps = [b["sent_unix_s"] for b in states]
     assert all(stamps[j] - stamps[i] >= (j - i - 1) * 0.2 - 0.005
                for i, j in itertools.combinations(range(len(stamps)), 2))
-    assert all(b["vehicle_id"] == "sys1" for b in all_states)
-    assert_payloads_have_real_values(all_states[-1], controls[-1], stats[-1], target)
+    assert all(b["vehicle_id"] == "sys1" for b in states)
+    assert_payloads_have_real_values(st, ctl, stats, target)
+    assert stats["deadline_misses"] == misses
 
 
 def assert_payloads_have_real_values(st: dict[str, Any], ctl: dict[str, Any],
@@ -173,7 +226,7 @@ def assert_payloads_have_real_values(st: dict[str, Any], ctl: dict[str, Any],
     assert 0.0 < ctl["thrust_norm"] < 1.0
     # lockstep: periods on the flight clock, 250 Hz
     assert abs(stats["loop_rate_hz"] - 250.0) < 1.0 and abs(stats["period_mean_ms"] - 4.0) < 0.05
-    assert stats["deadline_misses"] == 0 and stats["jitter_p99_ms"] < 0.05
+    assert stats["jitter_p99_ms"] < 0.05
     assert stats["compute_mean_us"] > 0.0 and stats["setpoints_sent"] > 1000
 
 
@@ -204,8 +257,7 @@ async def test_bad_commands_in_flight_are_rejected_with_a_reason_and_change_noth
         await f.client.publish(CMD, huge, qos=1)
         too_large = await f.obs.wait_for(lambda m: m[0] == ACK and m[1]["id"] is None
                                          and "too large" in m[1]["reason"])
-        t0 = f.sim.time_s
-        await f.until(lambda: f.sim.time_s - t0 > 2.0)
+        await f.fly_until(mission_s=7.0)
         assert f.flight._traj is before
         assert f.truth_distance_m(HOVER_NED_M) < 0.3
         assert f.flight.phase == "mission"
@@ -224,9 +276,6 @@ async def test_bad_commands_in_flight_are_rejected_with_a_reason_and_change_noth
     assert f.adapter.commands_applied == 0
 
 
-# the broker and the MQTT process run on the wall clock, the flight in lockstep: a host
-# stall moves the simulated instant a command lands (docs/TESTING.md "Re-run tests")
-@pytest.mark.flaky(reruns=4)
 async def test_mission_hold_and_abort_over_mqtt_are_flown_by_the_emulated_vehicle(
         broker: Broker) -> None:
     a, b = (3.0, 0.0, -4.0), (3.0, 6.0, -4.0)
@@ -235,26 +284,30 @@ async def test_mission_hold_and_abort_over_mqtt_are_flown_by_the_emulated_vehicl
             "name": "hop", "segment": [
                 {"to_position_ned_m": list(a), "duration_s": 3.0, "yaw_deg": 30.0},
                 {"hover_s": 600.0}]}})
-        t0 = f.sim.time_s
-        await f.until(lambda: f.sim.time_s - t0 > 5.0)
-        assert f.truth_distance_m(a) < 0.25
+        await f.fly_until(mission_s=10.0)  # 5 s after the mission command
+        assert f.truth_distance_m(a) < HOP_ERR_M
         yaw_deg = math.degrees(q_ned_frd_to_euler_zyx(f.sim.truth.q_ned_frd)[2])
-        assert abs(yaw_deg - 30.0) < 2.0
-        # a slow goto towards b (6 m at 0.5 m/s), held on the way (slow enough that the hold,
-        # which reaches a lockstep flight some simulated seconds after it is sent through the
-        # broker and the MQTT process, still finds the vehicle on the way)
+        assert abs(yaw_deg - 30.0) < HOP_YAW_ERR_DEG
+        # a slow goto towards b (6 m at 0.5 m/s: 12 s), held half-way, 6 s into it
         goto = await f.command({"id": "g1", "command": "goto", "position_ned_m": list(b),
                                 "speed_m_s": 0.5})
-        t1 = f.sim.time_s
-        await f.until(lambda: f.sim.time_s - t1 > 2.5)
+        await f.fly_until(mission_s=16.0)
+        assert abs(f.truth_distance_m(a) - 3.0) < HALFWAY_ERR_M
+        assert abs(f.truth_distance_m(b) - 3.0) < HALFWAY_ERR_M
         hold = await f.command({"id": "h1", "command": "hold"})
         held_at = f.sim.truth.position_ned_m
-        t2 = f.sim.time_s
-        await f.until(lambda: f.sim.time_s - t2 > 5.0)
-        assert math.dist(f.sim.truth.position_ned_m, held_at) < 0.5
-        assert f.truth_distance_m(a) > 1.0 and f.truth_distance_m(b) > 2.0
+        # the vehicle stops where the hold found it (at the peak speed of the move, 0.94 m/s),
+        # every tick of 5 s
+        drift_m = [0.0]
+        f.pause.on_tick.append(lambda: drift_m.append(
+            math.dist(f.sim.truth.position_ned_m, held_at)))
+        await f.fly_until(mission_s=21.0)
+        f.pause.on_tick.clear()
+        assert max(drift_m) < HOLD_DRIFT_M and drift_m[-1] < HOLD_SETTLED_M
+        assert f.truth_distance_m(a) > 2.5 and f.truth_distance_m(b) > 2.5  # on the way
         stopped_at = f.sim.truth.position_ned_m
         abort = await f.command({"id": "x1", "command": "abort"})
+        f.resume()
         async with asyncio.timeout(120):
             result = await f.task
     assert [ack["status"] for ack in (mission, goto, hold, abort)] == ["accepted"] * 4
@@ -271,6 +324,7 @@ async def test_a_commanded_mission_that_ends_with_a_landing_ends_the_flight(
             "name": "hop and land", "segment": [
                 {"to_position_ned_m": list(spot), "duration_s": 3.0}, {"hover_s": 1.0},
                 {"land": True, "speed_m_s": 1.0}]}})
+        f.resume()
         async with asyncio.timeout(120):
             result = await f.task  # no `land` command: the mission's own landing ends it
     assert ack["status"] == "accepted"
@@ -286,15 +340,13 @@ async def test_a_vehicle_the_autopilot_disarms_in_flight_ends_its_flight(broker:
         ap = f.sim.autopilot
         ok, _ = ap.commander.disarm(ap.time_s, True)
         assert ok
+        f.resume()
         async with asyncio.timeout(60):
             result = await f.task
     assert result.disarmed and result.failsafe == "the autopilot disarmed the vehicle"
     assert f.flight.phase == "done"
 
 
-# the broker and the MQTT process run on the wall clock, the flight in lockstep: a host
-# stall moves the simulated instant a command lands (docs/TESTING.md "Re-run tests")
-@pytest.mark.flaky(reruns=4)
 async def test_broker_restart_mid_flight_is_survived_and_no_acknowledged_command_is_lost(
         broker: Broker) -> None:
     backoff = GatedBackoff()
@@ -304,20 +356,21 @@ async def test_broker_restart_mid_flight_is_survived_and_no_acknowledged_command
         broker.stop()
         await backoff.wait_waiting(10)
         # The flight goes on in simulated time while the broker is away, undisturbed: it
-        # holds its hover all along, no deadline is missed, nothing happens to it.
-        t0 = f.sim.time_s
-        misses, events, worst_m = f.flight.monitor.missed, list(f.flight.events), 0.0
-        async with asyncio.timeout(60):
-            while f.sim.time_s - t0 < 3.0:  # sampled: no broker, no messages to wait on
-                worst_m = max(worst_m, f.truth_distance_m(HOVER_NED_M))
-                await asyncio.sleep(0.01)
-        assert f.flight.phase == "mission" and worst_m < 0.3
+        # holds its hover all along (every tick of 3 s), no deadline is missed, nothing
+        # happens to it.
+        misses, events = f.flight.monitor.missed, list(f.flight.events)
+        off_m = [0.0]
+        f.pause.on_tick.append(lambda: off_m.append(f.truth_distance_m(HOVER_NED_M)))
+        await f.fly_until(mission_s=8.0)
+        f.pause.on_tick.clear()
+        assert f.flight.phase == "mission" and max(off_m) < HOVER_ERR_M
         assert f.flight.monitor.missed == misses and f.flight.events == events
         assert f.flight.failsafe == ""
         broker.start()
         async with observer(broker, ACK) as (client, obs):
             # Acknowledged by the broker while the vehicle's adapter is still away: kept for
-            # its session (broker persistence), delivered on reconnect, then applied.
+            # its session (broker persistence), delivered on reconnect, then applied (at the
+            # paused instant, 8 s into the mission).
             await client.publish(CMD, json.dumps({"id": "after", "command": "goto",
                                                   "position_ned_m": list(target),
                                                   "speed_m_s": 2.0}), qos=1)
@@ -325,11 +378,9 @@ async def test_broker_restart_mid_flight_is_survived_and_no_acknowledged_command
             backoff.gate.set()
             ack = await obs.ack_for(ACK, "after", timeout_s=30)
             assert ack["status"] == "accepted"
-            t1 = f.sim.time_s
-            async with asyncio.timeout(60):
-                while f.sim.time_s - t1 < 6.0:  # noqa: ASYNC110
-                    await asyncio.sleep(0.05)
-            assert f.truth_distance_m(target) < 0.25
+            assert f.flight.seq.run.reference.t0_s == f.flight.clock.now()
+            await f.fly_until(mission_s=14.0)  # the 3.3 m goto takes 1.66 s
+            assert f.truth_distance_m(target) < RESTART_ARRIVED_ERR_M
         assert f.adapter.link.stats.disconnects == 1 and f.adapter.link.stats.connects == 2
     result = f.task.result()
     assert result.landed and result.disarmed
