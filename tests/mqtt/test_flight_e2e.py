@@ -44,9 +44,9 @@ sim_bridge = pytest.importorskip("sim_bridge")
 
 CMD, ACK, STATE = "quadinv/sys1/cmd", "quadinv/sys1/ack", "quadinv/sys1/state"
 HOVER_NED_M = (0.0, 0.0, -3.0)
-# Measured on the pure build at 1938b7c + this change (2026-12-18), the same to the last bit
-# in every run, idle or at a load of 9 to 12: the flights are in lockstep and every command
-# lands at a paused tick. Bounds 3x the figure, the hold's overshoot 1.3x.
+# Measured on the pure build at 4c04f18 (2026-12-18), the same to the last digit in each of 3
+# runs at a load of 4 to 10: the flights are in lockstep and every command lands at a paused
+# tick. Bounds 3x the figure, the hold's overshoot 1.3x.
 HOVER_ERR_M = 0.0015
 """The hover 5 s into the mission (and through 3 s without a broker): 0.48 mm off."""
 ARRIVED_ERR_M = 0.005
