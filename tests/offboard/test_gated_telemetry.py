@@ -12,13 +12,18 @@ from offboard_sim import fly_lockstep, mission
 pytestmark = [pytest.mark.io, pytest.mark.slow]
 
 
-def _corrupt_at(t_s: float, n: int, kind: int) -> tuple[Any, list[float]]:
+def _corrupt_at(mission_s: float, n: int, kind: int) -> tuple[Any, list[float]]:
+    """Corrupt ``n`` samples from ``mission_s`` into the mission (whole ms since its first
+    tick: the emulator's own time also counts its wall-paced idling before the flight)."""
     tilt = [0.0]
     done = [False]
+    at_ms = round(mission_s * 1e3)
 
     def during(flight: Any, sim: Any) -> None:
         tilt[0] = max(tilt[0], sim.autopilot.tilt())
-        if not done[0] and sim.time_s >= t_s:
+        run = flight.seq.run
+        if not done[0] and run is not None \
+                and round((flight.clock.now() - run.t0_s) * 1e3) >= at_ms:
             done[0] = True
             sim.params.set("SIM_FI_BAD_KIND", kind)
             sim.params.set("SIM_FI_BAD_N", n)
@@ -29,7 +34,7 @@ def _corrupt_at(t_s: float, n: int, kind: int) -> tuple[Any, list[float]]:
 @pytest.mark.parametrize("n", [1, 10])
 async def test_a_few_bad_samples_are_rejected_and_the_mission_completes(n: int, kind: int
                                                                         ) -> None:
-    during, tilt = _corrupt_at(9.0, n, kind)  # mid-hover
+    during, tilt = _corrupt_at(7.0, n, kind)  # mid-hover (5 s up, 10 s of hover)
     f = await fly_lockstep("sih_quadx", mission("hover"), during=during)
     r = f.result
     assert r.mission_completed and r.landed and r.disarmed and not r.failsafe
@@ -43,7 +48,7 @@ async def test_a_few_bad_samples_are_rejected_and_the_mission_completes(n: int, 
 
 @pytest.mark.parametrize("kind", [0, 1], ids=["nan", "wild"])
 async def test_a_long_run_of_bad_samples_holds_and_lands_the_vehicle(kind: int) -> None:
-    during, tilt = _corrupt_at(9.0, 3000, kind)  # about 5 s of every position/attitude stream
+    during, tilt = _corrupt_at(7.0, 3000, kind)  # about 5 s of every position/attitude stream
     f = await fly_lockstep("sih_quadx", mission("hover"), during=during)
     r = f.result
     assert r.landed and r.disarmed
