@@ -61,6 +61,8 @@ class HoverThrustStage:
         if t == self._t_imu:
             return self.state.hover_thrust
         dt = t - self._t_imu
+        if math.isfinite(dt):  # whole us: the same steps from any start instant (lockstep)
+            dt = round(dt * 1e6) * 1e-6
         self._t_imu = t
         vz = samples.vel_ned_m_s[2]
         if not (airborne and thrust_norm is not None and 0.0 < dt <= MAX_DT_S

@@ -17,7 +17,8 @@ flight sent in between (:class:`CommandHistory`), in NED/FRD:
 * ``v' = g e_down + R(q) (0, 0, -T) / m - (k_lin v + k_quad |v| v) / m``, with ``T`` the
   thrust the normalized command gives (the mapping's thrust model), ``p' = v``.
 
-Semi-implicit Euler in steps of at most ``STEP_S``. Pure: no clock, no I/O. With a zero age
+Semi-implicit Euler in steps of at most ``STEP_US``, on whole microseconds (the same steps
+from any start instant: a lockstep flight repeats). Pure: no clock, no I/O. With a zero age
 the estimate is returned unchanged (bit for bit), so a flight without latency is the flight
 it was. The age is capped at ``max_horizon_s``: beyond it the supervisor's stale-telemetry
 rule acts, not a long open-loop extrapolation.
@@ -38,15 +39,15 @@ Vec3 = tuple[float, float, float]
 Quat = tuple[float, float, float, float]
 _new = tuple.__new__
 
-STEP_S = 0.004
-"""Longest integration step, s (one 250 Hz control period)."""
+STEP_US = 4000
+"""Longest integration step, us (one 250 Hz control period)."""
 HISTORY = 256
 """Setpoints kept (about 1 s at 250 Hz; more than any horizon the cap allows)."""
 
 
 class Command(NamedTuple):
-    t_s: float
-    """Flight time the setpoint was sent (it acts from then), s."""
+    t_us: int
+    """Flight time the setpoint was sent (it acts from then), whole us."""
     thrust_norm: float
     omega_cmd_frd_rad_s: Vec3
     torque_frd_nm: Vec3
@@ -59,8 +60,8 @@ class CommandHistory:
         self.items: deque[Command] = deque(maxlen=HISTORY)
 
     def add(self, t_s: float, sp: Setpoint) -> None:
-        self.items.append(_new(Command, (t_s, sp.thrust_norm, sp.omega_cmd_frd_rad_s,
-                                         sp.torque_frd_nm)))
+        self.items.append(_new(Command, (round(t_s * 1e6), sp.thrust_norm,
+                                         sp.omega_cmd_frd_rad_s, sp.torque_frd_nm)))
 
     def clear(self) -> None:
         self.items.clear()
@@ -125,11 +126,12 @@ def _quat_step(q: Quat, w: Vec3, h: float) -> Quat:
                                   qw * dz + qx * dy - qy * dx + qz * dw))
 
 
-def _command_at(cmds: deque[Command], t: float, i: int) -> tuple[Command | None, int]:
-    """The command acting at ``t`` (the newest sent at or before it), scanning from ``i``."""
+def _command_at(cmds: deque[Command], t_us: int, i: int) -> tuple[Command | None, int]:
+    """The command acting at ``t_us`` (the newest sent at or before it), scanning from
+    ``i``."""
     cur = None if i == 0 else cmds[i - 1]
     n = len(cmds)
-    while i < n and cmds[i].t_s <= t + 1e-9:
+    while i < n and cmds[i].t_us <= t_us:
         cur = cmds[i]
         i += 1
     return cur, i
@@ -147,10 +149,13 @@ def predict(est: StateEstimate, vel_ned_m_s: Vec3, q_ned_frd: Quat, sample_t_s: 
     horizon = min(horizon_s, m.max_horizon_s)
     if not horizon > 0.0 or est.pos_ned_m is None or est.state is None:
         return est
-    t = sample_t_s
+    # times in whole microseconds: the steps, and so the prediction, do not depend on the
+    # rounding of absolute instants (a lockstep flight repeats from any start)
+    t_us = round(sample_t_s * 1e6)
+    left_us = round(horizon * 1e6)
     cmds = history.items
     i = 0
-    while i < len(cmds) and cmds[i].t_s <= t - STEP_S * 64:
+    while i < len(cmds) and cmds[i].t_us <= t_us - 64 * STEP_US:
         i += 1  # skip what is far older than the sample (the history is bounded anyway)
     px, py, pz = est.pos_ned_m
     vx, vy, vz = vel_ned_m_s
@@ -160,11 +165,11 @@ def predict(est: StateEstimate, vel_ned_m_s: Vec3, q_ned_frd: Quat, sample_t_s: 
     b = bandwidth_rad_s
     g, mass = m.gravity_m_s2, m.mass_kg
     kl, kq = m.linear_drag_n_s_m / mass, m.quadratic_drag_n_s2_m2 / mass
-    left = horizon
-    while left > 1e-9:
-        cmd, i = _command_at(cmds, t, i)
-        nxt = cmds[i].t_s if i < len(cmds) else math.inf
-        h = min(left, STEP_S, max(nxt - t, 1e-6))
+    while left_us > 0:
+        cmd, i = _command_at(cmds, t_us, i)
+        h_us = min(left_us, STEP_US, cmds[i].t_us - t_us if i < len(cmds) else STEP_US)
+        h_us = max(h_us, 1)
+        h = h_us * 1e-6
         if cmd is None:
             thrust_n = mass * g  # nothing sent yet: hover
             ax = ay = az = 0.0
@@ -197,8 +202,8 @@ def predict(est: StateEstimate, vel_ned_m_s: Vec3, q_ned_frd: Quat, sample_t_s: 
                 yaw = math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
                 q = (math.cos(0.5 * yaw), 0.0, 0.0, math.sin(0.5 * yaw))
                 vx = vy = vz = wx = wy = wz = 0.0
-        t += h
-        left -= h
+        t_us += h_us
+        left_us -= h_us
     pos, vel, w = (px, py, pz), (vx, vy, vz), (wx, wy, wz)
     _w, x, y, _z = q
     tilt = math.acos(max(-1.0, min(1.0, 1.0 - 2.0 * (x * x + y * y))))
@@ -233,7 +238,7 @@ class LatencyPredictor:
         ap_now = clock.now(est.t_s)
         if not math.isfinite(ap_now):
             return est
-        age = ap_now - min(pos_s, att_s)
+        age = round((ap_now - min(pos_s, att_s)) * 1e6) * 1e-6  # whole us (see predict)
         if not age > 0.0:
             return est._replace(sample_age_s=max(age, 0.0))
         out = predict(est, samples.vel_ned_m_s, samples.q_ned_frd, est.t_s - age, age,

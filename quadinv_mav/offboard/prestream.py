@@ -30,9 +30,13 @@ async def prestream(link: MavLink, target: Target, tracker: TelemetryTracker,
                     end_early: asyncio.Event) -> list[StreamRate]:
     """The pre-stream (module docstring); ``end_early`` (a land request) cuts its sleep."""
     t0 = clock.now()
-    rates = await set_message_intervals(
-        link, target, {"LOCAL_POSITION_NED": p.rate_hz, "ATTITUDE_QUATERNION": p.rate_hz},
-        measure_s=max(0.5, p.prestream_s * 0.5))
+    streams = {"LOCAL_POSITION_NED": p.rate_hz, "ATTITUDE_QUATERNION": p.rate_hz}
+    if p.hover_thrust_estimation:
+        # its specific force at the loop rate too: each tick has a sample (a 50 Hz stream's
+        # phase against the flight would depend on when it was asked for)
+        streams["HIGHRES_IMU"] = p.rate_hz
+    rates = await set_message_intervals(link, target, streams,
+                                        measure_s=max(0.5, p.prestream_s * 0.5))
     for r in rates:
         log.info("stream %s: requested %.0f Hz (%s), achieved %.1f Hz", r.name,
                  r.requested_hz, r.result, r.achieved_hz)

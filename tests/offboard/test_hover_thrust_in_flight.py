@@ -63,11 +63,12 @@ async def test_flown_25_percent_heavier_the_estimate_is_the_vehicles_and_hover_i
     stage = on.flight.seq.hover_thrust
     assert stage is not None and off.flight.seq.hover_thrust is None
     true_hover = 1.25 * VEH.hover_thrust_norm
-    # measured (2026-12-18): 0.6139 against 0.6131 (0.13 %), std 0.0024, 958 samples fused
+    # measured (2026-12-18): 0.6140 against 0.6131 (0.15 %), std 0.0011, 4793 samples fused
+    # (HIGHRES_IMU at the loop rate)
     assert stage.hover_norm == pytest.approx(true_hover, rel=0.01)
     assert stage.fallbacks == 0
     z_on, z_off = on.result.rms_pos_err_m[2], off.result.rms_pos_err_m[2]
-    # measured: 7.3 mm with the estimate, 11.4 mm with the config's hover thrust
+    # measured: 7.6 mm with the estimate, 11.4 mm with the config's hover thrust
     assert z_on < 0.8 * z_off, (z_on, z_off)
     assert on.result.mission_completed and on.result.disarmed
 
