@@ -25,6 +25,8 @@ class FlightTask:
     gains: str | None
     sim_vehicle: str
     output: str
+    transport: str = "inprocess"
+    """"inprocess" or "udp" (CampaignHeader.transport)."""
 
 
 def flight_seed(campaign_seed: int, index: int) -> int:
@@ -59,5 +61,5 @@ def plan(c: Campaign) -> list[FlightTask]:
                 params.append((key, v))
             tasks.append(FlightTask(index, cell, mission, flight_seed(h.seed, index),
                                     tuple(params), h.vehicle, h.gains,
-                                    h.sim_vehicle or h.vehicle, h.output))
+                                    h.sim_vehicle or h.vehicle, h.output, h.transport))
     return tasks

@@ -54,6 +54,10 @@ class CampaignHeader:
     sim_vehicle: str | None = param("The flown vehicle before perturbation (default: vehicle)",
                                     default=None)
     output: str = param("Offboard output", default="rates", choices=("rates", "actuators"))
+    transport: str = param(
+        "How a flight reaches the emulator: inprocess (one synchronous loop, no sockets; the "
+        "same record bit for bit) or udp (two event loops over loopback, strict lockstep)",
+        default="inprocess", choices=("inprocess", "udp"))
     description: str = param("What the campaign asks", default="")
     pass_rms_m: float = param("A flight passes when its 3D RMS error is at most this", unit="m",
                               default=0.05, min=0.0, max=1e3)

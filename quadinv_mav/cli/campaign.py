@@ -4,6 +4,7 @@ all cores or a Dask cluster; results in ``--out`` (docs/CAMPAIGNS.md)."""
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import re
 from pathlib import Path
@@ -19,6 +20,9 @@ def register(sub: Any) -> None:
     p.add_argument("--workers", type=int, default=None, help="local worker processes (cores)")
     p.add_argument("--dask", default=None, metavar="tcp://HOST:8786",
                    help="fly on this Dask scheduler's workers instead")
+    p.add_argument("--transport", choices=("inprocess", "udp"), default=None,
+                   help="how flights reach the emulator (default: the campaign file's "
+                        "transport, inprocess)")
     p.add_argument("--resume", action="store_true", help="go on where a campaign stopped")
     p.add_argument("--csv", action="store_true", help="also write flights.csv")
     p.add_argument("--json", action="store_true", help="print the per-cell summary as JSON")
@@ -35,6 +39,9 @@ def run(args: argparse.Namespace) -> int:
     from quadinv_mav.logs.progress import Progress
 
     c = load_campaign(args.file)
+    if args.transport is not None:
+        c = dataclasses.replace(c, header=dataclasses.replace(c.header,
+                                                              transport=args.transport))
     if args.workers is not None and not 1 <= args.workers <= 1024:
         raise QuadinvError(f"--workers: {args.workers} must be 1..1024")
     if args.dask is not None and not re.match(r"^(tcp|tls|inproc)://", args.dask):

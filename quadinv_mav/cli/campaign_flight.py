@@ -1,10 +1,12 @@
 """One campaign flight: the controller against the bundled emulator, in this process.
 
 Wiring (like ``demo``), so it lives with the CLI: the controller side never imports sim_bridge
-otherwise. The flight is the real `fly` code (``Flight``) against ``SimBridge`` in strict
-lockstep over UDP loopback on free ports, so its result is the one `fly --lockstep` gives for
-the same vehicle, perturbation and seed. ``fly_task`` never raises: a flight that fails is an
-error row with its reason.
+otherwise. ``task.transport`` "inprocess" (the default) flies the controller's sequence
+against the emulator in this process (cli/inprocess_flight.py, no sockets); "udp" flies the
+real `fly` code (``Flight``) against ``SimBridge`` in strict lockstep over UDP loopback on
+free ports. Both give the record `fly --lockstep` gives for the same vehicle, perturbation and
+seed, bit for bit (tests/offboard/test_inprocess_flight.py). ``fly_task`` never raises: a
+flight that fails is an error row with its reason.
 """
 
 from __future__ import annotations
@@ -49,32 +51,45 @@ def emulator_params(task: FlightTask, vehicle: Any, base: dict[str, float]
     return tuple(out)
 
 
-async def _fly(task: FlightTask) -> dict[str, Any]:
+def _configs(task: FlightTask) -> tuple[Any, Any]:
+    """(the controller's FlightConfig, the emulator's SimConfig without its ports) of ``task``."""
     from quadinv_mav.cli.demo import emulator_params as demo_params
     from quadinv_mav.config.vehicle import load_vehicle, vehicle_path
     from quadinv_mav.control.gains import gains_path, load_gains
     from quadinv_mav.control.limits import load_limits
     from quadinv_mav.control.mission import load_mission, mission_path
-    from quadinv_mav.mavlink.link import MavLink
-    from quadinv_mav.offboard.clock import LockstepClock
-    from quadinv_mav.offboard.flight import Flight, FlightConfig
+    from quadinv_mav.offboard.flight import FlightConfig
     from quadinv_mav.offboard.params import OffboardParams
-    from sim_bridge.bridge import SimBridge, SimConfig
+    from sim_bridge.bridge import SimConfig
     from sim_bridge.mismatch import boot_values
 
     veh = load_vehicle(vehicle_path(task.vehicle))
     base = SimConfig.from_vehicle_file(task.sim_vehicle)
     extra = emulator_params(task, base.vehicle, boot_values(base))
-    port = _free_udp_port()
     version = (1, 13, 3) if task.output == "actuators" else (1, 14, 3)
-    cfg = SimConfig.from_vehicle_file(task.sim_vehicle, api_port=0,
-                                      api_target=("127.0.0.1", port), gcs_link=False,
+    cfg = SimConfig.from_vehicle_file(task.sim_vehicle, api_port=0, gcs_link=False,
                                       lockstep=True, px4_version=version,
                                       px4_params=demo_params(veh.name) + extra)
     gp = gains_path(task.gains or veh.name)
     fc = FlightConfig(vehicle=veh, gains=load_gains(gp), limits=load_limits(gp),
                       mission=load_mission(mission_path(task.mission)),
                       params=OffboardParams(tick_timeout_s=1.0), output=task.output)
+    return fc, cfg
+
+
+async def _fly_udp(task: FlightTask) -> tuple[Any, float]:
+    """The real `fly` code (``Flight``) against ``SimBridge`` in strict lockstep over UDP
+    loopback: (its result, the largest true tilt seen, rad)."""
+    import dataclasses
+
+    from quadinv_mav.mavlink.link import MavLink
+    from quadinv_mav.offboard.clock import LockstepClock
+    from quadinv_mav.offboard.flight import Flight
+    from sim_bridge.bridge import SimBridge
+
+    fc, cfg = _configs(task)
+    port = _free_udp_port()
+    cfg = dataclasses.replace(cfg, api_target=("127.0.0.1", port))
     clock = LockstepClock()
     tilt = [0.0]
     async with SimBridge(cfg) as sim, MavLink(f"udpin://127.0.0.1:{port}", clock=clock) as link:
@@ -84,9 +99,35 @@ async def _fly(task: FlightTask) -> dict[str, Any]:
                 tilt[0] = t
         link.add_listener(watch)
         res = await Flight(link, fc, clock).run()
+    return res, tilt[0]
+
+
+def _fly_inprocess(task: FlightTask) -> tuple[Any, float]:
+    """The same flight in this process (cli/inprocess_flight.py): one synchronous loop, no
+    sockets, the same record bit for bit."""
+    from quadinv_mav.cli.inprocess_flight import InProcessFlight
+    from quadinv_mav.cli.inprocess_link import InProcessLink
+
+    fc, cfg = _configs(task)
+    link = InProcessLink(cfg)
+    flight = InProcessFlight(link, fc)
+    ap = link.autopilot
+    tilt = [0.0]
+
+    def watch(_msg: Any) -> None:
+        t = ap.tilt()
+        if t > tilt[0]:
+            tilt[0] = t
+    flight.listeners.append(watch)
+    return flight.run(), tilt[0]
+
+
+def _fly(task: FlightTask) -> dict[str, Any]:
+    res, tilt = (asyncio.run(_fly_udp(task)) if task.transport == "udp"
+                 else _fly_inprocess(task))
     rms, mx = res.rms_pos_err_m, res.max_pos_err_m
     rms3d = math.sqrt(sum(v * v for v in rms)) if all(math.isfinite(v) for v in rms) else math.nan
-    max_tilt = math.degrees(tilt[0])
+    max_tilt = math.degrees(tilt)
     diverged = (max_tilt > DIVERGED_TILT_DEG or not math.isfinite(rms3d)
                 or max(mx) > DIVERGED_ERR_M)
     return {"completed": bool(res.mission_completed), "landed": bool(res.landed),
@@ -99,10 +140,11 @@ async def _fly(task: FlightTask) -> dict[str, Any]:
 def fly_task(task: FlightTask) -> dict[str, Any]:
     """Fly ``task``; the row of its inputs and results (``error`` set when it could not fly)."""
     row: dict[str, Any] = {"index": task.index, "cell": task.cell, "mission": task.mission,
-                           "seed": task.seed, **{f"p_{k}": v for k, v in task.params}}
+                           "seed": task.seed, "transport": task.transport,
+                           **{f"p_{k}": v for k, v in task.params}}
     t0 = time.perf_counter()
     try:
-        row.update(asyncio.run(_fly(task)))
+        row.update(_fly(task))
         row["error"] = ""
     except Exception as exc:  # a flight that raises is an error row; the campaign goes on
         row.update({"completed": False, "landed": False, "diverged": False,

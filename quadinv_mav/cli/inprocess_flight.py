@@ -17,7 +17,7 @@ simulated time (quanta of the stream, or of the emulator's idle clock before the
 retries are in simulated time: a flight under link faults stays deterministic.
 
 The mission-relative record (``record.array()[:, 1:]``) is the one the same flight gives over
-MAVLink (``tests/cli/test_inprocess_flight.py`` compares them bit for bit); what may differ is
+MAVLink (``tests/offboard/test_inprocess_flight.py`` compares them bit for bit); what may differ is
 how many idle quanta the pre-stream and the landing's end take (over UDP they depend on
 wall-clock scheduling), which no mission row depends on.
 """
@@ -106,6 +106,10 @@ class InProcessFlight:
         self._landing = False
         self._land_event = False
         self._held = 0
+        """> 0 while the stream is held (Flight: stream.hold): requests get no time."""
+        self._land_hold = False
+        self._loop_first = False
+        """A sleep just ended at a tick: the control loop's iteration goes before a request."""
         self._waiting: list[tuple[Callable[[Any], bool], list[Any]]] = []
         self._meter: RateMeter | None = None
         self._next_heartbeat_us = 0
@@ -150,6 +154,7 @@ class InProcessFlight:
     def _advance(self) -> None:
         """One quantum: a control loop iteration once the stream runs, else the emulator's
         idle clock (the controller's heartbeat goes out once per simulated second)."""
+        self._loop_first = False
         ap = self.link.autopilot
         if ap.time_us >= self._next_heartbeat_us:
             self._next_heartbeat_us = ap.time_us + 1_000_000
@@ -168,6 +173,8 @@ class InProcessFlight:
                  resend_s: float, tries: int) -> Any | None:
         """Send, then advance simulated time until a reply matches; re-sent every
         ``resend_s`` of simulated time, ``tries`` times; None without a reply."""
+        if self._loop_first and not self._held:
+            self._advance()
         for attempt in range(tries):
             box: list[Any] = []
             entry = (match, box)
@@ -186,7 +193,9 @@ class InProcessFlight:
                             t_end = self._sim_s() + resend_s
                             continue
                         return reply
-                    if self._sim_s() >= t_end:
+                    if self._held or self._sim_s() >= t_end:
+                        # held stream: simulated time stands still, so the wall-time
+                        # re-sends over UDP all go out at this instant
                         break
                     self._advance()
             finally:
@@ -287,11 +296,10 @@ class InProcessFlight:
         elif a is sq.Action.REQUEST_PX4_HOLD:
             self._after_quantum.append(lambda: self._try_mode("hold"))
         elif a is sq.Action.HOLD_STREAM:
-            pass  # the land command is answered before the next setpoint (see _land)
-        elif a is sq.Action.START_LANDING or a is sq.Action.ABORT:
-            if not self._land_event:
-                self._land_event = True
-                self._landing = a is sq.Action.START_LANDING and self.seq.run is not None
+            self._land_hold = True  # no setpoint until AUTO.LAND is answered
+        elif (a is sq.Action.START_LANDING or a is sq.Action.ABORT) and not self._land_event:
+            self._land_event = True
+            self._landing = a is sq.Action.START_LANDING and self.seq.run is not None
 
     def _try_mode(self, mode: str) -> None:
         try:
@@ -300,8 +308,13 @@ class InProcessFlight:
             log.warning("%s", exc)
 
     def _start_disturbance(self) -> None:
+        """Flight._start_disturbance: with the stream held (it takes effect at this instant)."""
         case = self.disturbance_case
-        got = self.set_param("SIM_DIST_CASE", case)
+        self._held += 1
+        try:
+            got = self.set_param("SIM_DIST_CASE", case)
+        finally:
+            self._held -= 1
         if got is None or int(got) != case:
             self.seq.post(sq.ControllerFault(f"SIM_DIST_CASE: set {case}, got {got}"))
         else:
@@ -320,6 +333,9 @@ class InProcessFlight:
         """LockstepClock.sleep: until the first tick ``seconds`` on."""
         t = self.clock.now() + seconds
         self._until(lambda: self.clock.now() >= t)
+        # the tick that ends the sleep wakes the control loop first: what the sleeper sends
+        # reaches the emulator after that iteration's setpoint
+        self._loop_first = self._streaming
 
     # --- the flight ----------------------------------------------------------------------------
     def run(self) -> FlightResult:
@@ -448,11 +464,16 @@ class InProcessFlight:
             self.seq.post(sq.LandingFinished())
             return
         deadline = self.clock.now() + p.land_timeout_s
+        held = self._land_hold
+        self._held += held
         try:
             self._set_mode("land")
             self.seq.post(sq.Px4LandAccepted())
         except QuadinvError as exc:
             log.warning("AUTO.LAND not taken (%s): descending in offboard", exc)
+        finally:
+            self._held -= held
+            self._land_hold = False
         t_ground: float | None = None
         while self.clock.now() < deadline:
             if not tr.armed and tr.heartbeat_seen:
@@ -470,4 +491,6 @@ class InProcessFlight:
         else:
             log.error("not disarmed %.0f s after landing started", p.land_timeout_s)
         self._sleep(0.2)
+        if self._loop_first:
+            self._advance()  # the control loop's iteration at this tick goes first
         self.seq.post(sq.LandingFinished())

@@ -17,6 +17,7 @@ clock does while no client streams): no sockets, no event loop, no wall clock.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -37,7 +38,7 @@ class Message:
     """A decoded message with pymavlink's interface as the flight uses it (``get_type``,
     ``get_srcSystem``, ``get_srcComponent``, ``get_msgId``, fields as attributes)."""
 
-    __slots__ = ("_type", "_msgid", "_sysid", "_compid", "__dict__")
+    __slots__ = ("__dict__", "_compid", "_msgid", "_sysid", "_type")
 
     def __init__(self, name: str, msgid: int, sysid: int, compid: int,
                  fields: dict[str, Any]) -> None:
@@ -50,13 +51,13 @@ class Message:
     def get_type(self) -> str:
         return self._type
 
-    def get_msgId(self) -> int:  # noqa: N802 (pymavlink's name)
+    def get_msgId(self) -> int:
         return self._msgid
 
-    def get_srcSystem(self) -> int:  # noqa: N802
+    def get_srcSystem(self) -> int:
         return self._sysid
 
-    def get_srcComponent(self) -> int:  # noqa: N802
+    def get_srcComponent(self) -> int:
         return self._compid
 
 
@@ -101,7 +102,7 @@ class InProcessLink:
         for name in READ_MSGS:
             mid = self.codec.msgid(name)
             self._read[mid] = (name, self.codec.fieldnames(mid),
-                               lambda p, mid=mid: self.codec.decode(mid, p))
+                               functools.partial(self.codec.decode, mid))
 
     @property
     def autopilot(self) -> Any:

@@ -1,0 +1,91 @@
+"""In-process flights (quadinv_mav/cli/inprocess_flight.py) against the same flight over MAVLink
+in strict lockstep: the same record bit for bit, with and without a link fault."""
+
+from __future__ import annotations
+
+import numpy as np
+from offboard_sim import fly_lockstep, mission
+
+from quadinv_mav.cli.demo import emulator_params
+from quadinv_mav.cli.inprocess_flight import InProcessFlight
+from quadinv_mav.cli.inprocess_link import InProcessLink
+from quadinv_mav.config.vehicle import load_vehicle, vehicle_path
+from quadinv_mav.control.gains import gains_path, load_gains
+from quadinv_mav.control.limits import load_limits
+from quadinv_mav.offboard.flight import FlightConfig, FlightResult
+from quadinv_mav.offboard.params import OffboardParams
+from sim_bridge.bridge import SimConfig
+
+
+def fly_inprocess(vehicle: str, mission_name: str,
+                  extra: tuple[tuple[str, float], ...] = ()
+                  ) -> tuple[InProcessFlight, FlightResult, InProcessLink]:
+    veh = load_vehicle(vehicle_path(vehicle))
+    gp = gains_path(vehicle)
+    fc = FlightConfig(vehicle=veh, gains=load_gains(gp), limits=load_limits(gp),
+                      mission=mission(mission_name), params=OffboardParams())
+    cfg = SimConfig.from_vehicle_file(vehicle, api_port=0, gcs_link=False, lockstep=True,
+                                      px4_version=(1, 14, 3),
+                                      px4_params=emulator_params(veh.name) + extra)
+    link = InProcessLink(cfg)
+    flight = InProcessFlight(link, fc)
+    return flight, flight.run(), link
+
+
+def mission_events(events: list[tuple[float, str]]) -> list[tuple[int, str]]:
+    """(whole ms from the mission's start, text) of the events from the mission's start on."""
+    t0 = next(t for t, e in events if e == "phase mission")
+    return [(round((t - t0) * 1e3), e) for t, e in events if t >= t0]
+
+
+async def test_an_inprocess_flight_gives_the_udp_lockstep_record_bit_for_bit() -> None:
+    # paper_case3: the mission flies, the emulator's disturbance is switched on at the
+    # mission's start (a parameter set with the stream held) and PX4 takes AUTO.LAND
+    ours, res, _ = fly_inprocess("paper", "paper_case3")
+    udp = await fly_lockstep("paper", mission("paper_case3"))
+    a, b = ours.record.array(), udp.flight.record.array()
+    assert a.shape == b.shape and len(a) > 6000
+    assert np.array_equal(a[:, 1:], b[:, 1:])  # column 0: the simulated time the flight began
+    assert res.mission_completed and udp.result.mission_completed
+    assert res.rms_pos_err_m == udp.result.rms_pos_err_m
+    # the sequence reaches the same states at the same mission-relative quanta (the very last
+    # event, "phase done", ends a wait whose length over UDP depends on task scheduling)
+    ev_a, ev_b = mission_events(ours.events)[:-1], mission_events(udp.flight.events)[:-1]
+    assert ev_a == ev_b
+    assert [e for _, e in ev_a] == ["phase mission", "emulator disturbance case 3 on",
+                                    "lift-off: controller integrators reset",
+                                    "land: mission complete", "AUTO.LAND accepted"]
+    assert ev_a[-1][0] - ev_a[-2][0] == 4  # AUTO.LAND at the quantum after the decision
+
+
+async def test_an_inprocess_flight_under_telemetry_latency_flies_as_over_udp() -> None:
+    # 12 ms of latency on everything the emulator sends: the ACK of AUTO.LAND cannot come
+    # while the stream is held (simulated time stands still), so both land in offboard
+    lat = (("SIM_FI_LAT_MS", 12.0),)
+    ours, res, _ = fly_inprocess("paper", "hover", lat)
+    udp = await fly_lockstep("paper", mission("hover"), extra_px4_params=lat)
+    a, b = ours.record.array(), udp.flight.record.array()
+    assert a.shape == b.shape
+    assert np.array_equal(a[:, 1:], b[:, 1:])
+    texts = [e for _, e in mission_events(ours.events)]
+    assert "AUTO.LAND accepted" not in texts and "land: mission complete" in texts
+    assert texts == [e for _, e in mission_events(udp.flight.events)]
+    assert res.mission_completed and res.disarmed
+    # the latency shows in the flight: our own descent flew (rows after the mission's end)
+    assert (a[:, 1] < 0.5).sum() > 100
+
+
+def test_an_inprocess_flight_under_telemetry_loss_repeats_exactly() -> None:
+    # over UDP the loss pattern depends on how many packets the emulator sent while it idled
+    # before the client came (wall time); in process the flight begins at the same instant
+    loss = (("SIM_FI_LOSS", 0.1),)
+    f1, r1, link = fly_inprocess("sih_quadx", "hover", loss)
+    f2, _, _ = fly_inprocess("sih_quadx", "hover", loss)
+    clean, r0, _ = fly_inprocess("sih_quadx", "hover")
+    a = f1.record.array()
+    assert np.array_equal(a, f2.record.array())  # column 0 included
+    assert link.sim.faults.dropped > 500
+    assert r1.mission_completed and r0.mission_completed
+    # the lost samples change the flight (the tracker flies on older state), not its outcome
+    assert not np.array_equal(a[:, 5:8], clean.record.array()[:, 5:8])
+    assert max(r1.rms_pos_err_m) < 0.05
