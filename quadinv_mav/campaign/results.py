@@ -17,7 +17,7 @@ import pyarrow.parquet as pq
 
 from quadinv_mav.errors import QuadinvError
 
-VOLATILE = ("runtime_s", "worker")
+VOLATILE = ("runtime_s", "cpu_s", "worker")
 """Columns that depend on where and when a flight ran (left out when runs are compared)."""
 
 

@@ -142,7 +142,7 @@ def fly_task(task: FlightTask) -> dict[str, Any]:
     row: dict[str, Any] = {"index": task.index, "cell": task.cell, "mission": task.mission,
                            "seed": task.seed, "transport": task.transport,
                            **{f"p_{k}": v for k, v in task.params}}
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     try:
         row.update(_fly(task))
         row["error"] = ""
@@ -150,4 +150,5 @@ def fly_task(task: FlightTask) -> dict[str, Any]:
         row.update({"completed": False, "landed": False, "diverged": False,
                     "failsafe": "", "error": f"{type(exc).__name__}: {exc}"})
     row["runtime_s"] = time.perf_counter() - t0
+    row["cpu_s"] = time.process_time() - c0
     return row
