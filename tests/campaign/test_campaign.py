@@ -148,3 +148,34 @@ def test_an_error_row_first_keeps_every_metric_column(tmp_path: Path) -> None:
     store.append([err, good])
     rows = store.rows()
     assert rows[1]["rms_3d_m"] == 0.01 and rows[0]["rms_3d_m"] is None
+
+
+def test_the_transport_is_a_validated_campaign_key() -> None:
+    c = campaign_from_mapping(SMALL)
+    assert c.header.transport == "inprocess" and plan(c)[0].transport == "inprocess"
+    udp = campaign_from_mapping({**SMALL, "campaign": {**SMALL["campaign"], "transport": "udp"}})
+    assert {t.transport for t in plan(udp)} == {"udp"}
+    with pytest.raises(ConfigError, match="transport"):
+        campaign_from_mapping({**SMALL, "campaign": {**SMALL["campaign"], "transport": "tcp"}})
+
+
+def test_a_flight_gives_the_same_row_in_process_and_over_udp() -> None:
+    import dataclasses
+
+    from quadinv_mav.cli.campaign_flight import fly_task
+
+    c = campaign_from_mapping({
+        "campaign": {"name": "pair", "seed": 5, "flights_per_cell": 1, "missions": ["hover"],
+                     "vehicle": "sih_quadx"},
+        "perturb": {"mass": {"value": 1.08}, "inertia": {"value": 0.93}}})
+    task = plan(c)[0]
+    ours = fly_task(task)
+    udp = fly_task(dataclasses.replace(task, transport="udp"))
+    assert ours["error"] == udp["error"] == "" and ours["completed"] and udp["completed"]
+    assert (ours["transport"], udp["transport"]) == ("inprocess", "udp")
+    same = ("rms_x_m", "rms_y_m", "rms_z_m", "rms_3d_m", "max_x_m", "max_y_m", "max_z_m",
+            "max_tilt_deg", "diverged", "landed", "failsafe", "p_mass", "p_inertia")
+    assert {k: ours[k] for k in same} == {k: udp[k] for k in same}
+    assert 0.0 < ours["rms_3d_m"] < 0.05  # a real flight: the heavier vehicle tracks, not 0
+    # the pre-stream and the landing's end may take a few quanta more or less over UDP
+    assert abs(ours["sim_duration_s"] - udp["sim_duration_s"]) < 0.5
