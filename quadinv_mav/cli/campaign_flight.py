@@ -114,10 +114,12 @@ def _fly_inprocess(task: FlightTask) -> tuple[Any, float]:
     ap = link.autopilot
     tilt = [0.0]
 
-    def watch(_msg: Any) -> None:
-        t = ap.tilt()
-        if t > tilt[0]:
-            tilt[0] = t
+    def watch(msg: Any) -> None:
+        # once per quantum (its tick): the messages of a quantum all see its final state
+        if msg.get_type() == "SYSTEM_TIME":
+            t = ap.tilt()
+            if t > tilt[0]:
+                tilt[0] = t
     flight.listeners.append(watch)
     return flight.run(), tilt[0]
 

@@ -129,18 +129,24 @@ class InProcessFlight:
 
     # --- receiving -----------------------------------------------------------------------------
     def _deliver(self) -> None:
+        tgt = self.target
+        tracker, waiting, listeners, meter = (self.tracker, self._waiting, self.listeners,
+                                              self._meter)
         for msg in self.link.receive():
-            if self.target is not None and msg.get_srcSystem() != self.target.sysid:
-                continue
-            self.tracker(msg)
-            self.clock.on_message(msg)
-            self._on_command_ack(msg)
-            if self._meter is not None:
-                self._meter(msg)
-            for pred, box in self._waiting:
+            if tgt is not None and msg._sysid != tgt.sysid:
+                continue  # MavLink: locked on the target
+            tracker(msg)
+            name = msg._type
+            if name == "SYSTEM_TIME":
+                self.clock.on_message(msg)
+            elif name == "COMMAND_ACK":
+                self._on_command_ack(msg)
+            if meter is not None:
+                meter(msg)
+            for pred, box in waiting:
                 if not box and pred(msg):
                     box.append(msg)
-            for listener in self.listeners:
+            for listener in listeners:
                 listener(msg)
 
     def _on_command_ack(self, msg: Any) -> None:

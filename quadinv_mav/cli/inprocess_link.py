@@ -36,17 +36,19 @@ tick, command and parameter answers); other messages are not decoded."""
 
 class Message:
     """A decoded message with pymavlink's interface as the flight uses it (``get_type``,
-    ``get_srcSystem``, ``get_srcComponent``, ``get_msgId``, fields as attributes)."""
+    ``get_srcSystem``, ``get_srcComponent``, ``get_msgId``, fields as attributes): one
+    subclass per message id (:func:`message_class`) with its fields as slots."""
 
-    __slots__ = ("__dict__", "_compid", "_msgid", "_sysid", "_type")
+    __slots__ = ("_compid", "_sysid")
+    _type = ""
+    _msgid = -1
+    _fields: tuple[str, ...] = ()
 
-    def __init__(self, name: str, msgid: int, sysid: int, compid: int,
-                 fields: dict[str, Any]) -> None:
-        self._type = name
-        self._msgid = msgid
+    def __init__(self, sysid: int, compid: int, values: Sequence[Any]) -> None:
         self._sysid = sysid
         self._compid = compid
-        self.__dict__.update(fields)
+        for name, v in zip(self._fields, values, strict=True):
+            setattr(self, name, v)
 
     def get_type(self) -> str:
         return self._type
@@ -59,6 +61,11 @@ class Message:
 
     def get_srcComponent(self) -> int:
         return self._compid
+
+
+def message_class(name: str, msgid: int, fields: tuple[str, ...]) -> type[Message]:
+    return type(name, (Message,), {"__slots__": fields, "_type": name, "_msgid": msgid,
+                                   "_fields": fields})
 
 
 class _Memory:
@@ -98,10 +105,10 @@ class InProcessLink:
         self.compid = compid
         self.seq = 0
         self.codec = Codec("common")
-        self._read: dict[int, tuple[str, tuple[str, ...], Callable[[bytes], tuple[Any, ...]]]] = {}
+        self._read: dict[int, tuple[type[Message], Callable[[bytes], tuple[Any, ...]]]] = {}
         for name in READ_MSGS:
             mid = self.codec.msgid(name)
-            self._read[mid] = (name, self.codec.fieldnames(mid),
+            self._read[mid] = (message_class(name, mid, self.codec.fieldnames(mid)),
                                functools.partial(self.codec.decode, mid))
 
     @property
@@ -150,9 +157,8 @@ class InProcessLink:
                     mid = data[off + 7] | data[off + 8] << 8 | data[off + 9] << 16
                     r = read.get(mid)
                     if r is not None:
-                        name, fields, decode = r
-                        values = decode(data[off + 10:off + 10 + plen])
-                        out.append(Message(name, mid, data[off + 5], data[off + 6],
-                                           dict(zip(fields, values, strict=True))))
+                        cls, decode = r
+                        out.append(cls(data[off + 5], data[off + 6],
+                                       decode(data[off + 10:off + 10 + plen])))
                 off += ln
         return out
