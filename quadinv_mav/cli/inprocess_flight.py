@@ -30,11 +30,11 @@ import time
 from collections.abc import Callable
 from typing import Any
 
+from quadinv_mav.cli.inprocess_requests import ACCEPTED, SimTimeRequests
 from quadinv_mav.control.controller import DynamicInversionController
 from quadinv_mav.errors import FlightError, LinkError, QuadinvError
 from quadinv_mav.mavlink.discovery import Target
 from quadinv_mav.mavlink.intervals import RateMeter, StreamRate
-from quadinv_mav.mavlink.params import decode_param_value, encode_param_value
 from quadinv_mav.offboard import px4
 from quadinv_mav.offboard import sequence as sq
 from quadinv_mav.offboard.clock import LockstepClock
@@ -55,34 +55,27 @@ from quadinv_mav.offboard.telemetry import TelemetryTracker
 
 log = logging.getLogger(__name__)
 
-_COMMAND_LONG, _COMMAND_ACK, _PARAM_REQUEST_READ, _PARAM_SET = 76, 77, 20, 23
 _HEARTBEAT = 0
 _AUTOPILOT_INVALID = 8
 _CLIENT_HEARTBEAT = [18, 8, 0, 0, 4, 3]
 """MavLink.heartbeat(): ONBOARD_CONTROLLER, AUTOPILOT_INVALID, ACTIVE, MAVLink 2."""
-_ARM, _SET_MODE, _SET_INTERVAL, _REQUEST_MESSAGE = 400, 176, 511, 512
-_IN_PROGRESS, _ACCEPTED = 5, 0
-_CUSTOM_MODE = 1
-COMMAND_RESEND_S, COMMAND_TRIES = 0.5, 4
-"""command_long's re-send and tries (simulated time here)."""
-PARAM_RESEND_S, PARAM_TRIES = 0.5, 3
+_ARM, _SET_INTERVAL, _REQUEST_MESSAGE = 400, 511, 512
 DISCOVER_TIMEOUT_S = 10.0
 MEASURE_TIMEOUT_S = 3.0
 
 Listener = Callable[[Any], None]
 
 
-class InProcessFlight:
+class InProcessFlight(SimTimeRequests):
     """One flight of ``config`` against ``link`` (an InProcessLink); :meth:`run` flies it.
     ``listeners`` see every decoded message (after the flight's own)."""
 
     def __init__(self, link: Any, config: FlightConfig) -> None:
-        self.link = link
         self.cfg = config
         p = self.p = config.params
         self.clock = LockstepClock()
         self.mapper: RatesMapper | ActuatorsMapper = make_mapper(config.output, config.vehicle, p)
-        self.tracker = TelemetryTracker(self.clock.now, config.target_sysid)
+        super().__init__(link, TelemetryTracker(self.clock.now, config.target_sysid), self.clock)
         self.monitor = DeadlineMonitor(1.0 / p.rate_hz, p.deadline_factor, wall_jitter=False)
         self.idle = self.mapper.hold(0.0)
         self.hover = self.mapper.hold(self.mapper.thrust.hover_norm)
@@ -93,11 +86,9 @@ class InProcessFlight:
         self.report = StepReporter(self.tracker, self.monitor, (), None,
                                    lambda: self.seq.machine.phase)
         self.listeners: list[Listener] = []
-        self.target: Target | None = None
         self.version: tuple[int, int, int] | None = None
         self.rates: list[StreamRate] = []
         self.disturbance_case = 0
-        self._streaming = False
         self._period_s = 1.0 / p.rate_hz
         self._next_control_t = -math.inf
         self._last_sp: Setpoint = self.idle
@@ -105,12 +96,7 @@ class InProcessFlight:
         """What the flight's other tasks send once the quantum of this tick's setpoint ran."""
         self._landing = False
         self._land_event = False
-        self._held = 0
-        """> 0 while the stream is held (Flight: stream.hold): requests get no time."""
         self._land_hold = False
-        self._loop_first = False
-        """A sleep just ended at a tick: the control loop's iteration goes before a request."""
-        self._waiting: list[tuple[Callable[[Any], bool], list[Any]]] = []
         self._meter: RateMeter | None = None
         self._next_heartbeat_us = 0
 
@@ -128,7 +114,7 @@ class InProcessFlight:
         return self.event_log.events
 
     # --- receiving -----------------------------------------------------------------------------
-    def _deliver(self) -> None:
+    def _deliver(self) -> None:  # SimTimeRequests
         tgt = self.target
         tracker, waiting, listeners, meter = (self.tracker, self._waiting, self.listeners,
                                               self._meter)
@@ -152,12 +138,12 @@ class InProcessFlight:
     def _on_command_ack(self, msg: Any) -> None:
         """Flight._on_command_ack: the simulated instant of arming."""
         if (msg.get_type() == "COMMAND_ACK" and msg.command == _ARM
-                and msg.result == _ACCEPTED and self.machine.state is sq.State.ARMING
+                and msg.result == ACCEPTED and self.machine.state is sq.State.ARMING
                 and self.seq.mission_t0_s is None):
             self.seq.post(sq.ArmAccepted())
 
     # --- time ----------------------------------------------------------------------------------
-    def _advance(self) -> None:
+    def _advance(self) -> None:  # SimTimeRequests
         """One quantum: a control loop iteration once the stream runs, else the emulator's
         idle clock (the controller's heartbeat goes out once per simulated second)."""
         self._loop_first = False
@@ -171,95 +157,6 @@ class InProcessFlight:
         else:
             self.link.idle_quantum()
             self._deliver()
-
-    def _sim_s(self) -> float:
-        return float(self.link.autopilot.time_us) * 1e-6
-
-    def _request(self, msgid: int, values: list[Any], match: Callable[[Any], bool],
-                 resend_s: float, tries: int) -> Any | None:
-        """Send, then advance simulated time until a reply matches; re-sent every
-        ``resend_s`` of simulated time, ``tries`` times; None without a reply."""
-        if self._loop_first and not self._held:
-            self._advance()
-        for attempt in range(tries):
-            box: list[Any] = []
-            entry = (match, box)
-            self._waiting.append(entry)
-            try:
-                vals = list(values)
-                if msgid == _COMMAND_LONG:
-                    vals[3] = attempt  # confirmation
-                self.link.send(msgid, vals)
-                self._deliver()
-                t_end = self._sim_s() + resend_s
-                while True:
-                    if box:
-                        reply = box.pop()
-                        if msgid == _COMMAND_LONG and reply.result == _IN_PROGRESS:
-                            t_end = self._sim_s() + resend_s
-                            continue
-                        return reply
-                    if self._held or self._sim_s() >= t_end:
-                        # held stream: simulated time stands still, so the wall-time
-                        # re-sends over UDP all go out at this instant
-                        break
-                    self._advance()
-            finally:
-                self._waiting.remove(entry)
-        return None
-
-    def _command(self, command: int, *params: float) -> Any:
-        """mavlink/commands.py command_long: the COMMAND_ACK, or LinkError."""
-        assert self.target is not None
-        p = [float(x) for x in params] + [0.0] * (7 - len(params))
-        tgt = self.target
-
-        def is_ack(m: Any) -> bool:
-            return m.get_type() == "COMMAND_ACK" and m.command == command
-
-        ack = self._request(_COMMAND_LONG, [tgt.sysid, tgt.compid, command, 0, *p], is_ack,
-                            COMMAND_RESEND_S, COMMAND_TRIES)
-        if ack is None:
-            raise LinkError(f"command {command}: no COMMAND_ACK after {COMMAND_TRIES} tries")
-        return ack
-
-    def _param_value(self, name: str) -> Any | None:
-        assert self.target is not None
-
-        def match(m: Any) -> bool:
-            return m.get_type() == "PARAM_VALUE" and m.param_id == name
-
-        return self._request(_PARAM_REQUEST_READ,
-                             [self.target.sysid, self.target.compid, name, -1], match,
-                             PARAM_RESEND_S, PARAM_TRIES)
-
-    def read_param(self, name: str) -> float | int | None:
-        reply = self._param_value(name)
-        return None if reply is None else decode_param_value(reply)
-
-    def set_param(self, name: str, value: float) -> float | int | None:
-        """mavlink/params.py set_param: read the type, PARAM_SET, the echoed value."""
-        assert self.target is not None
-        current = self._param_value(name)
-        if current is None:
-            return None
-        ptype = int(current.param_type)
-
-        def match(m: Any) -> bool:
-            return m.get_type() == "PARAM_VALUE" and m.param_id == name
-
-        reply = self._request(_PARAM_SET, [self.target.sysid, self.target.compid, name,
-                                           encode_param_value(value, ptype), ptype], match,
-                              PARAM_RESEND_S, PARAM_TRIES)
-        return None if reply is None else decode_param_value(reply)
-
-    def _set_mode(self, mode: str) -> Any:
-        main, sub = px4.MODES[mode]
-        ack = self._command(_SET_MODE, _CUSTOM_MODE, main, sub)
-        if ack.result != _ACCEPTED:
-            raise FlightError(f"switch to {mode} refused: result {ack.result}"
-                              f"{px4.autopilot_said(self.tracker)}")
-        return ack
 
     # --- the control loop ----------------------------------------------------------------------
     def _tick(self) -> None:
@@ -326,23 +223,6 @@ class InProcessFlight:
         else:
             self.seq.post(sq.DisturbanceOn(case))
 
-    def _until(self, done: Callable[[], bool], timeout_s: float | None = None) -> bool:
-        """Advance until ``done()`` (False at ``timeout_s`` of simulated time)."""
-        t_end = None if timeout_s is None else self._sim_s() + timeout_s
-        while not done():
-            if t_end is not None and self._sim_s() >= t_end:
-                return False
-            self._advance()
-        return True
-
-    def _sleep(self, seconds: float) -> None:
-        """LockstepClock.sleep: until the first tick ``seconds`` on."""
-        t = self.clock.now() + seconds
-        self._until(lambda: self.clock.now() >= t)
-        # the tick that ends the sleep wakes the control loop first: what the sleeper sends
-        # reaches the emulator after that iteration's setpoint
-        self._loop_first = self._streaming
-
     # --- the flight ----------------------------------------------------------------------------
     def run(self) -> FlightResult:
         cfg = self.cfg
@@ -371,7 +251,7 @@ class InProcessFlight:
         except LinkError:
             self.seq.post(sq.ArmFailed("no answer to ARM"))
             raise
-        if ack.result != _ACCEPTED:
+        if ack.result != ACCEPTED:
             raise FlightError(f"arming refused: result {ack.result}"
                               f"{px4.autopilot_said(self.tracker)}")
         if self.seq.mission_t0_s is None:
@@ -444,7 +324,7 @@ class InProcessFlight:
             mid = self.link.codec.msgid(name)
             try:
                 ack = self._command(_SET_INTERVAL, mid, 1e6 / hz)
-                results[name] = "ACCEPTED" if ack.result == _ACCEPTED else str(ack.result)
+                results[name] = "ACCEPTED" if ack.result == ACCEPTED else str(ack.result)
             except LinkError as exc:
                 results[name] = f"NO_ACK ({exc})"
         meter = self._meter = RateMeter(set(wanted))

@@ -65,8 +65,12 @@ async def test_an_inprocess_flight_under_telemetry_latency_flies_as_over_udp() -
     ours, res, _ = fly_inprocess("paper", "hover", lat)
     udp = await fly_lockstep("paper", mission("hover"), extra_px4_params=lat)
     a, b = ours.record.array(), udp.flight.record.array()
-    assert a.shape == b.shape
-    assert np.array_equal(a[:, 1:], b[:, 1:])
+    # our descent ends on the ground waiting for the disarm, whose quantum over UDP depends
+    # on wall-clock scheduling under load (at load 12 two UDP flights differed in their last
+    # 9 of 5,631 rows, and had 5,630-5,632): the rows up to 0.2 s before the end are the same
+    n = min(len(a), len(b)) - 50
+    assert n > 5500 and abs(len(a) - len(b)) <= 5
+    assert np.array_equal(a[:n, 1:], b[:n, 1:])
     texts = [e for _, e in mission_events(ours.events)]
     assert "AUTO.LAND accepted" not in texts and "land: mission complete" in texts
     assert texts == [e for _, e in mission_events(udp.flight.events)]
