@@ -246,6 +246,9 @@ class InProcessFlight(SimTimeRequests):
         self.seq.pipeline = ControlPipeline(
             DynamicInversionController(cfg.vehicle, cfg.gains, cfg.limits), self.mapper)
         self._set_mode("offboard")
+        # the sequence task sends ARM when the ACK wakes it: after the control loop's next
+        # setpoint (over UDP, arming comes one quantum after the mode)
+        self._loop_first = True
         try:
             ack = self._command(_ARM, 1)
         except LinkError:

@@ -33,9 +33,10 @@ def fly_inprocess(vehicle: str, mission_name: str,
 
 
 def mission_events(events: list[tuple[float, str]]) -> list[tuple[int, str]]:
-    """(whole ms from the mission's start, text) of the events from the mission's start on."""
+    """(whole ms from the mission's start, text) of the events from the arming phase on."""
     t0 = next(t for t, e in events if e == "phase mission")
-    return [(round((t - t0) * 1e3), e) for t, e in events if t >= t0]
+    t_arming = next(t for t, e in events if e == "phase arming")
+    return [(round((t - t0) * 1e3), e) for t, e in events if t >= t_arming]
 
 
 async def test_an_inprocess_flight_gives_the_udp_lockstep_record_bit_for_bit() -> None:
@@ -48,13 +49,15 @@ async def test_an_inprocess_flight_gives_the_udp_lockstep_record_bit_for_bit() -
     assert np.array_equal(a[:, 1:], b[:, 1:])  # column 0: the simulated time the flight began
     assert res.mission_completed and udp.result.mission_completed
     assert res.rms_pos_err_m == udp.result.rms_pos_err_m
-    # the sequence reaches the same states at the same mission-relative quanta (the very last
-    # event, "phase done", ends a wait whose length over UDP depends on task scheduling)
+    # the sequence reaches the same states at the same mission-relative quanta, from the
+    # request for Offboard on (the very last event, "phase done", ends a wait whose length
+    # over UDP depends on task scheduling)
     ev_a, ev_b = mission_events(ours.events)[:-1], mission_events(udp.flight.events)[:-1]
     assert ev_a == ev_b
-    assert [e for _, e in ev_a] == ["phase mission", "emulator disturbance case 3 on",
-                                    "lift-off: controller integrators reset",
-                                    "land: mission complete", "AUTO.LAND accepted"]
+    assert ev_a[:3] == [(-8, "phase arming"), (-4, "armed"), (0, "phase mission")]
+    assert [e for _, e in ev_a[3:]] == ["emulator disturbance case 3 on",
+                                        "lift-off: controller integrators reset",
+                                        "land: mission complete", "AUTO.LAND accepted"]
     assert ev_a[-1][0] - ev_a[-2][0] == 4  # AUTO.LAND at the quantum after the decision
 
 
