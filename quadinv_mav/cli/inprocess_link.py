@@ -68,6 +68,22 @@ def message_class(name: str, msgid: int, fields: tuple[str, ...]) -> type[Messag
                                    "_fields": fields})
 
 
+Decoders = dict[int, tuple[type[Message], Callable[[bytes], tuple[Any, ...]]]]
+
+
+@functools.cache
+def _decoders() -> tuple[Codec, Decoders]:
+    """The codec and, per message id the flight reads, its message class and decoder (built
+    once per process: a campaign worker flies many flights)."""
+    codec = Codec("common")
+    read: Decoders = {}
+    for name in READ_MSGS:
+        mid = codec.msgid(name)
+        read[mid] = (message_class(name, mid, codec.fieldnames(mid)),
+                     functools.partial(codec.decode, mid))
+    return codec, read
+
+
 class _Memory:
     """The link's transport: datagrams the emulator sends, in order."""
 
@@ -104,12 +120,7 @@ class InProcessLink:
         self.sysid = sysid
         self.compid = compid
         self.seq = 0
-        self.codec = Codec("common")
-        self._read: dict[int, tuple[type[Message], Callable[[bytes], tuple[Any, ...]]]] = {}
-        for name in READ_MSGS:
-            mid = self.codec.msgid(name)
-            self._read[mid] = (message_class(name, mid, self.codec.fieldnames(mid)),
-                               functools.partial(self.codec.decode, mid))
+        self.codec, self._read = _decoders()
 
     @property
     def autopilot(self) -> Any:
