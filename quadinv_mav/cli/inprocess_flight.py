@@ -227,8 +227,7 @@ class InProcessFlight(SimTimeRequests):
     def run(self) -> FlightResult:
         cfg = self.cfg
         self._connect()
-        ack_version = self._command(_REQUEST_MESSAGE, 148)
-        del ack_version
+        self._command(_REQUEST_MESSAGE, 148)  # AUTOPILOT_VERSION comes before the ACK
         self.version = self.tracker.autopilot_version
         if cfg.output == "actuators":
             px4.check_actuator_output_supported(self.target, self.version)  # type: ignore[arg-type]
@@ -288,13 +287,14 @@ class InProcessFlight(SimTimeRequests):
         self.tracker.target_sysid = self.target.sysid
 
     def _configure_rate_mapping(self, mapper: RatesMapper) -> None:
+        """rate_loop.configure_rate_mapping: the bandwidth from MC_*RATE_P/D/K (read until
+        the first missing one), else the fallback."""
         vals: dict[str, float] = {}
-        for axis in AXES:
-            for g in ("P", "D", "K"):
-                v = self.read_param(f"MC_{axis}_{g}")
-                if v is None:
-                    break
-                vals[f"MC_{axis}_{g}"] = float(v)
+        for name in (f"MC_{axis}_{g}" for axis in AXES for g in ("P", "D", "K")):
+            v = self.read_param(name)
+            if v is None:
+                break
+            vals[name] = float(v)
         if len(vals) == 9:
             def trio(g: str) -> tuple[float, float, float]:
                 return (vals[f"MC_ROLLRATE_{g}"], vals[f"MC_PITCHRATE_{g}"],
@@ -333,7 +333,7 @@ class InProcessFlight(SimTimeRequests):
         meter = self._meter = RateMeter(set(wanted))
         span_s = max(0.5, p.prestream_s * 0.5)
         self._until(lambda: min(meter.last.get(n, 0.0) - meter.first.get(n, 0.0)
-                                for n in wanted) >= span_s, MEASURE_TIMEOUT_S * 5)
+                                for n in wanted) >= span_s, max(MEASURE_TIMEOUT_S, 5 * span_s))
         self._meter = None
         self.rates = [StreamRate(n, hz, results[n], meter.rate_hz(n)) for n, hz in wanted.items()]
         if not self._until(lambda: tr.has_state, 5.0):
