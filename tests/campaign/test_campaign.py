@@ -179,3 +179,30 @@ def test_a_flight_gives_the_same_row_in_process_and_over_udp() -> None:
     assert 0.0 < ours["rms_3d_m"] < 0.05  # a real flight: the heavier vehicle tracks, not 0
     # the pre-stream and the landing's end may take a few quanta more or less over UDP
     assert abs(ours["sim_duration_s"] - udp["sim_duration_s"]) < 0.5
+
+
+def test_the_command_line_transport_overrides_the_file(tmp_path: Path,
+                                                       capsys: pytest.CaptureFixture[str]
+                                                       ) -> None:
+    import json
+
+    from quadinv_mav.cli.main import main
+
+    f = tmp_path / "one.toml"
+    f.write_text('[campaign]\nname = "one"\nseed = 2\nflights_per_cell = 1\n'
+                 'missions = ["hover"]\nvehicle = "sih_quadx"\ntransport = "inprocess"\n'
+                 '[perturb.mass]\nvalue = 1.0\n')
+    out = tmp_path / "out"
+    assert main(["campaign", str(f), "--out", str(out), "--workers", "1", "--quiet",
+                 "--transport", "udp", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["flown"] == 1
+    (row,) = ResultsStore(out).rows()
+    assert row["transport"] == "udp" and row["completed"] and row["error"] == ""
+
+
+def test_an_inprocess_link_refuses_an_emulator_not_in_lockstep() -> None:
+    from quadinv_mav.cli.inprocess_link import InProcessLink
+    from sim_bridge.bridge import SimConfig
+
+    with pytest.raises(ValueError, match="lockstep"):
+        InProcessLink(SimConfig.from_vehicle_file("sih_quadx", lockstep=False))
