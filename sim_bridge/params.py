@@ -61,6 +61,8 @@ DEFINITIONS: tuple[ParamDef, ...] = (
     _f("COM_DISARM_PRFLT", 10.0, -1.0, 20.0, "auto-disarm if no takeoff (< 0 off)", "s"),
     _i("COM_RC_IN_MODE", 1, 0, 4, "manual control input: 1 MAVLink joystick only (SITL rcS), "
        "4 disabled"),
+    _i("COM_RC_OVERRIDE", 1, 0, 7, "stick takeover: bit 0 in auto modes, bit 1 in offboard"),
+    _f("COM_RC_STICK_OV", 30.0, 5.0, 80.0, "stick movement that takes over (per second)", "%"),
     _i("COM_DLL_EXCEPT", 0, 0, 7, "data link loss exceptions bitmask: 1 mission 2 hold 4 offboard"),
     _f("COM_FAIL_ACT_T", 5.0, 0.0, 25.0, "failsafe hold delay before the action", "s"),
     _i("COM_LOW_BAT_ACT", 0, 0, 3, "low battery action: 0 warning 1 Return 2 Land "
@@ -105,7 +107,14 @@ DEFINITIONS: tuple[ParamDef, ...] = (
     _f("MPC_ACC_HOR", 3.0, 2.0, 15.0, "auto-mode horizontal acceleration", "m/s^2"),
     _f("MPC_Z_V_AUTO_UP", 3.0, 0.5, 8.0, "auto-mode climb rate", "m/s"),
     _f("MPC_Z_V_AUTO_DN", 1.5, 0.5, 4.0, "auto-mode descent rate", "m/s"),
+    _f("MPC_ACC_UP_MAX", 4.0, 2.0, 15.0, "auto-mode upward acceleration", "m/s^2"),
+    _f("MPC_ACC_DOWN_MAX", 3.0, 2.0, 15.0, "auto-mode downward acceleration", "m/s^2"),
+    _f("MPC_JERK_AUTO", 4.0, 1.0, 80.0, "auto-mode jerk limit", "m/s^3"),
+    _f("MPC_XY_TRAJ_P", 0.5, 0.1, 1.0, "auto-mode corner acceleration scale"),
+    _f("MPC_XY_ERR_MAX", 2.0, 0.1, 10.0, "auto-mode trajectory lead over the vehicle", "m"),
     _f("MPC_TKO_SPEED", 1.5, 1.0, 5.0, "takeoff climb rate", "m/s"),
+    _f("MPC_LAND_ALT1", 10.0, 0.0, 122.0, "auto takeoff climbs at MPC_TKO_SPEED below this",
+       "m"),
     _f("MPC_LAND_SPEED", 0.7, 0.6, 4.0, "landing descent rate", "m/s"),
     # multicopter attitude control
     _f("MC_ROLL_P", 6.5, 0.0, 12.0, "roll attitude P", "1/s"),

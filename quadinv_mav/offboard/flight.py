@@ -46,6 +46,7 @@ from quadinv_mav.offboard.commands import _accel_peak_times as _accel_peak_times
 from quadinv_mav.offboard.commands import _fence_points as _fence_points
 from quadinv_mav.offboard.commands import command_trajectory, outside_fence, too_fast
 from quadinv_mav.offboard.deadline import DeadlineMonitor
+from quadinv_mav.offboard.hover import HoverThrustStage
 from quadinv_mav.offboard.interfaces import (
     AbortCommand,
     Command,
@@ -58,9 +59,11 @@ from quadinv_mav.offboard.loops import ControlLoops
 from quadinv_mav.offboard.output import ActuatorsMapper, RatesMapper, Setpoint, make_mapper
 from quadinv_mav.offboard.params import OffboardParams
 from quadinv_mav.offboard.pipeline import ControlPipeline
+from quadinv_mav.offboard.predict import predictor_for
 from quadinv_mav.offboard.preflight import Finding
 from quadinv_mav.offboard.preflight_link import flight_preflight
 from quadinv_mav.offboard.prestream import prestream
+from quadinv_mav.offboard.rate_id import RateLoopIdentifier
 from quadinv_mav.offboard.rate_loop import configure_rate_mapping
 from quadinv_mav.offboard.record import FlightRecord
 from quadinv_mav.offboard.reporting import EventLog, StepReporter
@@ -323,6 +326,15 @@ class Flight:
         self.seq.pipeline = ControlPipeline(
             DynamicInversionController(self.cfg.vehicle, self.cfg.gains, self.cfg.limits),
             self.mapper)
+        self.seq.predictor = predictor_for(self.cfg.vehicle, self.mapper,
+                                           p.predict_max_horizon_s, self.clock.lockstep)
+        if p.rate_loop_identification and isinstance(self.mapper, RatesMapper):
+            self.seq.rate_id = RateLoopIdentifier(self.mapper.bandwidth_rad_s, 1.0 / p.rate_hz)
+        if p.hover_thrust_estimation:
+            v = self.cfg.vehicle
+            self.seq.hover_thrust = HoverThrustStage(
+                self.mapper.thrust.hover_norm,
+                (v.linear_drag_n_s_m / v.mass_kg, v.quadratic_drag_n_s2_m2 / v.mass_kg))
         await px4.set_mode(link, target, "offboard", self.tracker)
         try:
             await px4.arm(link, target, self.tracker)

@@ -22,9 +22,12 @@ from quadinv_mav.control.trajectory import Trajectory, goto_trajectory
 from quadinv_mav.errors import QuadinvError
 from quadinv_mav.offboard.estimate import latest_estimate
 from quadinv_mav.offboard.ground import LiftoffDetector
-from quadinv_mav.offboard.output import Setpoint
+from quadinv_mav.offboard.hover import HoverThrustStage
+from quadinv_mav.offboard.output import RatesMapper, Setpoint
 from quadinv_mav.offboard.params import OffboardParams
 from quadinv_mav.offboard.pipeline import ControlPipeline, StepOutput
+from quadinv_mav.offboard.predict import LatencyPredictor
+from quadinv_mav.offboard.rate_id import RateLoopIdentifier
 from quadinv_mav.offboard.reference import ReferenceStage
 from quadinv_mav.offboard.result import Outcome
 from quadinv_mav.offboard.safety import SafetySupervisor
@@ -75,6 +78,14 @@ class Sequencer:
         self.outcome = Outcome()
         self.pipeline: ControlPipeline | None = None
         """The control pipeline (its law is built at arming)."""
+        self.predictor: LatencyPredictor | None = None
+        """Latency compensation (offboard/predict.py), built with the pipeline; None = off."""
+        self.hover_thrust: HoverThrustStage | None = None
+        """Hover thrust estimation (offboard/hover.py); None = the config's."""
+        self._last_thrust_norm: float | None = None
+        self.rate_id: RateLoopIdentifier | None = None
+        """Rate-loop identification (offboard/rate_id.py); None = the mapping's bandwidth."""
+        self._rid_t_att = -1.0
         self.run: MissionRun | None = None
         self.mission_t0_s: float | None = None
         """Flight-clock time from which the control loop starts the mission (after arming)."""
@@ -140,7 +151,32 @@ class Sequencer:
         return self.run.reference.trajectory if self.run is not None else None
 
     def compute(self, t: float) -> Tick:
-        """One control period at flight time ``t`` (never raises)."""
+        """One control period at flight time ``t`` (never raises); the setpoint it gives is
+        the one sent (the predictor integrates it over the next samples' age)."""
+        tick = self._compute(t)
+        if self.predictor is not None:
+            self.predictor.sent(t, tick[0])
+        self._last_thrust_norm = tick[0].thrust_norm
+        if self.rate_id is not None:
+            self._identify(tick[0])
+        return tick
+
+    def _identify(self, sp: Setpoint) -> None:
+        """Feed the rate-loop identifier (airborne, controlled ticks) and give the mapping
+        what it identified."""
+        tr, run, rid = self.tracker, self.run, self.rate_id
+        assert rid is not None
+        new = tr.t_att_s != self._rid_t_att
+        self._rid_t_att = tr.t_att_s
+        if run is None or run.liftoff.grounded or not self.machine.state.controlled \
+                or self.pipeline is None:
+            return
+        rid.step(tr.omega_frd_rad_s, new, sp.omega_cmd_frd_rad_s)
+        mapper = self.pipeline.mapper
+        if isinstance(mapper, RatesMapper):
+            mapper.set_bandwidth(rid.bandwidth())
+
+    def _compute(self, t: float) -> Tick:
         m = self.machine
         if m.state is _ARMING and self.mission_t0_s is not None and t >= self.mission_t0_s:
             self.post(MissionStartDue())
@@ -153,6 +189,12 @@ class Sequencer:
             # keep-alive setpoints it ignores outside offboard
             return (self.idle if tr.on_ground else self.hover), None, False
         est = latest_estimate(tr, t)
+        if self.predictor is not None:
+            lo = run.liftoff
+            est = self.predictor.estimate(tr, est, lo.home_z_ned_m if lo.grounded else None)
+        if self.hover_thrust is not None:
+            h = self.hover_thrust.step(tr, self._last_thrust_norm, not run.liftoff.grounded)
+            pipeline.mapper.thrust.hover_override = h
         event, fly = run.supervisor.check(est)
         if event is not None:
             self.post(event)
