@@ -40,12 +40,15 @@ from quadinv_mav.offboard import sequence as sq
 from quadinv_mav.offboard.clock import LockstepClock
 from quadinv_mav.offboard.deadline import DeadlineMonitor
 from quadinv_mav.offboard.flight import ARM_SETTLE_S
+from quadinv_mav.offboard.hover import HoverThrustStage
 from quadinv_mav.offboard.landing import DISARM_AFTER_GROUND_S
 from quadinv_mav.offboard.output import ActuatorsMapper, RatesMapper, Setpoint, make_mapper
 from quadinv_mav.offboard.pipeline import ControlPipeline
+from quadinv_mav.offboard.predict import predictor_for
 from quadinv_mav.offboard.preflight import check_params, mission_extent_of, params_for
 from quadinv_mav.offboard.preflight_link import gate, rc_present_from_health
 from quadinv_mav.offboard.prestream import check_clock_kind, check_lockstep_rate
+from quadinv_mav.offboard.rate_id import RateLoopIdentifier
 from quadinv_mav.offboard.rate_loop import AXES, rate_loop_bandwidth
 from quadinv_mav.offboard.reporting import EventLog, StepReporter
 from quadinv_mav.offboard.result import FlightConfig, FlightResult, summarize
@@ -244,6 +247,17 @@ class InProcessFlight(SimTimeRequests):
         self.seq.post(sq.PrestreamDone())
         self.seq.pipeline = ControlPipeline(
             DynamicInversionController(cfg.vehicle, cfg.gains, cfg.limits), self.mapper)
+        # the tick's optional stages, as Flight._sequence builds them
+        p = self.p
+        self.seq.predictor = predictor_for(cfg.vehicle, self.mapper, p.predict_max_horizon_s,
+                                           True)
+        if p.rate_loop_identification and isinstance(self.mapper, RatesMapper):
+            self.seq.rate_id = RateLoopIdentifier(self.mapper.bandwidth_rad_s, 1.0 / p.rate_hz)
+        if p.hover_thrust_estimation:
+            v = cfg.vehicle
+            self.seq.hover_thrust = HoverThrustStage(
+                self.mapper.thrust.hover_norm,
+                (v.linear_drag_n_s_m / v.mass_kg, v.quadratic_drag_n_s2_m2 / v.mass_kg))
         self._set_mode("offboard")
         # the sequence task sends ARM when the ACK wakes it: after the control loop's next
         # setpoint (over UDP, arming comes one quantum after the mode)

@@ -18,12 +18,13 @@ from sim_bridge.bridge import SimConfig
 
 
 def fly_inprocess(vehicle: str, mission_name: str,
-                  extra: tuple[tuple[str, float], ...] = ()
+                  extra: tuple[tuple[str, float], ...] = (),
+                  params: OffboardParams | None = None
                   ) -> tuple[InProcessFlight, FlightResult, InProcessLink]:
     veh = load_vehicle(vehicle_path(vehicle))
     gp = gains_path(vehicle)
     fc = FlightConfig(vehicle=veh, gains=load_gains(gp), limits=load_limits(gp),
-                      mission=mission(mission_name), params=OffboardParams())
+                      mission=mission(mission_name), params=params or OffboardParams())
     cfg = SimConfig.from_vehicle_file(vehicle, api_port=0, gcs_link=False, lockstep=True,
                                       px4_version=(1, 14, 3),
                                       px4_params=emulator_params(veh.name) + extra)
@@ -46,7 +47,8 @@ async def test_an_inprocess_flight_gives_the_udp_lockstep_record_bit_for_bit() -
     udp = await fly_lockstep("paper", mission("paper_case3"))
     a, b = ours.record.array(), udp.flight.record.array()
     assert a.shape == b.shape and len(a) > 6000
-    assert np.array_equal(a[:, 1:], b[:, 1:])  # column 0: the simulated time the flight began
+    # column 0: the simulated time the flight began
+    assert np.array_equal(a[:, 1:], b[:, 1:], equal_nan=True)
     assert res.mission_completed and udp.result.mission_completed
     assert res.rms_pos_err_m == udp.result.rms_pos_err_m
     # the sequence reaches the same states at the same mission-relative quanta, from the
@@ -65,15 +67,20 @@ async def test_an_inprocess_flight_under_telemetry_latency_flies_as_over_udp() -
     # 12 ms of latency on everything the emulator sends: the ACK of AUTO.LAND cannot come
     # while the stream is held (simulated time stands still), so both land in offboard
     lat = (("SIM_FI_LAT_MS", 12.0),)
-    ours, res, _ = fly_inprocess("paper", "hover", lat)
-    udp = await fly_lockstep("paper", mission("hover"), extra_px4_params=lat)
+    # without the latency prediction (offboard/predict.py): it integrates over absolute
+    # flight-clock instants, so under latency its rounding depends on the simulated instant
+    # the flight began at, and no two lockstep flights repeat bit for bit (in process, one
+    # begun 4.936 s later differs from the first controlled row on)
+    p = OffboardParams(predict_max_horizon_s=0.0)
+    ours, res, _ = fly_inprocess("paper", "hover", lat, p)
+    udp = await fly_lockstep("paper", mission("hover"), extra_px4_params=lat, params=p)
     a, b = ours.record.array(), udp.flight.record.array()
     # our descent ends on the ground waiting for the disarm, whose quantum over UDP depends
     # on wall-clock scheduling under load (at load 12 two UDP flights differed in their last
     # 9 of 5,631 rows, and had 5,630-5,632): the rows up to 0.2 s before the end are the same
     n = min(len(a), len(b)) - 50
     assert n > 5500 and abs(len(a) - len(b)) <= 5
-    assert np.array_equal(a[:n, 1:], b[:n, 1:])
+    assert np.array_equal(a[:n, 1:], b[:n, 1:], equal_nan=True)
     texts = [e for _, e in mission_events(ours.events)]
     assert "AUTO.LAND accepted" not in texts and "land: mission complete" in texts
     assert texts == [e for _, e in mission_events(udp.flight.events)]
@@ -90,7 +97,7 @@ def test_an_inprocess_flight_under_telemetry_loss_repeats_exactly() -> None:
     f2, _, _ = fly_inprocess("sih_quadx", "hover", loss)
     clean, r0, _ = fly_inprocess("sih_quadx", "hover")
     a = f1.record.array()
-    assert np.array_equal(a, f2.record.array())  # column 0 included
+    assert np.array_equal(a, f2.record.array(), equal_nan=True)  # column 0 included
     assert link.sim.faults.dropped > 500
     assert r1.mission_completed and r0.mission_completed
     # the lost samples change the flight (the tracker flies on older state), not its outcome
