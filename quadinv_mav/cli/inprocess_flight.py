@@ -47,7 +47,7 @@ from quadinv_mav.offboard.pipeline import ControlPipeline
 from quadinv_mav.offboard.predict import predictor_for
 from quadinv_mav.offboard.preflight import check_params, mission_extent_of, params_for
 from quadinv_mav.offboard.preflight_link import gate, rc_present_from_health
-from quadinv_mav.offboard.prestream import check_clock_kind, check_lockstep_rate
+from quadinv_mav.offboard.prestream import check_clock_kind, check_lockstep_rate, stream_rates_hz
 from quadinv_mav.offboard.rate_id import RateLoopIdentifier
 from quadinv_mav.offboard.rate_loop import AXES, rate_loop_bandwidth
 from quadinv_mav.offboard.reporting import EventLog, StepReporter
@@ -335,7 +335,7 @@ class InProcessFlight(SimTimeRequests):
         """offboard/prestream.py prestream, on simulated time."""
         p, clock, tr = self.p, self.clock, self.tracker
         t0 = clock.now()
-        wanted = {"LOCAL_POSITION_NED": p.rate_hz, "ATTITUDE_QUATERNION": p.rate_hz}
+        wanted = stream_rates_hz(p)
         results: dict[str, str] = {}
         for name, hz in wanted.items():
             mid = self.link.codec.msgid(name)

@@ -25,17 +25,22 @@ from quadinv_mav.offboard.telemetry import TelemetryTracker
 log = logging.getLogger(__name__)
 
 
+def stream_rates_hz(p: OffboardParams) -> dict[str, float]:
+    """The telemetry the flight asks for at the loop rate: position and attitude, and the
+    specific force when the hover thrust is learnt (each tick then has a sample: a 50 Hz
+    stream's phase against the flight would depend on when it was asked for)."""
+    streams = {"LOCAL_POSITION_NED": p.rate_hz, "ATTITUDE_QUATERNION": p.rate_hz}
+    if p.hover_thrust_estimation:
+        streams["HIGHRES_IMU"] = p.rate_hz
+    return streams
+
+
 async def prestream(link: MavLink, target: Target, tracker: TelemetryTracker,
                     clock: WallClock | LockstepClock, p: OffboardParams,
                     end_early: asyncio.Event) -> list[StreamRate]:
     """The pre-stream (module docstring); ``end_early`` (a land request) cuts its sleep."""
     t0 = clock.now()
-    streams = {"LOCAL_POSITION_NED": p.rate_hz, "ATTITUDE_QUATERNION": p.rate_hz}
-    if p.hover_thrust_estimation:
-        # its specific force at the loop rate too: each tick has a sample (a 50 Hz stream's
-        # phase against the flight would depend on when it was asked for)
-        streams["HIGHRES_IMU"] = p.rate_hz
-    rates = await set_message_intervals(link, target, streams,
+    rates = await set_message_intervals(link, target, stream_rates_hz(p),
                                         measure_s=max(0.5, p.prestream_s * 0.5))
     for r in rates:
         log.info("stream %s: requested %.0f Hz (%s), achieved %.1f Hz", r.name,
