@@ -16,7 +16,12 @@ from typing import Any
 
 from quadinv_mav import frames
 from quadinv_mav.config.spec import ConfigError, load_dataclass, param, read_toml
-from quadinv_mav.control.paths import figure_eight, minimum_jerk_spline, waypoint_durations_s
+from quadinv_mav.control.paths import (
+    descent,
+    figure_eight,
+    minimum_jerk_spline,
+    waypoint_durations_s,
+)
 from quadinv_mav.control.trajectory import (
     Piece,
     Trajectory,
@@ -43,8 +48,10 @@ class MissionHeader:
                                         unit="deg", default=None, min=-360.0, max=360.0)
     disturbance: str | None = param("Emulator-applied input disturbance", default=None,
                                     choices=DISTURBANCES)
-    ground_z_ned_m: float = param("Ground level for land segments, PX4 local NED z", unit="m",
-                                  default=0.0, min=-POS_LIMIT_M, max=POS_LIMIT_M)
+    ground_z_ned_m: float = param(
+        "Where the ground is expected, PX4 local NED z: a land segment descends past it by "
+        "LAND_BEYOND_M until touchdown is detected (the estimate's ground drifts)", unit="m",
+        default=0.0, min=-POS_LIMIT_M, max=POS_LIMIT_M)
 
 
 MIN_SEGMENT_S = 0.05
@@ -78,10 +85,22 @@ class HoverSegment:
                                   default=None, min=-360.0, max=360.0)
 
 
+LAND_SPEED_MIN_M_S = 0.3
+"""Slowest land segment (m/s): touchdown is told from the end of vertical motion (below
+0.25 m/s, PX4's LNDMC_Z_VEL_MAX), so the descent must be faster (PX4 counts ground contact
+only while its setpoint descends at 1.1 x LNDMC_Z_VEL_MAX or more)."""
+LAND_BEYOND_M = 2.0
+"""A land segment's reference descends this far past the mission's ground height (m): the
+landing ends at the touchdown the flight detects, wherever the estimate puts the ground; a
+descent that ends without one is handed to PX4's AUTO.LAND."""
+
+
 @dataclass(frozen=True)
 class LandSegment:
-    land: bool = param("Descend to the ground at the current horizontal position")
-    speed_m_s: float = param("Mean descent speed", unit="m/s", default=0.5, min=0.05, max=5.0)
+    land: bool = param("Descend at the current horizontal position until touchdown (the last "
+                       "segment)")
+    speed_m_s: float = param("Descent speed (ramped in over 1 s)", unit="m/s", default=0.5,
+                             min=LAND_SPEED_MIN_M_S, max=5.0)
 
     def __post_init__(self) -> None:
         if not self.land:
@@ -209,11 +228,12 @@ class Mission:
                 target = pos
                 pieces.append(Piece(f"hover{i}", t, seg.hover_s, pos, pos, psi, psi1))
             else:
-                ground_z_nwu = -h.ground_z_ned_m
-                target = (pos[0], pos[1], ground_z_nwu)
-                dur = max(abs(pos[2] - ground_z_nwu) / seg.speed_m_s, 0.5)
+                # at the land speed until touchdown, past the expected ground (LAND_BEYOND_M)
+                depth = max(pos[2] + h.ground_z_ned_m, 0.0) + LAND_BEYOND_M
+                curve, dur = descent(pos, seg.speed_m_s, depth)
                 psi1 = psi
-                pieces.append(Piece(f"land{i}", t, dur, pos, target, psi, psi1))
+                target = curve.sample(dur, dur)[0]
+                pieces.append(Piece(f"land{i}", t, dur, pos, target, psi, psi1, curve=curve))
             t = pieces[-1].t1_s
             pos, psi = target, psi1
         return Trajectory(pieces)
@@ -259,6 +279,10 @@ def mission_from_mapping(data: Mapping[str, Any]) -> Mission:
     if len(segs) > MAX_SEGMENTS:
         raise ConfigError(f"mission.segment: {len(segs)} segments > {MAX_SEGMENTS}")
     segments = tuple(_segment(f"mission.segment[{i}]", s) for i, s in enumerate(segs))
+    for i, seg in enumerate(segments[:-1]):
+        if isinstance(seg, LandSegment):
+            raise ConfigError(f"mission.segment[{i}].land: a land segment must be the last one "
+                              "(the flight ends at its touchdown)")
     if header.start_position_ned_m is not None:
         mission = Mission(header, segments)
         mission.trajectory()  # zero-length moves with speed etc. are caught here

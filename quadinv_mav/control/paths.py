@@ -1,12 +1,16 @@
-"""Curved trajectory pieces beyond straight moves and circles: a figure-eight and a smooth
-spline through waypoints, each with derivatives up to snap for the controller's feed-forward.
+"""Curved trajectory pieces beyond straight moves and circles: a figure-eight, a smooth
+spline through waypoints and the landing descent, each with derivatives up to snap for the
+controller's feed-forward.
 
 A :class:`Curve` gives, at ``tau`` seconds into its piece of ``duration_s``, the position,
 velocity, acceleration, jerk and snap in the controller frame (NWU, m and s); the trajectory
 (``control/trajectory.py``) evaluates it in place of its min-jerk polynomial. The figure-eight
 ramps its phase with the min-jerk velocity shape (at rest, zero acceleration and jerk at both
 ends); the spline is a minimum-jerk spline: a quintic per interval, C4 at the waypoints, at
-rest with zero acceleration at both ends. Built once per mission, evaluated per control step.
+rest with zero acceleration at both ends; the descent goes straight down at the land speed
+(ramped in and out the same way) well past the ground height it expects, because it ends at
+touchdown, which the flight detects (``offboard/ground.py``), not at a height. Built once per
+mission, evaluated per control step.
 """
 
 from __future__ import annotations
@@ -209,3 +213,32 @@ def waypoint_durations_s(points_nwu_m: list[Vec3], speed_m_s: float, min_s: floa
     d[0] *= 1.5
     d[-1] *= 1.5 if len(d) > 1 else 1.0
     return d
+
+
+@dataclass(frozen=True, slots=True)
+class Descent(Curve):
+    """Straight down from ``start_nwu_m`` at ``speed_m_s`` (NWU z decreasing), the speed ramped
+    up from rest over ``ramp_s`` with the min-jerk velocity shape and down to rest at the end
+    (``ramped_phase`` with the depth as the phase)."""
+
+    start_nwu_m: Vec3
+    speed_m_s: float
+    ramp_s: float
+
+    def sample(self, tau: float, dur: float) -> Derivs5:
+        s, v, a, j, sn = ramped_phase(self.speed_m_s, self.ramp_s, tau, dur)
+        x, y, z = self.start_nwu_m
+        return (x, y, z - s), (0.0, 0.0, -v), (0.0, 0.0, -a), (0.0, 0.0, -j), (0.0, 0.0, -sn)
+
+
+DESCENT_RAMP_S = 1.0
+"""Time to reach (and to leave) the land speed, s (0.5 m/s: 0.94 m/s^2 at the peak)."""
+
+
+def descent(start_nwu_m: Vec3, speed_m_s: float, depth_m: float,
+            ramp_s: float = DESCENT_RAMP_S) -> tuple[Descent, float]:
+    """A descent of ``depth_m`` at ``speed_m_s`` from ``start_nwu_m``: (curve, duration s)."""
+    if not (speed_m_s > 0.0 and depth_m > 0.0 and ramp_s > 0.0):
+        raise ValueError("descent: speed_m_s, depth_m and ramp_s must be > 0")
+    dur, v = ramped_duration_s(depth_m, speed_m_s, ramp_s)
+    return Descent(start_nwu_m, v, ramp_s), dur

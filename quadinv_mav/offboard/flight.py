@@ -174,7 +174,7 @@ class Flight:
             if self.clock.lockstep and not self.autopilot.land_hold:
                 self.autopilot.land_hold = True
                 self.stream.hold()
-        elif a is sq.Action.START_LANDING or a is sq.Action.ABORT:
+        elif a is sq.Action.START_LANDING or a is sq.Action.ABORT or a is sq.Action.WAIT_DISARM:
             self._land_event.set()
 
     def _on_command_ack(self, msg: Any) -> None:
@@ -362,16 +362,18 @@ class Flight:
             self._release_land_hold()
             self._post(sq.LandingFinished())
             return
-        self.seq.descend_to(self.cfg.mission.header.ground_z_ned_m)
         deadline = self.clock.now() + self.p.land_timeout_s
-        try:
-            await px4.set_mode(self.link, target, "land", self.tracker)
-            self._post(sq.Px4LandAccepted())
-        except QuadinvError as exc:
-            log.warning("AUTO.LAND not taken (%s): descending in offboard", exc)
-        finally:
-            self._release_land_hold()
-        await wait_landed(self.link, target, self.tracker, self.clock, self.p, deadline)
+        if self.machine.state is not sq.State.LANDED:  # else our descent touched down
+            self.seq.descend(self.cfg.mission.header.ground_z_ned_m)
+            try:
+                await px4.set_mode(self.link, target, "land", self.tracker)
+                self._post(sq.Px4LandAccepted())
+            except QuadinvError as exc:
+                log.warning("AUTO.LAND not taken (%s): descending in offboard", exc)
+            finally:
+                self._release_land_hold()
+        await wait_landed(self.link, target, self.tracker, self.clock, self.p, deadline,
+                          landed=lambda: self.machine.state is sq.State.LANDED)
         # a little more stream so the final state (disarmed, landed) comes back in lockstep
         await self.clock.sleep(0.2, wall_timeout_s=2.0)
         self._post(sq.LandingFinished())

@@ -1,7 +1,9 @@
 """Waiting for the landing to end: landed and disarmed, disarming ourselves if PX4 does not.
 
-While PX4 flies AUTO.LAND (or our descent flies the landing), poll the tracker on the flight
-clock: disarmed -> done; on the ground for 3 s and still armed -> DISARM (again every 3 s);
+While PX4 flies AUTO.LAND (or our descent flies the landing, or it touched down), poll the
+tracker on the flight clock: disarmed -> done; on the ground (PX4's landed state, or our own
+touchdown) for 3 s and still armed -> DISARM (again every 3 s; PX4's COM_DISARM_LAND, 2 s by
+default, normally disarms first);
 ``land_timeout_s`` -> give up (logged). In lockstep the clock may stand still for ever (the
 emulator is gone): ``lockstep_silence_s`` of wall time without simulated time ends the wait.
 """
@@ -10,6 +12,7 @@ from __future__ import annotations
 
 import logging
 import time
+from collections.abc import Callable
 
 from quadinv_mav.errors import QuadinvError
 from quadinv_mav.mavlink.discovery import Target
@@ -27,8 +30,10 @@ DISARM_AFTER_GROUND_S = 3.0
 
 async def wait_landed(link: MavLink, target: Target, tracker: TelemetryTracker,
                       clock: WallClock | LockstepClock, p: OffboardParams,
-                      deadline_s: float) -> None:
-    """Until disarmed, the flight clock's ``deadline_s``, or a lockstep clock gone still."""
+                      deadline_s: float, *, landed: Callable[[], bool] | None = None) -> None:
+    """Until disarmed, the flight clock's ``deadline_s``, or a lockstep clock gone still
+    (``landed``: our own touchdown, which counts as on the ground as PX4's landed state
+    does)."""
     t_ground: float | None = None
     frozen = (clock.now(), time.monotonic())  # lockstep: the clock may stop for ever
     while clock.now() < deadline_s:
@@ -40,7 +45,7 @@ async def wait_landed(link: MavLink, target: Target, tracker: TelemetryTracker,
             log.error("the flight clock stood still %.1f s of wall time while landing: "
                       "giving up on the landing (the emulator is gone)", p.lockstep_silence_s)
             return
-        if tracker.on_ground:
+        if tracker.on_ground or (landed is not None and landed()):
             t_ground = t_ground if t_ground is not None else clock.now()
             if clock.now() - t_ground > DISARM_AFTER_GROUND_S:
                 try:

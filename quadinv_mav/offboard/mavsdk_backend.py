@@ -271,7 +271,7 @@ async def _fly_mavsdk(spec: ConnectionSpec, cfg: FlightConfig, progress: Progres
             seq.mission_t0_s = clock.now()  # the mission starts at the next tick
         elif a is Action.REQUEST_PX4_HOLD:
             side_tasks.append(asyncio.get_running_loop().create_task(hold(), name="mavsdk hold"))
-        elif a is Action.START_LANDING or a is Action.ABORT:
+        elif a is Action.START_LANDING or a is Action.ABORT or a is Action.WAIT_DISARM:
             land.set()
 
     seq = Sequencer(cfg.mission, p, tr, mapper.hold(0.0), mapper.hold(mapper.thrust.hover_norm),
@@ -374,12 +374,13 @@ async def _fly_mavsdk(spec: ConnectionSpec, cfg: FlightConfig, progress: Progres
             try:
                 await land.wait()  # the mission flies in the control loop's ticks
             finally:
-                seq.descend_to(cfg.mission.header.ground_z_ned_m)
-                try:
-                    await act.land()
-                    seq.post(Px4LandAccepted())
-                except Exception as exc:
-                    log.warning("MAVSDK land: %s", exc)
+                if seq.state is not State.LANDED:  # else our descent touched down
+                    seq.descend(cfg.mission.header.ground_z_ned_m)
+                    try:
+                        await act.land()
+                        seq.post(Px4LandAccepted())
+                    except Exception as exc:
+                        log.warning("MAVSDK land: %s", exc)
                 try:
                     async with asyncio.timeout(p.land_timeout_s):
                         await disarmed.wait()

@@ -14,7 +14,11 @@ progress lines, ``offboard/reporting.py``).
 The rules are PX4's commander / navigator ones seen from offboard: a telemetry loss asks PX4
 for Hold (it flies on its own estimate) and, if it lasts, lands; a mode PX4 chose (a failsafe,
 a GCS switch), a disarm, a safety limit, an operator's land or the end of the mission land
-(AUTO.LAND, with our own descent until PX4 takes it).
+(AUTO.LAND, with our own descent until PX4 takes it). Our own landings (the mission's land
+segment, the descent while AUTO.LAND is asked for) end as PX4's do (its land detector,
+``offboard/ground.py``): ground contact idles the thrust and stops the controller (its
+integrators and observer keep what they had), touchdown waits for the disarm; no landing aims
+at a ground height.
 """
 
 from __future__ import annotations
@@ -43,9 +47,17 @@ class State(enum.Enum):
     """Telemetry back after a hold: the controller flies again, PX4 stays in Hold until the
     mission's time is over and we land."""
     LANDING = "landing"
-    """Our descent to the mission's ground height while AUTO.LAND is asked for (or refused)."""
+    """Our descent at the land speed while AUTO.LAND is asked for (or refused), until PX4
+    takes it or touchdown."""
     PX4_LANDING = "px4 landing"
     """PX4 flies AUTO.LAND; keep-alive setpoints until landed and disarmed."""
+    GROUND_CONTACT = "ground contact"
+    """Our descent met the ground (no vertical motion at a thrust well below hover): idle
+    setpoints, the controller stopped with its integrators and observer as they were, until
+    touchdown is confirmed or vertical motion ends the contact."""
+    LANDED = "landed"
+    """Touchdown confirmed (or PX4's landed state): idle setpoints until PX4 disarms
+    (COM_DISARM_LAND) or we do."""
     DONE = "done"
     """Landed and disarmed (or given up): idle setpoints until the stream stops."""
     ABORTED = "aborted"
@@ -65,10 +77,12 @@ class State(enum.Enum):
     expected_mode: str
 
 
-_PHASE = {State.PX4_HOLD: "hold", State.PX4_LANDING: "landing", State.ABORTED: "done"}
+_PHASE = {State.PX4_HOLD: "hold", State.PX4_LANDING: "landing", State.ABORTED: "done",
+          State.GROUND_CONTACT: "landing", State.LANDED: "landing"}
 FLYING = frozenset({State.MISSION, State.HOLD, State.PX4_HOLD, State.LANDING,
                     State.PX4_LANDING})
-"""States in which the vehicle may be in the air (keep-alive setpoints hover, not idle)."""
+"""States in which the vehicle may be in the air (keep-alive setpoints hover, not idle; on
+ground contact and landed they idle)."""
 CONTROLLED = frozenset({State.MISSION, State.PX4_HOLD, State.LANDING})
 """States in which the control pipeline runs (the controller's setpoints are sent)."""
 EXPECTED_MODE = {State.MISSION: "OFFBOARD", State.HOLD: "HOLD", State.PX4_HOLD: "HOLD"}
@@ -188,6 +202,19 @@ class Px4LandAccepted(Event, text="AUTO.LAND accepted"):
     pass
 
 
+class GroundContact(Event, text="ground contact: thrust idle, controller frozen"):
+    """During our descent: no vertical motion at a thrust well below hover
+    (``ground.TouchdownDetector``)."""
+
+
+class GroundContactLost(Event, text="ground contact lost (vertical motion): descending again"):
+    pass
+
+
+class Touchdown(Event, text="touchdown: {reason}"):
+    reason: str
+
+
 class LandingFinished(Event, text="phase done"):
     """Disarmed (or the landing given up) and the final state streamed back."""
 
@@ -196,7 +223,7 @@ EVENT_TYPES: tuple[type[Event], ...] = (
     StreamStarted, PrestreamDone, ArmAccepted, ArmFailed, MissionStartDue, TelemetryLost,
     TelemetryBack, LiftedOff, DisturbanceOn, OperatorLand, SafetyLimit, ModeChanged,
     AutopilotDisarmed, ControllerFault, MissionComplete, CommandLandComplete, Px4LandAccepted,
-    LandingFinished)
+    GroundContact, GroundContactLost, Touchdown, LandingFinished)
 """Every concrete event type (the columns of the table)."""
 
 
@@ -205,10 +232,13 @@ class Action(enum.Enum):
     SCHEDULE_MISSION = "schedule the mission's start after the arming instant"
     START_MISSION = "build the mission's trajectory from the state now, fly it"
     RECORD_FAILSAFE = "the event's reason becomes the flight's failsafe (first one wins)"
-    MARK_COMPLETED = "the mission is completed"
+    MARK_COMPLETED = ("the mission is completed (when its own trajectory was flown, not a "
+                      "remote command's)")
     REQUEST_PX4_HOLD = "ask PX4 for Hold (AUTO.LOITER)"
     HOLD_STREAM = "lockstep: no setpoint (simulated time stands) until AUTO.LAND is answered"
-    START_LANDING = "descend to the mission's ground height and ask PX4 for AUTO.LAND"
+    START_LANDING = "descend at the land speed and ask PX4 for AUTO.LAND"
+    DESCEND = "fly our descent at the land speed from here (until touchdown)"
+    WAIT_DISARM = "on the ground: wait for PX4's disarm, disarm ourselves if it does not"
     RESET_CONTROLLER = "reset the controller's integrators and observer"
     ABORT = "end the sequence before takeoff (no landing: the vehicle never flew)"
 
@@ -239,6 +269,7 @@ _LAND_TRIGGERS: tuple[type[LandTrigger], ...] = (
     OperatorLand, SafetyLimit, ModeChanged, AutopilotDisarmed, ControllerFault,
     MissionComplete, CommandLandComplete)
 _LAND = (A.HOLD_STREAM, A.START_LANDING)
+_DOWN = (A.WAIT_DISARM,)
 
 TABLE: dict[tuple[State, type[Event]], Transition] = {
     (S.CONNECT, StreamStarted): Transition(S.PRESTREAM),
@@ -272,6 +303,19 @@ TABLE: dict[tuple[State, type[Event]], Transition] = {
     (S.LANDING, LandingFinished): Transition(S.DONE),
     (S.PX4_LANDING, DisturbanceOn): Transition(S.PX4_LANDING),
     (S.PX4_LANDING, LandingFinished): Transition(S.DONE),
+    # touchdown as PX4 detects it (offboard/ground.py): the mission's land segment or our
+    # descent meets the ground; the contact idles, the touchdown ends the landing
+    (S.MISSION, GroundContact): Transition(S.GROUND_CONTACT, (A.MARK_COMPLETED,)),
+    (S.MISSION, Touchdown): Transition(S.LANDED, (A.MARK_COMPLETED, *_DOWN)),
+    (S.LANDING, GroundContact): Transition(S.GROUND_CONTACT),
+    (S.LANDING, Touchdown): Transition(S.LANDED, _DOWN),
+    (S.GROUND_CONTACT, Touchdown): Transition(S.LANDED, _DOWN),
+    (S.GROUND_CONTACT, GroundContactLost): Transition(S.LANDING, (A.DESCEND, A.START_LANDING)),
+    (S.GROUND_CONTACT, DisturbanceOn): Transition(S.GROUND_CONTACT),
+    (S.GROUND_CONTACT, Px4LandAccepted): Transition(S.PX4_LANDING),
+    (S.GROUND_CONTACT, LandingFinished): Transition(S.DONE),
+    (S.LANDED, DisturbanceOn): Transition(S.LANDED),
+    (S.LANDED, LandingFinished): Transition(S.DONE),
 }
 for _s in _AIRBORNE_MISSION:
     for _e in (OperatorLand, SafetyLimit, ModeChanged, AutopilotDisarmed, ControllerFault):
@@ -282,6 +326,7 @@ _TELEMETRY = frozenset({TelemetryLost, TelemetryBack})
 _MISSION_TRIGGERS = frozenset({SafetyLimit, ModeChanged, AutopilotDisarmed, MissionComplete,
                                CommandLandComplete})
 _LANDING_STEPS = frozenset({Px4LandAccepted, LandingFinished})
+_GROUND = frozenset({GroundContact, GroundContactLost, Touchdown})
 _ALL: frozenset[type[Event]] = frozenset(EVENT_TYPES)
 IGNORED_BY_STATE: dict[State, frozenset[type[Event]]] = {
     # before the stream: only the stream's start and an operator's land (abort) count
@@ -290,18 +335,24 @@ IGNORED_BY_STATE: dict[State, frozenset[type[Event]]] = {
     # arming: the supervisors and the mission monitor run from the mission's first tick on;
     # a mission that cannot be built is a ControllerFault
     S.ARMING: (_STEPS - {ArmAccepted, ArmFailed, MissionStartDue}) | _TELEMETRY
-    | _MISSION_TRIGGERS | _LANDING_STEPS | {LiftedOff, DisturbanceOn},
+    | _MISSION_TRIGGERS | _LANDING_STEPS | _GROUND | {LiftedOff, DisturbanceOn},
     # in the mission: the sequence's earlier steps are stale (a late ARM ACK), telemetry back
-    # without a hold is nothing, the landing's steps come after a land trigger
-    S.MISSION: _STEPS | {TelemetryBack} | _LANDING_STEPS,
+    # without a hold is nothing, the landing's steps come after a land trigger; contact is
+    # lost only in ground contact
+    S.MISSION: _STEPS | {TelemetryBack, GroundContactLost} | _LANDING_STEPS,
     # on hold the controller does not run: no lift-off, no completion (the monitor waits)
     S.HOLD: _STEPS | {TelemetryLost, LiftedOff, MissionComplete, CommandLandComplete}
-    | _LANDING_STEPS,
-    S.PX4_HOLD: _STEPS | {TelemetryBack} | _LANDING_STEPS,
+    | _LANDING_STEPS | _GROUND,
+    # PX4 holds in the air (it ignores our setpoints): no touchdown to detect
+    S.PX4_HOLD: _STEPS | {TelemetryBack} | _LANDING_STEPS | _GROUND,
     # landing: already ending, the first reason wins
-    S.LANDING: _STEPS | {TelemetryBack, *_LAND_TRIGGERS},
+    S.LANDING: _STEPS | {TelemetryBack, GroundContactLost, *_LAND_TRIGGERS},
     # PX4 lands on its own estimate: telemetry and our controller no longer matter
     S.PX4_LANDING: _ALL - {DisturbanceOn, LandingFinished},
+    # on the ground, idle: the touchdown (or vertical motion) decides; nothing else can help
+    S.GROUND_CONTACT: _ALL - {Touchdown, GroundContactLost, DisturbanceOn, Px4LandAccepted,
+                              LandingFinished},
+    S.LANDED: _ALL - {DisturbanceOn, LandingFinished},
     S.DONE: _ALL,
     S.ABORTED: _ALL,
 }

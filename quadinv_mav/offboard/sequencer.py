@@ -4,7 +4,9 @@
 flight's :class:`~quadinv_mav.offboard.result.Outcome` and, from the mission's first tick, a
 :class:`MissionRun` (safety supervisor, reference stage, lift-off detector). ``compute(t)``
 is one control period: the supervisors read the estimate and post their events, then the
-control pipeline runs if the state flies the controller. ``post(event)`` applies an event and
+control pipeline runs if the state flies the controller; during our own descents the touchdown
+detector (``offboard/ground.py``) reads the estimate and the last command, and on ground
+contact the controller stops (idle setpoints). ``post(event)`` applies an event and
 carries out the actions that need no I/O (failsafe, completion, the mission's start, the
 controller's reset); the others go to the backend's ``on_action`` (PX4 Hold, the stream hold,
 the landing's start), so ``offboard/flight.py`` (pymavlink) and ``offboard/mavsdk_backend.py``
@@ -14,14 +16,17 @@ the landing's start), so ``offboard/flight.py`` (pymavlink) and ``offboard/mavsd
 from __future__ import annotations
 
 import logging
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from quadinv_mav.control.mission import Mission
-from quadinv_mav.control.trajectory import Trajectory, goto_trajectory
+from quadinv_mav import frames
+from quadinv_mav.control.mission import LAND_BEYOND_M, LandSegment, Mission
+from quadinv_mav.control.paths import descent
+from quadinv_mav.control.trajectory import Piece, Trajectory
 from quadinv_mav.errors import QuadinvError
-from quadinv_mav.offboard.estimate import latest_estimate
-from quadinv_mav.offboard.ground import LiftoffDetector
+from quadinv_mav.offboard.estimate import StateEstimate, latest_estimate
+from quadinv_mav.offboard.ground import IN_DESCENT_M_S, LiftoffDetector, TouchdownDetector, Verdict
 from quadinv_mav.offboard.output import Setpoint
 from quadinv_mav.offboard.params import OffboardParams
 from quadinv_mav.offboard.pipeline import ControlPipeline, StepOutput
@@ -32,10 +37,13 @@ from quadinv_mav.offboard.sequence import (
     Action,
     ControllerFault,
     Event,
+    GroundContact,
+    GroundContactLost,
     LiftedOff,
     MissionStartDue,
     SequenceMachine,
     State,
+    Touchdown,
 )
 from quadinv_mav.offboard.supervisor import Supervisor, mission_event
 from quadinv_mav.offboard.telemetry import TelemetryTracker
@@ -43,6 +51,11 @@ from quadinv_mav.offboard.telemetry import TelemetryTracker
 log = logging.getLogger(__name__)
 
 _ARMING, _PX4_LANDING = State.ARMING, State.PX4_LANDING
+_GROUND_CONTACT = State.GROUND_CONTACT
+_DESCENDING = frozenset({State.MISSION, State.LANDING})
+"""States in which our own descent may meet the ground (the controller flies it)."""
+FALLBACK_LAND_SPEED_M_S = 0.7
+"""Our descent's speed when the mission has no land segment (PX4's MPC_LAND_SPEED default)."""
 Tick = tuple[Setpoint, StepOutput | None, bool]
 """(the setpoint, the pipeline's output when the controller ran, an in-mission sample)."""
 
@@ -54,10 +67,14 @@ class MissionRun:
     supervisor: Supervisor
     reference: ReferenceStage
     liftoff: LiftoffDetector
+    touchdown: TouchdownDetector
     t0_s: float
     """Flight-clock time of the mission's first tick (the law's time counts from it)."""
     expected_since_s: float
     """When we last asked PX4 for a mode (the mission monitor gives it time to show it)."""
+    last: StepOutput | None = None
+    """The controller's output of the last controlled tick (the touchdown detector reads its
+    reference and thrust command)."""
 
 
 class Sequencer:
@@ -89,7 +106,11 @@ class Sequencer:
                 if not getattr(event, "planned", False) and not self.outcome.failsafe:
                     self.outcome.failsafe = getattr(event, "reason", event.text)
             elif a is Action.MARK_COMPLETED:
-                self.outcome.mission_completed = True
+                if self.run is None or self.run.reference.is_mission:
+                    self.outcome.mission_completed = True
+            elif a is Action.DESCEND:
+                self.descend(self.mission.header.ground_z_ned_m)
+                continue
             elif a is Action.START_MISSION:
                 if not self._start_mission(self.now()):
                     continue  # no mission to fly: the backend has nothing to start
@@ -116,7 +137,8 @@ class Sequencer:
         self.run = MissionRun(
             Supervisor(SafetySupervisor(self.p, here)),
             ReferenceStage(traj, t, is_mission=True, lockstep=self.lockstep),
-            LiftoffDetector(here[2], tr.on_ground), t, self.now())
+            LiftoffDetector(here[2], tr.on_ground), TouchdownDetector(self.hover.thrust_n),
+            t, self.now())
         return True
 
     def set_trajectory(self, traj: Trajectory) -> None:
@@ -125,15 +147,22 @@ class Sequencer:
         self.run.reference = ReferenceStage(traj, self.now(), is_mission=False,
                                             lockstep=self.lockstep)
 
-    def descend_to(self, ground_z_ned_m: float) -> None:
-        """Our landing: a 0.7 m/s descent from here to the mission's ground height (flown
-        until PX4 takes AUTO.LAND, or all the way if it does not)."""
-        here = self.tracker.pos_ned_m
-        if here is None or self.run is None or ground_z_ned_m <= here[2] + 0.05:
+    def descend(self, ground_z_ned_m: float) -> None:
+        """Our landing: straight down from here at the mission's land speed (PX4's
+        MPC_LAND_SPEED without a land segment) until touchdown, past the expected ground
+        ``ground_z_ned_m`` by LAND_BEYOND_M (flown until PX4 takes AUTO.LAND, or to the
+        touchdown if it does not)."""
+        tr = self.tracker
+        here = tr.pos_ned_m
+        if here is None or self.run is None or not tr.has_state:
             return
-        self.set_trajectory(goto_trajectory(here, (here[0], here[1], ground_z_ned_m),
-                                            speed_m_s=0.7,
-                                            start_yaw_rad=self.tracker.state().eta_rad[2]))
+        last = self.mission.segments[-1]
+        speed = last.speed_m_s if isinstance(last, LandSegment) else FALLBACK_LAND_SPEED_M_S
+        start = frames.ned_to_nwu(here)
+        curve, dur = descent(start, speed, max(ground_z_ned_m - here[2], 0.0) + LAND_BEYOND_M)
+        psi = tr.state().eta_rad[2]
+        self.set_trajectory(Trajectory([Piece("land", 0.0, dur, start, curve.sample(dur, dur)[0],
+                                              psi, psi, curve=curve)]))
 
     @property
     def trajectory(self) -> Trajectory | None:
@@ -145,9 +174,15 @@ class Sequencer:
         if m.state is _ARMING and self.mission_t0_s is not None and t >= self.mission_t0_s:
             self.post(MissionStartDue())
         state = m.state
+        tr, run, pipeline = self.tracker, self.run, self.pipeline
+        if state is _GROUND_CONTACT and run is not None:
+            # on the ground, idle: the controller stays as it was (nothing winds up) until
+            # the touchdown is confirmed or vertical motion ends the contact
+            self._touchdown(t, latest_estimate(tr, t), run, descending=True,
+                            thrust_n=self.idle.thrust_n, ref_z_nwu_m=math.nan)
+            return self.idle, None, False
         if not state.flying:
             return self.idle, None, False
-        tr, run, pipeline = self.tracker, self.run, self.pipeline
         if state is _PX4_LANDING or run is None or pipeline is None:
             # PX4 flies the landing (or a landing came before the mission's first tick):
             # keep-alive setpoints it ignores outside offboard
@@ -171,6 +206,17 @@ class Sequencer:
             # held the vehicle (its commands had no effect there; PX4 does the same with
             # its landed state).
             self.post(LiftedOff())
+        last = run.last
+        if m.state in _DESCENDING and last is not None:
+            r = last.reference
+            descending = (r.ref.vel_nwu_m_s[2] <= -IN_DESCENT_M_S
+                          and r.segment.startswith("land"))
+            if descending or run.touchdown.in_contact:
+                self._touchdown(t, est, run, descending=descending,
+                                thrust_n=last.setpoint.thrust_n,
+                                ref_z_nwu_m=r.ref.pos_nwu_m[2])
+                if not m.state.flying:  # ground contact or landed: idle from this tick on
+                    return self.idle, None, False
         if not m.state.controlled:
             return self.hover, None, False
         d = t - run.t0_s  # the law's time: the mission's (whole ms in lockstep, as reference)
@@ -179,6 +225,22 @@ class Sequencer:
         if isinstance(out, str):
             self.post(ControllerFault(out))
             return self.hover, None, False
+        run.last = out
         in_mission = (reference.is_mission and state.in_mission
                       and t_traj <= reference.trajectory.duration_s)
         return out.setpoint, out, in_mission
+
+    def _touchdown(self, t: float, est: StateEstimate, run: MissionRun, *, descending: bool,
+                   thrust_n: float, ref_z_nwu_m: float) -> None:
+        """The touchdown detector's verdict at this tick, posted as a sequence event."""
+        st = est.state
+        vz, z = (st.vel_nwu_m_s[2], st.pos_nwu_m[2]) if st is not None else (math.nan, math.nan)
+        det = run.touchdown
+        v = det.update(round(t * 1e3), descending=descending, vz_m_s=vz, thrust_n=thrust_n,
+                       lag_m=z - ref_z_nwu_m, px4_landed=self.tracker.on_ground)
+        if v is Verdict.CONTACT:
+            self.post(GroundContact())
+        elif v is Verdict.CONTACT_LOST:
+            self.post(GroundContactLost())
+        elif v is Verdict.LANDED:
+            self.post(Touchdown(det.reason))

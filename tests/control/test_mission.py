@@ -7,7 +7,13 @@ from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from quadinv_mav.config.spec import ConfigError
-from quadinv_mav.control.mission import load_mission, mission_from_mapping, mission_path
+from quadinv_mav.control.mission import (
+    LAND_BEYOND_M,
+    load_mission,
+    mission_from_mapping,
+    mission_path,
+)
+from quadinv_mav.control.paths import DESCENT_RAMP_S
 
 SHIPPED = ["paper_case1", "paper_case2", "paper_case3", "hover", "square"]
 
@@ -32,16 +38,31 @@ def test_paper_case3_names_its_disturbance():
     assert load_mission(mission_path("paper_case3")).disturbance == "paper_case3"
 
 
-def test_hover_mission_starts_at_the_current_position_and_lands_to_ground():
+def test_hover_mission_starts_at_the_current_position_and_lands_past_the_ground():
     m = load_mission(mission_path("hover"))
     with pytest.raises(ConfigError, match="start_position_ned_m"):
         m.trajectory()
     tr = m.trajectory((0.5, 0.25, 0.0), 0.3)
     assert tr.reference_at(0.0).pos_nwu_m == (0.5, -0.25, -0.0)
     assert tr.reference_at(10.0).pos_nwu_m == pytest.approx((0.0, 0.0, 2.5))
-    assert tr.reference_at(tr.duration_s).pos_nwu_m[2] == pytest.approx(0.0)
     assert tr.phases[-1].startswith("land")
     assert tr.reference_at(5.0).psi_rad == pytest.approx(0.3)
+    # the land segment descends at its 0.5 m/s through the expected ground (z = 0) and on,
+    # LAND_BEYOND_M below it: it ends at the touchdown the flight detects, not at a height
+    land = tr.pieces[-1]
+    assert tr.reference_at(tr.duration_s).pos_nwu_m[2] == pytest.approx(-LAND_BEYOND_M)
+    at_ground = land.t0_s + DESCENT_RAMP_S / 2 + 2.5 / 0.5
+    ref = tr.reference_at(at_ground)
+    assert ref.pos_nwu_m[2] == pytest.approx(0.0, abs=1e-9)
+    assert ref.vel_nwu_m_s == pytest.approx((0.0, 0.0, -0.5))
+    assert ref.acc_nwu_m_s2 == pytest.approx((0.0, 0.0, 0.0))
+
+
+def test_a_land_segment_must_be_the_last_and_descend_faster_than_the_touchdown_threshold():
+    with pytest.raises(ConfigError, match=r"segment\[0\].land: a land segment must be the last"):
+        mission_from_mapping(_m({"land": True}, {"hover_s": 1.0}))
+    with pytest.raises(ConfigError, match=r"segment\[1\].speed_m_s"):
+        mission_from_mapping(_m({"hover_s": 1.0}, {"land": True, "speed_m_s": 0.2}))
 
 
 def _m(*segments, **header):
@@ -115,16 +136,17 @@ segment = st.one_of(
     st.builds(lambda p, v, y: {"to_position_ned_m": list(p), "speed_m_s": v, "yaw_deg": y},
               st.tuples(coord, coord, coord), st.floats(0.2, 10), st.floats(-360, 360)),
     st.builds(lambda h: {"hover_s": h}, st.floats(0.1, 10)),
-    st.just({"land": True}),
 )
 
 
 @settings(max_examples=100, deadline=None)
-@given(st.lists(segment, min_size=1, max_size=6))
-@example([{"land": True},  # found by CI: a 5 um move at 3 m/s used to last 2 us
+@given(st.lists(segment, min_size=0, max_size=5), st.booleans())
+@example([{"to_position_ned_m": [0.0, 0.0, -1.0], "speed_m_s": 1.0},
+          # found by CI: a 5 um move at 3 m/s used to last 2 us
           {"to_position_ned_m": [0.0, 0.0, 5.291867004761161e-06], "speed_m_s": 3.0,
-           "yaw_deg": 0.0}])
-def test_random_valid_missions_give_continuous_trajectories(segments):
+           "yaw_deg": 0.0}], True)
+def test_random_valid_missions_give_continuous_trajectories(segments, lands):
+    segments = [*segments, {"land": True}] if lands or not segments else segments
     m = mission_from_mapping(_m(*segments, start_position_ned_m=[0.0, 0.0, -1.0]))
     tr = m.trajectory()
     assert tr.duration_s == pytest.approx(sum(p.duration_s for p in tr.pieces))
@@ -133,8 +155,11 @@ def test_random_valid_missions_give_continuous_trajectories(segments):
         assert a.pos_nwu_m == pytest.approx(b.pos_nwu_m, abs=1e-5)
         assert a.vel_nwu_m_s == pytest.approx(b.vel_nwu_m_s, abs=1e-5)
     end = tr.reference_at(tr.duration_s)
-    if "land" in segments[-1]:
-        assert end.pos_nwu_m[2] == pytest.approx(0.0, abs=1e-9)
+    if "land" in segments[-1]:  # past the ground (z = 0 NWU), or from below it, at rest
+        z0 = tr.pieces[-1].p0_nwu_m[2]
+        assert end.pos_nwu_m[2] == pytest.approx(min(z0, 0.0) - LAND_BEYOND_M, abs=1e-9)
+        assert tr.reference_at(tr.duration_s - 1e-9).vel_nwu_m_s[2] == pytest.approx(0.0,
+                                                                                      abs=1e-5)
 
 
 def test_a_tiny_move_given_by_speed_lasts_at_least_one_second():

@@ -1,5 +1,8 @@
 """The shipped missions flown by the controller on the model (eqs 15-16 with the SIH vehicle:
-5 N rotors, linear drag, rotor lag) at the offboard loop's 250 Hz, from the ground."""
+5 N rotors, linear drag, rotor lag) at the offboard loop's 250 Hz, from the ground to the
+touchdown (the land segment's reference goes on down past the ground; the flight ends at the
+touchdown it detects, offboard/ground.py, so the model stops once the reference is
+``PAST_GROUND_M`` below it)."""
 
 import math
 
@@ -10,11 +13,12 @@ from quadinv_mav.config.vehicle import load_vehicle, vehicle_path
 from quadinv_mav.control.controller import DynamicInversionController
 from quadinv_mav.control.gains import gains_path, load_gains
 from quadinv_mav.control.limits import load_limits
-from quadinv_mav.control.mission import load_mission, mission_path
+from quadinv_mav.control.mission import LAND_BEYOND_M, load_mission, mission_path
 from quadinv_mav.model.quadrotor import PaperQuadrotor
 from quadinv_mav.paper.simulate import state_of
 
 SIH = load_vehicle(vehicle_path("sih_quadx"))
+PAST_GROUND_M = 0.1
 
 
 def fly(mission_name, rate_hz=250.0):
@@ -28,13 +32,16 @@ def fly(mission_name, rate_hz=250.0):
     for i in range(int((tr.duration_s + 2.0) * rate_hz)):
         t = i * h
         ref = tr.reference_at(t)
+        if ref.pos_nwu_m[2] < -PAST_GROUND_M:
+            break
         out = ctl.update(t, state_of(s), ref)
         model.set_command(out.thrust_n, out.tau_nm, h)
         for k in range(2):
             s = model.rk4_step(t + k * h / 2, s, h / 2)
         if s[2] < 0.0:  # the ground (the model has none): stand on it
             s = (s[0], s[1], 0.0, s[3], s[4], max(s[5], 0.0), *s[6:])
-        worst = max(worst, math.dist(s[:3], ref.pos_nwu_m))
+        if ref.pos_nwu_m[2] >= 0.0:  # the tracking error while the reference is in the air
+            worst = max(worst, math.dist(s[:3], ref.pos_nwu_m))
     return worst, s, tr
 
 
@@ -44,5 +51,5 @@ def test_shipped_mission_is_flown_within_tolerance_and_ends_on_the_ground(name, 
     worst, s, tr = fly(name)
     assert worst < tolerance_m
     end_ned = frames.nwu_to_ned(tr.end_nwu_m)
-    assert end_ned[2] == pytest.approx(0.0, abs=1e-9)
+    assert end_ned[2] == pytest.approx(LAND_BEYOND_M, abs=1e-9)
     assert abs(s[2]) < 0.02 and math.hypot(s[3], s[4]) < 0.02

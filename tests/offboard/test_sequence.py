@@ -48,7 +48,7 @@ def test_every_state_event_pair_is_decided_exactly_once() -> None:
     assert set(TABLE) | IGNORED == pairs
     assert not set(TABLE) & IGNORED
     assert set(seq.IGNORED_BY_STATE) == set(State)
-    assert len(pairs) == len(State) * len(EVENT_TYPES) == 180
+    assert len(pairs) == len(State) * len(EVENT_TYPES) == 252
 
 
 def test_a_missing_decision_is_reported_by_pair() -> None:
