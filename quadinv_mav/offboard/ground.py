@@ -16,15 +16,27 @@ not repeat): ``LIFTOFF_HEIGHT_M`` above the mission's start.
 estimate's altitude drifts (a barometer's drift moved the ground 0.5 m on a real PX4 SITL), so
 "z = 0" says nothing about where the ground is.
 
-- *ground contact* (``_get_ground_contact_state``): a descent is commanded (the reference
-  descends faster than ``IN_DESCENT_M_S``, PX4's ``_in_descend``) and the vehicle shows no
-  vertical motion (``|v_z|`` below ``LAND_VZ_MAX_M_S``, PX4's LNDMC_Z_VEL_MAX), with either a
+- *ground contact* (``_get_ground_contact_state``): a descent is commanded (:func:`in_descent`:
+  the reference descends faster than ``IN_DESCENT_M_S``, PX4's ``_in_descend``, at its cruise
+  speed: while it still accelerates the vehicle lags it, and a false contact at the start of
+  the land segment's ramp dropped a vehicle at idle thrust for 0.12 s at 2.5 m, measured in
+  the emulator with the px4 estimate, 2026-12-18), the vehicle was seen descending faster
+  than ``IN_DESCENT_M_S`` during it (a vehicle still catching up with its reference is not
+  stopped by the ground: in the same flights it lagged its cruise by 0.15 m at 0.22 m/s,
+  braking at 1.4x its weight for the tilt of a turn) and now shows no vertical motion
+  (``|v_z|`` below ``LAND_VZ_MAX_M_S``, PX4's LNDMC_Z_VEL_MAX): for ``CONTACT_HOLD_MS`` with a
   thrust command well below hover (below ``LOW_THRUST_FRACTION`` of the weight: PX4's
-  ``_has_low_throttle``) or the descending reference ``CONTACT_LAG_M`` below the vehicle (the
-  ground holds it back), for ``CONTACT_HOLD_MS``. The second test is ours: the controller's
-  rotor allocation keeps the collective thrust near hover while the attitude loop asks for
-  torque, and on the ground, where the vehicle cannot tilt, it does (measured in the emulator
-  with the px4 estimate, 2026-12-18: 10.2 N = 1.04 x the weight, 0.2 s after touchdown);
+  ``_has_low_throttle``), or below ``STOP_VZ_M_S`` at any thrust for as long. The second test
+  is ours: the
+  controller's rotor allocation keeps the collective thrust near hover while the attitude loop
+  asks for torque, and on the ground, where the vehicle cannot tilt, it does (measured in the
+  emulator with the px4 estimate, 2026-12-18: 10.2 N = 1.04 x the weight from 0.1 s after
+  touchdown on, the rate commands at their 6 rad/s clamp 0.1 s after it); in flight a vehicle
+  stops a descent its reference goes on with only by braking against the controller, which
+  drives it down. Its threshold is tighter than PX4's: a vehicle that lags its descending
+  reference can descend at PX4's 0.25 m/s in the air (measured 0.19-0.26 m/s estimated, 0.27
+  m/s true, at 0.76-0.96x its weight, behind a 0.5 m/s reference), and on the ground the
+  estimate's vertical velocity stayed within 0.12 m/s;
 - *landed*: ground contact, the vertical-motion threshold widened 2.5x as PX4 does once maybe
   landed, for ``TOUCHDOWN_HOLD_MS`` more; or PX4's own landed state (EXTENDED_SYS_STATE
   ON_GROUND, counted only after it was seen in the air) held ``PX4_LANDED_GRACE_MS`` during a
@@ -52,6 +64,9 @@ LAND_VZ_MAX_M_S = 0.25
 IN_DESCENT_M_S = 1.1 * LAND_VZ_MAX_M_S
 """A descent is commanded: the reference descends at least this fast, m/s (PX4 counts ground
 contact only while the trajectory setpoint descends faster than 1.1 x LNDMC_Z_VEL_MAX)."""
+CRUISE_ACC_M_S2 = 0.05
+"""The descending reference is at its cruise speed: its vertical acceleration below this,
+m/s^2 (the land segment's ramp peaks at 0.94 m/s^2 at 0.5 m/s)."""
 CONTACT_VZ_WIDEN = 2.5
 """The vertical-motion threshold is this much wider once in ground contact (PX4 widens its
 thresholds the same way once maybe landed: the estimate's v_z is noisy on the ground)."""
@@ -59,18 +74,23 @@ LOW_THRUST_FRACTION = 0.5
 """Thrust command well below hover: below this fraction of the vehicle's weight. In flight a
 thrust of half the weight accelerates the vehicle down at g/2, so it cannot last
 ``CONTACT_HOLD_MS`` without vertical motion."""
-CONTACT_LAG_M = 0.05
-"""The descending reference this far below the vehicle (with no vertical motion) is ground
-contact, m: in flight the vertical tracking error stays at about 2 cm (0.021 m RMS with the
-px4 estimate, hover mission) and a vehicle that stopped while its reference goes on down at
-the land speed is held by the ground."""
-CONTACT_HOLD_MS = 100
-"""Ground-contact evidence must hold this long before the thrust idles, ms."""
+CONTACT_HOLD_MS = 40
+"""Ground-contact evidence must hold this long before the thrust idles, ms (the estimate's
+vertical velocity shows a touchdown 25-40 ms late with the emulator's px4 estimate, and the
+rate commands reached their clamp 80-100 ms after it when the controller flew on)."""
+STOP_VZ_M_S = 0.15
+"""No vertical motion at any thrust: ``|v_z|`` below this, m/s."""
 TOUCHDOWN_HOLD_MS = 300
 """Ground contact must last this long more before the vehicle counts as landed, ms (PX4:
 LNDMC_TRIG_TIME / 3 per stage)."""
 PX4_LANDED_GRACE_MS = 500
 """PX4's landed state must last this long (during a descent or a contact) to count, ms."""
+
+
+def in_descent(ref_vz_up_m_s: float, ref_az_up_m_s2: float) -> bool:
+    """A descent is commanded: the reference (vertical velocity and acceleration, up
+    positive) descends faster than ``IN_DESCENT_M_S`` at its cruise speed."""
+    return ref_vz_up_m_s <= -IN_DESCENT_M_S and -CRUISE_ACC_M_S2 < ref_az_up_m_s2 < CRUISE_ACC_M_S2
 
 
 class LiftoffDetector:
@@ -101,8 +121,7 @@ class TouchdownDetector:
     ``update`` once per control tick: ``t_ms`` the flight clock in whole milliseconds,
     ``descending`` whether a descent is commanded, ``vz_m_s`` the estimate's vertical velocity
     (any sign convention: only its magnitude counts), ``thrust_n`` the thrust last commanded,
-    ``lag_m`` how far the reference is below the vehicle (m, NaN: unknown), ``px4_landed``
-    the autopilot's landed state. ``reason`` says why the last LANDED came."""
+    ``px4_landed`` the autopilot's landed state. ``reason`` says why the last LANDED came."""
 
     def __init__(self, weight_n: float) -> None:
         if not weight_n > 0.0:
@@ -112,14 +131,18 @@ class TouchdownDetector:
         self.landed = False
         self.reason = ""
         self._since_ms: int | None = None
-        """When the contact evidence (or, in contact, the contact) began."""
+        """When the stop below STOP_VZ_M_S (or, in contact, the contact) began."""
+        self._low_since_ms: int | None = None
+        """When the stop below LAND_VZ_MAX_M_S at low thrust began."""
         self._px4_airborne = False
         """PX4's landed state was seen false (in the air) since the detector began."""
         self._px4_since_ms: int | None = None
         """When PX4's landed state began (during a descent or a contact)."""
+        self._moving_down = False
+        """The vehicle was seen descending faster than IN_DESCENT_M_S in this descent."""
 
     def update(self, t_ms: int, *, descending: bool, vz_m_s: float, thrust_n: float,
-               lag_m: float, px4_landed: bool) -> Verdict:
+               px4_landed: bool) -> Verdict:
         if self.landed:
             return Verdict.NONE
         if not px4_landed or not (descending or self.in_contact):
@@ -141,16 +164,22 @@ class TouchdownDetector:
                 return self._land(f"no vertical motion at idle thrust for {TOUCHDOWN_HOLD_MS} "
                                   "ms after ground contact")
             return Verdict.NONE
-        if (descending and vz < LAND_VZ_MAX_M_S
-                and (thrust_n < self.low_thrust_n or lag_m >= CONTACT_LAG_M)):
-            if self._since_ms is None:
-                self._since_ms = t_ms
-            if t_ms - self._since_ms >= CONTACT_HOLD_MS:
-                self.in_contact = True
-                self._since_ms = t_ms
-                return Verdict.CONTACT
-        else:
+        self._moving_down = descending and (self._moving_down or vz >= IN_DESCENT_M_S)
+        if not (self._moving_down and vz < STOP_VZ_M_S):
             self._since_ms = None
+        elif self._since_ms is None:
+            self._since_ms = t_ms
+        if not (self._moving_down and vz < LAND_VZ_MAX_M_S and thrust_n < self.low_thrust_n):
+            self._low_since_ms = None
+        elif self._low_since_ms is None:
+            self._low_since_ms = t_ms
+        if ((self._since_ms is not None and t_ms - self._since_ms >= CONTACT_HOLD_MS)
+                or (self._low_since_ms is not None
+                    and t_ms - self._low_since_ms >= CONTACT_HOLD_MS)):
+            self.in_contact = True
+            self._since_ms = t_ms
+            self._low_since_ms = None
+            return Verdict.CONTACT
         return Verdict.NONE
 
     def _land(self, reason: str) -> Verdict:

@@ -26,7 +26,7 @@ from quadinv_mav.control.paths import descent
 from quadinv_mav.control.trajectory import Piece, Trajectory
 from quadinv_mav.errors import QuadinvError
 from quadinv_mav.offboard.estimate import StateEstimate, latest_estimate
-from quadinv_mav.offboard.ground import IN_DESCENT_M_S, LiftoffDetector, TouchdownDetector, Verdict
+from quadinv_mav.offboard.ground import LiftoffDetector, TouchdownDetector, Verdict, in_descent
 from quadinv_mav.offboard.output import Setpoint
 from quadinv_mav.offboard.params import OffboardParams
 from quadinv_mav.offboard.pipeline import ControlPipeline, StepOutput
@@ -179,7 +179,7 @@ class Sequencer:
             # on the ground, idle: the controller stays as it was (nothing winds up) until
             # the touchdown is confirmed or vertical motion ends the contact
             self._touchdown(t, latest_estimate(tr, t), run, descending=True,
-                            thrust_n=self.idle.thrust_n, ref_z_nwu_m=math.nan)
+                            thrust_n=self.idle.thrust_n)
             return self.idle, None, False
         if not state.flying:
             return self.idle, None, False
@@ -209,14 +209,11 @@ class Sequencer:
         last = run.last
         if m.state in _DESCENDING and last is not None:
             r = last.reference
-            descending = (r.ref.vel_nwu_m_s[2] <= -IN_DESCENT_M_S
-                          and r.segment.startswith("land"))
-            if descending or run.touchdown.in_contact:
-                self._touchdown(t, est, run, descending=descending,
-                                thrust_n=last.setpoint.thrust_n,
-                                ref_z_nwu_m=r.ref.pos_nwu_m[2])
-                if not m.state.flying:  # ground contact or landed: idle from this tick on
-                    return self.idle, None, False
+            descending = (r.segment.startswith("land")
+                          and in_descent(r.ref.vel_nwu_m_s[2], r.ref.acc_nwu_m_s2[2]))
+            self._touchdown(t, est, run, descending=descending, thrust_n=last.setpoint.thrust_n)
+            if not m.state.flying:  # ground contact or landed: idle from this tick on
+                return self.idle, None, False
         if not m.state.controlled:
             return self.hover, None, False
         d = t - run.t0_s  # the law's time: the mission's (whole ms in lockstep, as reference)
@@ -231,13 +228,13 @@ class Sequencer:
         return out.setpoint, out, in_mission
 
     def _touchdown(self, t: float, est: StateEstimate, run: MissionRun, *, descending: bool,
-                   thrust_n: float, ref_z_nwu_m: float) -> None:
+                   thrust_n: float) -> None:
         """The touchdown detector's verdict at this tick, posted as a sequence event."""
         st = est.state
-        vz, z = (st.vel_nwu_m_s[2], st.pos_nwu_m[2]) if st is not None else (math.nan, math.nan)
+        vz = st.vel_nwu_m_s[2] if st is not None else math.nan
         det = run.touchdown
         v = det.update(round(t * 1e3), descending=descending, vz_m_s=vz, thrust_n=thrust_n,
-                       lag_m=z - ref_z_nwu_m, px4_landed=self.tracker.on_ground)
+                       px4_landed=self.tracker.on_ground)
         if v is Verdict.CONTACT:
             self.post(GroundContact())
         elif v is Verdict.CONTACT_LOST:

@@ -94,6 +94,16 @@ ROWS: list[tuple[State, type[Event], State, tuple[Action, ...]]] = [
     (S.LANDING, seq.Px4LandAccepted, S.PX4_LANDING, ()),
     (S.LANDING, seq.LandingFinished, S.DONE, ()),
     (S.PX4_LANDING, seq.LandingFinished, S.DONE, ()),
+    # touchdown as PX4 detects it: the mission's land segment, our descent
+    (S.MISSION, seq.GroundContact, S.GROUND_CONTACT, (A.MARK_COMPLETED,)),
+    (S.MISSION, seq.Touchdown, S.LANDED, (A.MARK_COMPLETED, A.WAIT_DISARM)),
+    (S.LANDING, seq.GroundContact, S.GROUND_CONTACT, ()),
+    (S.LANDING, seq.Touchdown, S.LANDED, (A.WAIT_DISARM,)),
+    (S.GROUND_CONTACT, seq.Touchdown, S.LANDED, (A.WAIT_DISARM,)),
+    (S.GROUND_CONTACT, seq.GroundContactLost, S.LANDING, (A.DESCEND, A.START_LANDING)),
+    (S.GROUND_CONTACT, seq.Px4LandAccepted, S.PX4_LANDING, ()),
+    (S.GROUND_CONTACT, seq.LandingFinished, S.DONE, ()),
+    (S.LANDED, seq.LandingFinished, S.DONE, ()),
 ]
 
 
