@@ -230,10 +230,10 @@ class Mission:
             else:
                 # at the land speed until touchdown, past the expected ground (LAND_BEYOND_M)
                 depth = max(pos[2] + h.ground_z_ned_m, 0.0) + LAND_BEYOND_M
-                curve, dur = descent(pos, seg.speed_m_s, depth)
+                down, dur = descent(pos, seg.speed_m_s, depth)
                 psi1 = psi
-                target = curve.sample(dur, dur)[0]
-                pieces.append(Piece(f"land{i}", t, dur, pos, target, psi, psi1, curve=curve))
+                target = down.sample(dur, dur)[0]
+                pieces.append(Piece(f"land{i}", t, dur, pos, target, psi, psi1, curve=down))
             t = pieces[-1].t1_s
             pos, psi = target, psi1
         return Trajectory(pieces)
