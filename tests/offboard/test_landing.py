@@ -38,7 +38,7 @@ OFFSET_ONLY = (("SIM_EST_MODE", 1.0), ("SIM_EST_DELAY_MS", 0.0), ("SIM_EST_VH_ST
 """The estimate model with everything off but the altitude offset and drift."""
 RATE_CLAMP_RAD_S = 6.0  # OffboardParams.max_roll_pitch_rate_rad_s
 IDLE_NORM = 0.05
-"""The autopilot's thrust setpoint counts as idle at or below this (we send 0.02)."""
+"""The autopilot's thrust setpoint counts as idle at or below this (the idle setpoint is 0)."""
 
 
 @dataclass
