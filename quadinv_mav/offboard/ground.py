@@ -16,27 +16,25 @@ not repeat): ``LIFTOFF_HEIGHT_M`` above the mission's start.
 estimate's altitude drifts (a barometer's drift moved the ground 0.5 m on a real PX4 SITL), so
 "z = 0" says nothing about where the ground is.
 
-- *ground contact* (``_get_ground_contact_state``): a descent is commanded (:func:`in_descent`:
+- *ground contact* (``_get_ground_contact_state``): in a commanded descent (:func:`in_descent`:
   the reference descends faster than ``IN_DESCENT_M_S``, PX4's ``_in_descend``, at its cruise
-  speed: while it still accelerates the vehicle lags it, and a false contact at the start of
-  the land segment's ramp dropped a vehicle at idle thrust for 0.12 s at 2.5 m, measured in
-  the emulator with the px4 estimate, 2026-12-18), the vehicle was seen descending faster
-  than ``IN_DESCENT_M_S`` during it (a vehicle still catching up with its reference is not
-  stopped by the ground: in the same flights it lagged its cruise by 0.15 m at 0.22 m/s,
-  braking at 1.4x its weight for the tilt of a turn) and now shows no vertical motion
-  (``|v_z|`` below ``LAND_VZ_MAX_M_S``, PX4's LNDMC_Z_VEL_MAX): for ``CONTACT_HOLD_MS`` with a
-  thrust command well below hover (below ``LOW_THRUST_FRACTION`` of the weight: PX4's
-  ``_has_low_throttle``), or below ``STOP_VZ_M_S`` at any thrust for as long. The second test
-  is ours: the
-  controller's rotor allocation keeps the collective thrust near hover while the attitude loop
-  asks for torque, and on the ground, where the vehicle cannot tilt, it does (measured in the
-  emulator with the px4 estimate, 2026-12-18: 10.2 N = 1.04 x the weight from 0.1 s after
-  touchdown on, the rate commands at their 6 rad/s clamp 0.1 s after it); in flight a vehicle
-  stops a descent its reference goes on with only by braking against the controller, which
-  drives it down. Its threshold is tighter than PX4's: a vehicle that lags its descending
-  reference can descend at PX4's 0.25 m/s in the air (measured 0.19-0.26 m/s estimated, 0.27
-  m/s true, at 0.76-0.96x its weight, behind a 0.5 m/s reference), and on the ground the
-  estimate's vertical velocity stayed within 0.12 m/s;
+  speed), after the vehicle was seen descending faster than ``IN_DESCENT_M_S``, no vertical
+  motion for ``CONTACT_HOLD_MS``: ``|v_z|`` below ``LAND_VZ_MAX_M_S`` (PX4's LNDMC_Z_VEL_MAX)
+  with a thrust command well below hover (below ``LOW_THRUST_FRACTION`` of the weight, PX4's
+  ``_has_low_throttle``), or below ``STOP_VZ_M_S`` at any thrust.
+
+  The cruise and the seen-descending tests keep a vehicle that lags its reference from counting
+  as stopped (measured in the emulator with the px4 estimate, 2026-12-18: a contact at the start
+  of the land segment's ramp dropped a vehicle at idle thrust for 0.12 s at 2.5 m; at the start
+  of the cruise a vehicle lagged it by 0.15 m at 0.22 m/s, braking at 1.4x its weight for the
+  tilt of a turn). The any-thrust test is ours: the controller's rotor allocation keeps the
+  collective near hover while the attitude loop asks for torque, and on the ground, where the
+  vehicle cannot tilt, it does (10.2 N = 1.04x the weight from 0.1 s after touchdown on, the
+  rate commands at their 6 rad/s clamp 0.1 s after it); in flight a vehicle stops a descent its
+  reference goes on with only by braking against the controller. Its threshold is tighter than
+  PX4's: a vehicle behind its 0.5 m/s reference descended at 0.19-0.26 m/s (estimated; 0.27 m/s
+  true) at 0.76-0.96x its weight, while on the ground the estimate's vertical velocity stayed
+  within 0.12 m/s;
 - *landed*: ground contact, the vertical-motion threshold widened 2.5x as PX4 does once maybe
   landed, for ``TOUCHDOWN_HOLD_MS`` more; or PX4's own landed state (EXTENDED_SYS_STATE
   ON_GROUND, counted only after it was seen in the air) held ``PX4_LANDED_GRACE_MS`` during a
@@ -72,8 +70,8 @@ CONTACT_VZ_WIDEN = 2.5
 thresholds the same way once maybe landed: the estimate's v_z is noisy on the ground)."""
 LOW_THRUST_FRACTION = 0.5
 """Thrust command well below hover: below this fraction of the vehicle's weight. In flight a
-thrust of half the weight accelerates the vehicle down at g/2, so it cannot last
-``CONTACT_HOLD_MS`` without vertical motion."""
+thrust of half the weight accelerates the vehicle down at g/2: a vehicle seen descending does
+not stop at it."""
 CONTACT_HOLD_MS = 40
 """Ground-contact evidence must hold this long before the thrust idles, ms (the estimate's
 vertical velocity shows a touchdown 25-40 ms late with the emulator's px4 estimate, and the
