@@ -213,7 +213,8 @@ class Sequencer:
         tr, run, pipeline = self.tracker, self.run, self.pipeline
         if state is _GROUND_CONTACT and run is not None:
             # on the ground, idle: the controller stays as it was (nothing winds up) until
-            # the touchdown is confirmed or vertical motion ends the contact
+            # the touchdown is confirmed or vertical motion ends the contact; the estimate as
+            # it came (the latency prediction would integrate the idle thrust into a fall)
             self._touchdown(t, latest_estimate(tr, t), run, descending=True,
                             thrust_n=self.idle.thrust_n)
             return self.idle, None, False
