@@ -97,8 +97,13 @@ def test_the_land_segment_lands_on_a_ground_half_a_metre_above_the_expected_one(
     v.until(State.GROUND_CONTACT)
     assert v.tracker.pos_ned_m == (0.0, 0.0, -0.5)
     assert v.seq.outcome.mission_completed  # the land segment met the ground
-    # idle at once, and the controller no longer runs on the ground
+    # idle at once, and the controller no longer runs on the ground: its integrators and its
+    # disturbance observer keep what they had at the contact
+    law = v.seq.pipeline.law  # type: ignore[union-attr]
+    frozen = (law.integrals, law.disturbance_estimate_nwu_m_s2)  # type: ignore[attr-defined]
+    assert any(x != 0.0 for x in frozen[0])
     assert all(not v.tick() for _ in range(10))
+    assert (law.integrals, law.disturbance_estimate_nwu_m_s2) == frozen  # type: ignore[attr-defined]
     held = v.until(State.LANDED)
     assert 0.25 < held < 0.31  # TOUCHDOWN_HOLD_MS after the contact
     assert texts(v)[-2:] == ["ground contact: thrust idle, controller frozen",
