@@ -25,7 +25,7 @@ from quadinv_mav.control.mission import LAND_BEYOND_M, LandSegment, Mission
 from quadinv_mav.control.paths import descent
 from quadinv_mav.control.trajectory import Piece, Trajectory
 from quadinv_mav.errors import QuadinvError
-from quadinv_mav.offboard.estimate import StateEstimate, latest_estimate
+from quadinv_mav.offboard.estimate import latest_estimate
 from quadinv_mav.offboard.ground import LiftoffDetector, TouchdownDetector, Verdict, in_descent
 from quadinv_mav.offboard.hover import HoverThrustStage
 from quadinv_mav.offboard.output import RatesMapper, Setpoint
@@ -213,10 +213,8 @@ class Sequencer:
         tr, run, pipeline = self.tracker, self.run, self.pipeline
         if state is _GROUND_CONTACT and run is not None:
             # on the ground, idle: the controller stays as it was (nothing winds up) until
-            # the touchdown is confirmed or vertical motion ends the contact; the estimate as
-            # it came (the latency prediction would integrate the idle thrust into a fall)
-            self._touchdown(t, latest_estimate(tr, t), run, descending=True,
-                            thrust_n=self.idle.thrust_n)
+            # the touchdown is confirmed or vertical motion ends the contact
+            self._touchdown(t, run, descending=True, thrust_n=self.idle.thrust_n)
             return self.idle, None, False
         if not state.flying:
             return self.idle, None, False
@@ -254,7 +252,7 @@ class Sequencer:
             r = last.reference
             descending = (r.segment.startswith("land")
                           and in_descent(r.ref.vel_nwu_m_s[2], r.ref.acc_nwu_m_s2[2]))
-            self._touchdown(t, est, run, descending=descending, thrust_n=last.setpoint.thrust_n)
+            self._touchdown(t, run, descending=descending, thrust_n=last.setpoint.thrust_n)
             if not m.state.flying:  # ground contact or landed: idle from this tick on
                 return self.idle, None, False
         if not m.state.controlled:
@@ -270,14 +268,17 @@ class Sequencer:
                       and t_traj <= reference.trajectory.duration_s)
         return out.setpoint, out, in_mission
 
-    def _touchdown(self, t: float, est: StateEstimate, run: MissionRun, *, descending: bool,
+    def _touchdown(self, t: float, run: MissionRun, *, descending: bool,
                    thrust_n: float) -> None:
-        """The touchdown detector's verdict at this tick, posted as a sequence event."""
-        st = est.state
-        vz = st.vel_nwu_m_s[2] if st is not None else math.nan
+        """The touchdown detector's verdict at this tick, posted as a sequence event. It reads
+        the vertical velocity as the telemetry gave it, not the latency prediction's: that
+        integrates our commands as if the vehicle flew, and on the ground it does not (with 50
+        ms of telemetry latency the predicted fall hid the stop until PX4's landed state)."""
+        tr = self.tracker
+        vz = tr.vel_ned_m_s[2] if tr.has_state else math.nan
         det = run.touchdown
         v = det.update(round(t * 1e3), descending=descending, vz_m_s=vz, thrust_n=thrust_n,
-                       px4_landed=self.tracker.on_ground)
+                       px4_landed=tr.on_ground)
         if v is Verdict.CONTACT:
             self.post(GroundContact())
         elif v is Verdict.CONTACT_LOST:
