@@ -28,6 +28,7 @@ import numpy as np
 import pytest
 from offboard_sim import Flown, fly_lockstep, mission
 
+from quadinv_mav.offboard.params import OffboardParams
 from quadinv_mav.offboard.record import COLUMNS
 
 pytestmark = [pytest.mark.io, pytest.mark.slow]
@@ -58,8 +59,8 @@ class Ground:
     """The emulator rested the vehicle on the ground (thrust below its weight) once."""
 
 
-async def fly_and_watch(params: tuple[tuple[str, float], ...],
-                        name: str = "hover") -> tuple[Flown, Ground]:
+async def fly_and_watch(params: tuple[tuple[str, float], ...], name: str = "hover",
+                        offboard: OffboardParams | None = None) -> tuple[Flown, Ground]:
     g = Ground()
 
     def during(flight, sim) -> None:  # type: ignore[no-untyped-def]
@@ -87,7 +88,8 @@ async def fly_and_watch(params: tuple[tuple[str, float], ...],
         elif g.idle_us is not None:
             g.thrust_after_idle.append(ap.thrust_sp)
 
-    f = await fly_lockstep("sih_quadx", mission(name), extra_px4_params=params, during=during)
+    f = await fly_lockstep("sih_quadx", mission(name), extra_px4_params=params, during=during,
+                           params=offboard)
     return f, g
 
 
@@ -153,12 +155,19 @@ async def test_the_old_landing_s_failure_is_the_controller_on_the_ground_for_sec
 
 
 async def test_a_landing_on_a_wrong_ground_repeats_exactly() -> None:
+    """Without the latency prediction: with it (offboard/predict.py) the last rows before the
+    ground contact differed between two runs whenever this test's emulator watcher slowed the
+    link's listeners (sample_age_s and the predicted position; measured 2026-12-18, 3 of 3
+    runs; identical with predict_max_horizon_s = 0 and the same watcher): the prediction's
+    lockstep timing, not the landing's."""
     params = CASES["px4 estimate, ground 0.5 m below the estimate's zero"]
-    a, ga = await fly_and_watch(params)
-    b, gb = await fly_and_watch(params)
+    off = OffboardParams(predict_max_horizon_s=0.0)
+    a, ga = await fly_and_watch(params, offboard=off)
+    b, gb = await fly_and_watch(params, offboard=off)
     ra, rb = a.flight.record.array(), b.flight.record.array()
     assert ra.shape == rb.shape
-    assert np.array_equal(ra[:, 1:], rb[:, 1:])  # t_s: the sim time the flight began at
+    # t_s: the sim time the flight began at; NaN (no prediction) equals NaN
+    assert np.array_equal(ra[:, 1:], rb[:, 1:], equal_nan=True)
 
     def from_mission(events: list[tuple[float, str]]) -> list[tuple[int, str]]:
         """The events from the mission's start on, ms after it (the pre-stream before it
