@@ -109,7 +109,8 @@ def test_a_fly_tlog_at_the_default_path_is_read_by_pymavlink_tools_and_reflies_i
     assert mlog._count == reader.stats.messages
     assert {"HEARTBEAT", "SET_ATTITUDE_TARGET", "ATTITUDE_QUATERNION"} <= set(mlog.messages)
     modes = [m[0] for m in mlog.flightmode_list()]
-    assert "OFFBOARD" in modes and modes.index("OFFBOARD") < len(modes) - 1  # then land
+    # the land segment lands in offboard (our touchdown, then PX4's auto-disarm): no AUTO.LAND
+    assert modes[-1] == "OFFBOARD"
     # re-flight: the same mission flown again (demo's emulator, lockstep) sends the same
     # mission setpoints as this `fly` did against `sim`
     again = subprocess.run([sys.executable, "-m", "quadinv_mav.cli.main", "replay", str(path),

@@ -277,7 +277,8 @@ async def test_a_commanded_mission_that_ends_with_a_landing_ends_the_flight(
     assert result.landed and result.disarmed and result.failsafe == ""
     assert f.flight.phase == "done"
     assert math.dist(f.sim.truth.position_ned_m[:2], spot[:2]) < 0.3  # landed there
-    assert any("commanded mission complete" in what for _, what in f.flight.events)
+    # its land segment ended at our own touchdown (offboard/ground.py), not at a height
+    assert any(what.startswith("touchdown: ") for _, what in f.flight.events)
 
 
 async def test_a_vehicle_the_autopilot_disarms_in_flight_ends_its_flight(broker: Broker) -> None:
