@@ -180,9 +180,10 @@ class InProcessFlight(SimTimeRequests):
             sp, pace = self._last_sp, False
         if self._landing:
             # Flight._land_and_disarm starts as soon as the sequence task runs: before this
-            # tick's setpoint is answered
+            # tick's setpoint is answered (unless our own descent already touched down)
             self._landing = False
-            self.seq.descend_to(self.cfg.mission.header.ground_z_ned_m)
+            if self.seq.state is not sq.State.LANDED:
+                self.seq.descend(self.cfg.mission.header.ground_z_ned_m)
         assert self.target is not None
         self.link.send(*wire(self.mapper.mode, sp, t, self.target))
         self.monitor.record_send(t, time.monotonic(), None, pace=pace)
@@ -203,7 +204,8 @@ class InProcessFlight(SimTimeRequests):
             self._after_quantum.append(lambda: self._try_mode("hold"))
         elif a is sq.Action.HOLD_STREAM:
             self._land_hold = True  # no setpoint until AUTO.LAND is answered
-        elif (a is sq.Action.START_LANDING or a is sq.Action.ABORT) and not self._land_event:
+        elif (a is sq.Action.START_LANDING or a is sq.Action.ABORT
+              or a is sq.Action.WAIT_DISARM) and not self._land_event:
             self._land_event = True
             self._landing = a is sq.Action.START_LANDING and self.seq.run is not None
 
@@ -367,21 +369,22 @@ class InProcessFlight(SimTimeRequests):
             self.seq.post(sq.LandingFinished())
             return
         deadline = self.clock.now() + p.land_timeout_s
-        held = self._land_hold
-        self._held += held
-        try:
-            self._set_mode("land")
-            self.seq.post(sq.Px4LandAccepted())
-        except QuadinvError as exc:
-            log.warning("AUTO.LAND not taken (%s): descending in offboard", exc)
-        finally:
-            self._held -= held
-            self._land_hold = False
+        if self.seq.state is not sq.State.LANDED:  # else our descent touched down
+            held = self._land_hold
+            self._held += held
+            try:
+                self._set_mode("land")
+                self.seq.post(sq.Px4LandAccepted())
+            except QuadinvError as exc:
+                log.warning("AUTO.LAND not taken (%s): descending in offboard", exc)
+            finally:
+                self._held -= held
+                self._land_hold = False
         t_ground: float | None = None
         while self.clock.now() < deadline:
             if not tr.armed and tr.heartbeat_seen:
                 break
-            if tr.on_ground:
+            if tr.on_ground or self.seq.state is sq.State.LANDED:
                 now = self.clock.now()
                 t_ground = t_ground if t_ground is not None else now
                 if now - t_ground > DISARM_AFTER_GROUND_S:

@@ -93,6 +93,15 @@ def run_controller(tl: StateTimeline, *, vehicle: Any, gains: Any, limits: Any =
     return out
 
 
+def _tracking_err_m(pos_nwu_m: np.ndarray, ref_nwu_m: np.ndarray) -> np.ndarray:
+    """|reference - position| where the reference is not below the lowest point the vehicle
+    reached (the ground it stood on): a land segment's reference goes on below the ground
+    until the flight detects the touchdown (offboard/ground.py), which is no tracking error."""
+    ground_up = float(np.nanmin(pos_nwu_m[:, 2]))
+    keep = ref_nwu_m[:, 2] >= ground_up - 0.01
+    return np.asarray(np.linalg.norm(pos_nwu_m[keep] - ref_nwu_m[keep], axis=1))
+
+
 def compare(tel: Telemetry, tl: StateTimeline, out: dict[str, np.ndarray]) -> dict[str, Any]:
     """Statistics of controller vs autopilot vs vehicle on the grid."""
     t = tl.t_s
@@ -105,8 +114,7 @@ def compare(tel: Telemetry, tl: StateTimeline, out: dict[str, np.ndarray]) -> di
         "thrust_norm_mean": _r(float(np.nanmean(out["thrust_norm"]))),
         "thrust_n_mean": _r(float(np.nanmean(out["thrust_n"]))),
         "tau_nm_rms": [_r(_rms(out["tau_nm"][:, i]), 5) for i in range(3)],
-        "ref_tracking_rms_m": _r(_rms(np.linalg.norm(tl.pos_nwu_m - out["ref_pos_nwu_m"],
-                                                     axis=1))),
+        "ref_tracking_rms_m": _r(_rms(_tracking_err_m(tl.pos_nwu_m, out["ref_pos_nwu_m"]))),
         "controller_vs_vehicle_roll_pitch_rms_deg": [
             _deg_rms(out["euler_d_rad"][:, i] - tl.euler_rad[:, i])
             for i in range(2)],

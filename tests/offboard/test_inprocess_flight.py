@@ -64,14 +64,11 @@ async def test_an_inprocess_flight_gives_the_udp_lockstep_record_bit_for_bit() -
 
 
 async def test_an_inprocess_flight_under_telemetry_latency_flies_as_over_udp() -> None:
-    # 12 ms of latency on everything the emulator sends: the ACK of AUTO.LAND cannot come
-    # while the stream is held (simulated time stands still), so both land in offboard
+    # 12 ms of latency on everything the emulator sends
     lat = (("SIM_FI_LAT_MS", 12.0),)
-    # without the latency prediction (offboard/predict.py): it integrates over absolute
-    # flight-clock instants, so under latency its rounding depends on the simulated instant
-    # the flight began at, and no two lockstep flights repeat bit for bit (in process, one
-    # begun 4.936 s later differs from the first controlled row on)
-    p = OffboardParams(predict_max_horizon_s=0.0)
+    # with the latency prediction (offboard/predict.py, on whole microseconds: the same from
+    # any start instant)
+    p = OffboardParams()
     ours, res, _ = fly_inprocess("paper", "hover", lat, p)
     udp = await fly_lockstep("paper", mission("hover"), extra_px4_params=lat, params=p)
     a, b = ours.record.array(), udp.flight.record.array()
@@ -79,14 +76,13 @@ async def test_an_inprocess_flight_under_telemetry_latency_flies_as_over_udp() -
     # on wall-clock scheduling under load (at load 12 two UDP flights differed in their last
     # 9 of 5,631 rows, and had 5,630-5,632): the rows up to 0.2 s before the end are the same
     n = min(len(a), len(b)) - 50
-    assert n > 5500 and abs(len(a) - len(b)) <= 5
+    assert n > 4500 and abs(len(a) - len(b)) <= 5
     assert np.array_equal(a[:n, 1:], b[:n, 1:], equal_nan=True)
     texts = [e for _, e in mission_events(ours.events)]
-    assert "AUTO.LAND accepted" not in texts and "land: mission complete" in texts
+    # the land segment ends on our own touchdown (offboard/ground.py): no AUTO.LAND to wait for
+    assert "AUTO.LAND accepted" not in texts and any(e.startswith("touchdown") for e in texts)
     assert texts == [e for _, e in mission_events(udp.flight.events)]
     assert res.mission_completed and res.disarmed
-    # the latency shows in the flight: our own descent flew (rows after the mission's end)
-    assert (a[:, 1] < 0.5).sum() > 100
 
 
 def test_an_inprocess_flight_under_telemetry_loss_repeats_exactly() -> None:
