@@ -68,6 +68,7 @@ from quadinv_mav.offboard.reporting import EventLog, StepReporter
 from quadinv_mav.offboard.result import FlightConfig as FlightConfig
 from quadinv_mav.offboard.result import FlightResult as FlightResult
 from quadinv_mav.offboard.result import Outcome, summarize
+from quadinv_mav.offboard.retry import RetryPolicy, armed_is, custom_mode_is
 from quadinv_mav.offboard.sequencer import Sequencer
 from quadinv_mav.offboard.stream import SetpointStream
 from quadinv_mav.offboard.telemetry import TelemetryTracker
@@ -171,7 +172,7 @@ class Flight:
             self._spawn(self._request_mode("hold"), "px4 hold")
         elif a is sq.Action.HOLD_STREAM:
             # the hand-over to PX4's land at the very tick of the decision: simulated time
-            # stands still (no setpoint) until the land command is answered
+            # stands still (no setpoint) until the land command is sent
             if self.clock.lockstep and not self.autopilot.land_hold:
                 self.autopilot.land_hold = True
                 self.stream.hold()
@@ -179,18 +180,36 @@ class Flight:
             self._land_event.set()
 
     def _on_command_ack(self, msg: Any) -> None:
-        """The flight-clock time at which the autopilot accepted ARM (parsed in order with
-        the lockstep tick acknowledgements, so it is the simulated instant of arming)."""
-        if (msg.get_type() == "COMMAND_ACK"
-                and msg.command == mavlink2.MAV_CMD_COMPONENT_ARM_DISARM
-                and msg.result == mavlink2.MAV_RESULT_ACCEPTED and self.target is not None
-                and msg.get_srcSystem() == self.target.sysid
-                and self.machine.state is sq.State.ARMING and self.seq.mission_t0_s is None):
+        """The flight-clock time at which the autopilot accepted ARM or AUTO.LAND (parsed in
+        order with the lockstep tick acknowledgements, so it is the simulated instant): its
+        COMMAND_ACK, or the first heartbeat showing it done when the ACKs were lost."""
+        ap = self.autopilot
+        if ap.target is None or msg.get_srcSystem() != ap.target.sysid:
+            return
+        kind = msg.get_type()
+        state = self.machine.state
+        if kind == "COMMAND_ACK":
+            if msg.result != mavlink2.MAV_RESULT_ACCEPTED:
+                return
+            arm = (msg.command == mavlink2.MAV_CMD_COMPONENT_ARM_DISARM
+                   and state is sq.State.ARMING and "arm" in ap.asked)
+            mode = ap.mode_asked if msg.command == mavlink2.MAV_CMD_DO_SET_MODE else ""
+            if arm or mode:
+                self.tracker.note_accepted(armed=True if arm else None,
+                                           mode=px4.MODES[mode] if mode else None)
+            land = mode == "land"
+        elif kind == "HEARTBEAT" and msg.get_srcComponent() == ap.target.compid:
+            arm, land = armed_is(True)(msg), custom_mode_is(*px4.MODES["land"])(msg)
+        else:
+            return
+        if arm and "arm" in ap.asked and state is sq.State.ARMING and self.seq.mission_t0_s is None:
             # Handled here, in the listener, not when the sequence task resumes: in lockstep
             # this is the simulated instant of arming (the autopilot answers commands without
             # advancing time, in order with the tick acknowledgements), so the mission's first
             # tick does not depend on wall-clock scheduling.
             self._post(sq.ArmAccepted())
+        elif land and "land" in ap.asked and state is sq.State.LANDING:
+            self._post(sq.Px4LandAccepted())
 
     # --- VehicleCommander --------------------------------------------------------------------
     @property
@@ -326,16 +345,20 @@ class Flight:
             self.mapper)
         self.seq.predictor = predictor_for(self.cfg.vehicle, self.mapper,
                                            p.predict_max_horizon_s, self.clock.lockstep)
-        await px4.set_mode(link, target, "offboard", self.tracker)
+        retry = RetryPolicy.from_params(p)
+        ap.mode_asked = "offboard"
+        await px4.set_mode(link, target, "offboard", self.tracker, clock=self.clock,
+                           policy=retry)
         try:
-            await px4.arm(link, target, self.tracker)
+            ap.asked.add("arm")
+            await px4.arm(link, target, self.tracker, clock=self.clock, policy=retry)
         except LinkError:
-            # no ACK at all: the vehicle may have armed all the same (the ACKs were lost);
-            # it is still on the ground, so disarm (harmless if it did not arm) and fail
+            # no ACK and no armed heartbeat until the deadline: the vehicle may have armed
+            # all the same; it is still on the ground, so disarm (harmless if it did not arm)
             log.error("no answer to ARM: disarming in case it armed")
             self._post(sq.ArmFailed("no answer to ARM"))  # idle; a late ARM ACK starts nothing
             with contextlib.suppress(QuadinvError):
-                await px4.disarm(link, target)
+                await px4.disarm(link, target, clock=self.clock, policy=retry)
             raise
         # The control loop starts the mission at its first tick after the autopilot armed
         # (_on_command_ack posted the instant); a fallback if that ACK was not seen.
@@ -368,7 +391,13 @@ class Flight:
         self.seq.descend_to(self.cfg.mission.header.ground_z_ned_m)
         deadline = self.clock.now() + self.p.land_timeout_s
         try:
-            await px4.set_mode(self.link, target, "land", self.tracker)
+            # the stream held at the decision's tick (lockstep) flows again once the command
+            # is out: it takes effect at that tick, and time moves while its answer comes
+            self.autopilot.asked.add("land")
+            self.autopilot.mode_asked = "land"
+            await px4.set_mode(self.link, target, "land", self.tracker, clock=self.clock,
+                               policy=RetryPolicy.from_params(self.p),
+                               on_sent=self._release_land_hold)
             self._post(sq.Px4LandAccepted())
         except QuadinvError as exc:
             log.warning("AUTO.LAND not taken (%s): descending in offboard", exc)
@@ -404,8 +433,10 @@ class Flight:
 
     async def _request_mode(self, mode: str) -> None:
         assert self.target is not None
+        self.autopilot.mode_asked = mode
         try:
-            await px4.set_mode(self.link, self.target, mode, self.tracker)
+            await px4.set_mode(self.link, self.target, mode, self.tracker, clock=self.clock,
+                               policy=RetryPolicy.from_params(self.p))
         except QuadinvError as exc:
             log.warning("%s", exc)
 
@@ -430,5 +461,9 @@ class _Autopilot:
     preflight: list[Finding] = field(default_factory=list)
     disturbance_case: int = 0
     land_hold: bool = False
-    """Lockstep: the stream is held until AUTO.LAND is answered."""
+    """Lockstep: the stream is held until AUTO.LAND is sent."""
+    asked: set[str] = field(default_factory=set)
+    """Commands sent whose acceptance the listener posts ("arm", "land")."""
+    mode_asked: str = ""
+    """The mode of the newest DO_SET_MODE of the flight's tasks (its ACK names no mode)."""
 

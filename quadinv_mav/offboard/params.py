@@ -56,6 +56,15 @@ class OffboardParams:
     lockstep_silence_s: float = param(
         "Lockstep: wall time without any tick acknowledgement after which the emulator counts "
         "as gone and the flight ends with an error", unit="s", default=5.0, min=0.5, max=60.0)
+    command_deadline_s: float = param(
+        "Flight-clock time an arming or mode command is re-sent for before it fails (a lossy "
+        "link gets as many tries as fit; a heartbeat showing it done also ends it)", unit="s",
+        default=10.0, min=0.5, max=120.0)
+    command_resend_s: float = param(
+        "Wait for a command's answer before its first re-send (each next wait 1.5 times "
+        "longer)", unit="s", default=0.25, min=0.01, max=10.0)
+    command_resend_max_s: float = param("Longest wait between two sends of a command",
+                                        unit="s", default=1.0, min=0.01, max=30.0)
     land_timeout_s: float = param("Clock time allowed for landing and disarming", unit="s",
                                   default=60.0, min=1.0, max=600.0)
 

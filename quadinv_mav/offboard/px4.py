@@ -6,6 +6,7 @@ Modes: custom_mode main/sub as PX4 (OFFBOARD 6/0, AUTO.LOITER "Hold" 4/3, AUTO.L
 from __future__ import annotations
 
 import logging
+from collections.abc import Callable
 from typing import Any
 
 from quadinv_mav.errors import FlightError
@@ -13,6 +14,8 @@ from quadinv_mav.mavlink.commands import command_long, result_name
 from quadinv_mav.mavlink.dialect import mavlink2
 from quadinv_mav.mavlink.discovery import Target
 from quadinv_mav.mavlink.link import MavLink
+from quadinv_mav.offboard.clock import LockstepClock, WallClock
+from quadinv_mav.offboard.retry import RetryPolicy, armed_is, command_until, custom_mode_is
 from quadinv_mav.offboard.telemetry import TelemetryTracker, px4_version
 
 log = logging.getLogger(__name__)
@@ -30,11 +33,25 @@ def autopilot_said(tracker: TelemetryTracker | None) -> str:
 
 
 async def set_mode(link: MavLink, target: Target, mode: str,
-                   tracker: TelemetryTracker | None = None) -> Any:
-    """DO_SET_MODE to a PX4 mode; :class:`FlightError` unless ACCEPTED."""
+                   tracker: TelemetryTracker | None = None, *,
+                   clock: WallClock | LockstepClock | None = None,
+                   policy: RetryPolicy | None = None,
+                   on_sent: Callable[[], None] | None = None) -> Any:
+    """DO_SET_MODE to a PX4 mode; :class:`FlightError` unless ACCEPTED. With ``clock`` and
+    ``policy``: re-sent until the deadline, and a heartbeat in the mode counts as accepted
+    (``offboard/retry.py``; returns None then)."""
     main, sub = MODES[mode]
-    ack = await command_long(link, target, mavlink2.MAV_CMD_DO_SET_MODE, _CUSTOM, main, sub)
-    if ack.result != mavlink2.MAV_RESULT_ACCEPTED:
+    args = (_CUSTOM, main, sub)
+    if clock is not None and policy is not None:
+        out = await command_until(link, target, clock, policy, mavlink2.MAV_CMD_DO_SET_MODE,
+                                  *args, heartbeat_done=custom_mode_is(main, sub),
+                                  on_sent=on_sent)
+        ack = out.ack
+    else:
+        ack = await command_long(link, target, mavlink2.MAV_CMD_DO_SET_MODE, *args)
+        if on_sent is not None:
+            on_sent()
+    if ack is not None and ack.result != mavlink2.MAV_RESULT_ACCEPTED:
         hint = ""
         if mode == "offboard":
             hint = (" (PX4 needs a setpoint stream for more than 1 s before offboard, "
@@ -44,15 +61,33 @@ async def set_mode(link: MavLink, target: Target, mode: str,
     return ack
 
 
-async def arm(link: MavLink, target: Target, tracker: TelemetryTracker | None = None) -> None:
-    ack = await command_long(link, target, mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, 1)
-    if ack.result != mavlink2.MAV_RESULT_ACCEPTED:
+async def arm(link: MavLink, target: Target, tracker: TelemetryTracker | None = None, *,
+              clock: WallClock | LockstepClock | None = None,
+              policy: RetryPolicy | None = None) -> None:
+    """ARM; :class:`FlightError` when refused, :class:`LinkError` when nothing answered (with
+    ``clock`` and ``policy``: until the deadline, a heartbeat showing armed is success)."""
+    if clock is not None and policy is not None:
+        ack = (await command_until(link, target, clock, policy,
+                                   mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, 1,
+                                   heartbeat_done=armed_is(True))).ack
+    else:
+        ack = await command_long(link, target, mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    if ack is not None and ack.result != mavlink2.MAV_RESULT_ACCEPTED:
         raise FlightError(f"arming refused: {result_name(ack.result)}{autopilot_said(tracker)}")
 
 
-async def disarm(link: MavLink, target: Target) -> bool:
-    ack = await command_long(link, target, mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, 0)
-    return bool(ack.result == mavlink2.MAV_RESULT_ACCEPTED)
+async def disarm(link: MavLink, target: Target, *,
+                 clock: WallClock | LockstepClock | None = None,
+                 policy: RetryPolicy | None = None) -> bool:
+    """DISARM: whether it was accepted (or, with ``clock`` and ``policy``, a heartbeat showed
+    the vehicle disarmed)."""
+    if clock is not None and policy is not None:
+        ack = (await command_until(link, target, clock, policy,
+                                   mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, 0,
+                                   heartbeat_done=armed_is(False))).ack
+    else:
+        ack = await command_long(link, target, mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, 0)
+    return ack is None or bool(ack.result == mavlink2.MAV_RESULT_ACCEPTED)
 
 
 async def request_autopilot_version(link: MavLink, target: Target,

@@ -209,6 +209,17 @@ class TelemetryTracker:
         self.main_mode = (m.custom_mode >> 16) & 0xFF
         self.sub_mode = (m.custom_mode >> 24) & 0xFF
 
+    def note_accepted(self, *, armed: bool | None = None,
+                      mode: tuple[int, int] | None = None) -> None:
+        """The autopilot accepted ARM/DISARM or a mode (its COMMAND_ACK): the state it shows
+        from now until a heartbeat says otherwise. Under loss the next heartbeat may be
+        seconds away, and the mission monitor must not read the one before the command as a
+        disarm or a mode change."""
+        if armed is not None:
+            self.armed = armed
+        if mode is not None:
+            self.main_mode, self.sub_mode = mode
+
     def _extended_sys_state(self, m: Any) -> None:
         self.landed_state = m.landed_state
 

@@ -7,7 +7,7 @@ import pytest
 from offboard_sim import fly_lockstep, mission
 from pymavlink.dialects.v20 import common as mavlink2
 
-from quadinv_mav.errors import FlightError, LinkError
+from quadinv_mav.errors import FlightError
 from quadinv_mav.offboard.flight import Flight
 from quadinv_mav.offboard.params import OffboardParams
 from quadinv_mav.offboard.record import COLUMNS
@@ -176,33 +176,6 @@ async def test_a_lossy_link_still_flies_hover_within_2_cm(fault: tuple[str, floa
     r = f.result
     assert r.mission_completed and r.landed and r.disarmed and not r.failsafe
     assert all(e <= 2 * CM for e in r.rms_pos_err_m), r.rms_pos_err_m
-
-
-async def test_arming_without_any_ack_disarms_the_vehicle_and_fails_clearly() -> None:
-    # every ARM ACK lost while arming: the autopilot armed, we cannot know; we disarm it
-    arm_disarm = mavlink2.MAV_CMD_COMPONENT_ARM_DISARM
-    armed_seen: list[bool] = []
-
-    def lose_arm_acks(flight: Flight, sim: SimBridge) -> None:
-        armed_seen.append(sim.armed)
-        link = flight.link
-        if getattr(link, "_lossy", False):
-            return
-        deliver = link._dispatch
-
-        def dispatch(msg: object) -> None:
-            if (flight.phase == "arming" and msg.get_type() == "COMMAND_ACK"  # type: ignore[attr-defined]
-                    and msg.command == arm_disarm):  # type: ignore[attr-defined]
-                return
-            deliver(msg)
-
-        link._dispatch = dispatch  # type: ignore[method-assign]
-        link._lossy = True  # type: ignore[attr-defined]
-
-    with pytest.raises(LinkError, match="COMPONENT_ARM_DISARM: no COMMAND_ACK"):
-        await fly_lockstep("sih_quadx", mission("hover"), during=lose_arm_acks)
-    assert any(armed_seen)  # it did arm
-    assert armed_seen[-1] is False  # and was disarmed before the flight gave up
 
 
 async def test_a_rate_above_the_lockstep_quantum_rate_is_refused_before_arming() -> None:
