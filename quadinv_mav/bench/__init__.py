@@ -4,4 +4,5 @@ Each section module defines ``run(quick: bool) -> dict[str, object]`` returning 
 it owns (for example ``controller_step_us``); the command merges them into one object.
 """
 
-SECTIONS: tuple[str, ...] = ("controller", "sim", "loop", "replay", "mqtt", "campaign")
+SECTIONS: tuple[str, ...] = ("controller", "sim", "loop", "replay", "mqtt", "campaign",
+                             "faults")

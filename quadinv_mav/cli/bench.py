@@ -13,7 +13,8 @@ from quadinv_mav.bench import SECTIONS
 
 
 def register(sub: Any) -> None:
-    p = sub.add_parser("bench", help="run the benchmarks (controller step, sim RTF, loop, replay)")
+    p = sub.add_parser("bench", help="run the benchmarks (controller step, sim RTF, loop, "
+                       "replay, MQTT, campaign, link faults)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--only", action="append", choices=SECTIONS, help="run only these sections")
     p.add_argument("--quick", action="store_true", help="fewer iterations (smoke run)")

@@ -43,6 +43,9 @@ def add_flight_arguments(p: argparse.ArgumentParser, *, mission_default: str | N
                    help="rates: SET_ATTITUDE_TARGET body rates + thrust (default); actuators: "
                         "SET_ACTUATOR_CONTROL_TARGET (emulator or PX4 <= 1.13)")
     p.add_argument("--rate", type=float, default=None, help="control loop rate, Hz (250)")
+    p.add_argument("--command-deadline", type=float, default=None, metavar="S",
+                   help="re-send arming and mode commands for this long before failing (10 s; "
+                        "a heartbeat showing them done also ends it; docs/OFFBOARD.md)")
     p.add_argument("--backend", choices=("pymavlink", "mavsdk"), default="pymavlink",
                    help="MAVLink implementation (mavsdk: MAVSDK's Offboard set_attitude_rate)")
     p.add_argument("--offboard", default=None, metavar="FILE",
@@ -95,6 +98,20 @@ def _gains_file(args: argparse.Namespace, vehicle_name: str) -> Path:
     return gains_path("paper")
 
 
+def _replace_checked(params: OffboardParams, name: str, flag: str, value: float
+                     ) -> OffboardParams:
+    """``params`` with ``name`` = ``value`` from a command-line flag, checked against the
+    parameter's range (a clear error naming the flag)."""
+    import dataclasses
+
+    from quadinv_mav.config.spec import ConfigError, param_info
+    info = param_info(OffboardParams, name)
+    assert info is not None and info.min is not None and info.max is not None
+    if not info.min <= value <= info.max:
+        raise ConfigError(f"{flag}: {value:g} {info.unit} must be in {info.min:g}..{info.max:g}")
+    return dataclasses.replace(params, **{name: float(value)})
+
+
 def flight_config(args: argparse.Namespace) -> FlightConfig:
     """FlightConfig from the parsed options (validated files, clear errors)."""
     vehicle = load_vehicle(vehicle_path(args.vehicle))
@@ -109,6 +126,9 @@ def flight_config(args: argparse.Namespace) -> FlightConfig:
         if not info.min <= args.rate <= info.max:
             raise ConfigError(f"--rate: {args.rate:g} Hz must be in {info.min:g}..{info.max:g}")
         params = dataclasses.replace(params, rate_hz=float(args.rate))
+    deadline = getattr(args, "command_deadline", None)
+    if deadline is not None:
+        params = _replace_checked(params, "command_deadline_s", "--command-deadline", deadline)
     target_sysid = getattr(args, "target_sysid", None)
     if target_sysid is not None and not 1 <= target_sysid <= 255:
         raise QuadinvError(f"--target-sysid: {target_sysid} must be a MAVLink system id, 1..255")

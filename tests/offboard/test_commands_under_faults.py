@@ -162,3 +162,18 @@ def test_the_resend_waits_back_off_and_fill_the_deadline() -> None:
     p = RetryPolicy.from_params(OffboardParams(command_deadline_s=3.0, command_resend_s=2.0,
                                                command_resend_max_s=0.5))
     assert p.resend_waits() == pytest.approx([2.0, 1.0])  # the largest wait is at least the first
+
+
+def test_the_command_deadline_is_set_from_the_cli_and_checked() -> None:
+    from quadinv_mav.cli.fly import flight_config
+    from quadinv_mav.cli.main import build_parser
+    from quadinv_mav.config.spec import ConfigError
+
+    parser = build_parser()
+    args = parser.parse_args(["fly", "--vehicle", "sih_quadx", "--mission", "hover",
+                              "--command-deadline", "25"])
+    assert flight_config(args).params.command_deadline_s == 25.0
+    args = parser.parse_args(["fly", "--vehicle", "sih_quadx", "--mission", "hover",
+                              "--command-deadline", "0.1"])
+    with pytest.raises(ConfigError, match=r"--command-deadline: 0\.1 s must be in 0\.5\.\.120"):
+        flight_config(args)
