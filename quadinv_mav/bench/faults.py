@@ -8,12 +8,15 @@ pre-stream's start), a 2 s and a 10 s telemetry dropout (SIM_FI_TLM_OFF) and 10 
 position/attitude samples, NaN or wild (SIM_FI_BAD_N / SIM_FI_BAD_KIND) 10 s into the mission.
 
 Keys, stable: ``faults_cases`` (the case names in order), per case ``faults_<case>_<key>`` with
-key ``completed``, ``safely_landed`` (landed and disarmed without completing, no flyaway),
-``flyaway`` (true tilt > 80 deg or true error > 5 m from the reference), ``did`` (what the
-vehicle did: held, landed (why), PX4 AUTO.LAND), ``rms_3d_m`` / ``max_err_m`` (tracking, from
-the flight's record), ``max_tilt_deg``, ``missed_deadlines``, ``error`` ("" when it flew);
-and ``faults_completion_rate``, ``faults_safe_rate`` (completed or safely landed),
-``faults_flyaways``, ``faults_missed_deadlines_total``, ``faults_wall_s``. ``--quick`` flies
+key ``completed``, ``landed`` (landed and disarmed at the end), ``safely_landed`` (landed
+without completing, no flyaway, attitude kept), ``flyaway`` (the true position more than 5 m
+from the reference in the mission), ``lost_attitude`` (true tilt > 80 deg), ``did`` (what the
+vehicle did: held, landed (why), PX4 AUTO.LAND), ``failsafe``, ``rms_3d_m`` / ``max_err_m``
+(tracking, from the flight's record), ``max_true_err_m`` (truth against the reference),
+``max_tilt_deg``, ``final_height_m``, ``missed_deadlines``, ``error`` ("" when it flew); and
+``faults_completion_rate``, ``faults_safe_rate`` (completed or safely landed),
+``faults_flyaways``, ``faults_lost_attitude``, ``faults_missed_deadlines_total``,
+``faults_wall_s``. ``--quick`` flies
 the baseline and the harshest case of each kind only.
 """
 
@@ -50,8 +53,9 @@ CASES: tuple[FaultCase, ...] = (
     FaultCase("corrupt_wild_10", mid=(("SIM_FI_BAD_KIND", 1.0), ("SIM_FI_BAD_N", 10.0))),
 )
 QUICK = ("baseline", "loss_50", "latency_100ms", "dropout_10s", "corrupt_wild_10")
-_KEYS = ("completed", "safely_landed", "flyaway", "did", "failsafe", "rms_3d_m", "max_err_m",
-         "max_tilt_deg", "missed_deadlines", "error")
+_KEYS = ("completed", "landed", "safely_landed", "flyaway", "lost_attitude", "did", "failsafe",
+         "rms_3d_m", "max_err_m", "max_true_err_m", "max_tilt_deg", "final_height_m",
+         "missed_deadlines", "error")
 
 
 def run(quick: bool = False) -> dict[str, Any]:
@@ -68,6 +72,7 @@ def run(quick: bool = False) -> dict[str, Any]:
     out["faults_safe_rate"] = round(sum(bool(r["completed"] or r["safely_landed"])
                                         for r in rows) / n, 3)
     out["faults_flyaways"] = sum(bool(r["flyaway"]) for r in rows)
+    out["faults_lost_attitude"] = sum(bool(r["lost_attitude"]) for r in rows)
     out["faults_missed_deadlines_total"] = sum(int(r.get("missed_deadlines") or 0)
                                                for r in rows)
     out["faults_wall_s"] = round(time.perf_counter() - t0, 1)

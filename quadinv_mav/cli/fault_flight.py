@@ -17,9 +17,10 @@ import time
 from dataclasses import dataclass
 from typing import Any
 
-FLYAWAY_TILT_DEG = 80.0
-"""A flight whose true tilt exceeds this, or whose error exceeds FLYAWAY_ERR_M, flew away."""
 FLYAWAY_ERR_M = 5.0
+"""A flight whose true position is this far from the reference (m) flew away."""
+LOST_ATTITUDE_DEG = 80.0
+"""A flight whose true tilt exceeds this lost its attitude (not a safe landing either)."""
 
 
 @dataclass(frozen=True)
@@ -106,12 +107,13 @@ async def _fly(case: FaultCase, mission: str, vehicle: str, seed: int) -> dict[s
     finite = all(math.isfinite(v) for v in (*rms, *mx))
     rms3d = math.sqrt(sum(v * v for v in rms)) if finite else math.nan
     max_tilt = math.degrees(tilt[0])
-    flyaway = max_tilt > FLYAWAY_TILT_DEG or err[0] > FLYAWAY_ERR_M
+    flyaway = err[0] > FLYAWAY_ERR_M
+    lost = max_tilt > LOST_ATTITUDE_DEG
     return {"completed": bool(res.mission_completed),
             "landed": bool(res.landed and res.disarmed),
             "safely_landed": bool(res.landed and res.disarmed and not res.mission_completed
-                                  and not flyaway),
-            "flyaway": bool(flyaway), "failsafe": res.failsafe,
+                                  and not flyaway and not lost),
+            "flyaway": bool(flyaway), "lost_attitude": bool(lost), "failsafe": res.failsafe,
             "did": _behaviour(res.events),
             "rms_3d_m": round(rms3d, 4), "max_err_m": round(max(mx), 4) if finite else None,
             "max_true_err_m": round(err[0], 3), "max_tilt_deg": round(max_tilt, 1),
@@ -129,6 +131,7 @@ def fly_fault(case: FaultCase, *, mission: str = "paper_case1", vehicle: str = "
         row["error"] = ""
     except Exception as exc:  # a flight that raises is an error row; the benchmark goes on
         row.update({"completed": False, "landed": False, "safely_landed": False,
-                    "flyaway": False, "error": f"{type(exc).__name__}: {exc}"})
+                    "flyaway": False, "lost_attitude": False,
+                    "error": f"{type(exc).__name__}: {exc}"})
     row["wall_s"] = round(time.perf_counter() - t0, 2)
     return row
