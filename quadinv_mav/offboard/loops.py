@@ -31,8 +31,8 @@ log = logging.getLogger(__name__)
 
 _CONNECT = State.CONNECT
 STREAM_HOLD_GUARD_S = 3.0
-"""Lockstep: the longest wall time the stream waits for a command's answer (the command layer
-re-sends every 0.5 s, 4 tries)."""
+"""Lockstep: the longest wall time the stream stays held for a command (held until the command
+is sent, so that it takes effect at that quantum; its answer comes while the stream flows)."""
 
 
 class ControlLoops:

@@ -207,7 +207,7 @@ class Action(enum.Enum):
     RECORD_FAILSAFE = "the event's reason becomes the flight's failsafe (first one wins)"
     MARK_COMPLETED = "the mission is completed"
     REQUEST_PX4_HOLD = "ask PX4 for Hold (AUTO.LOITER)"
-    HOLD_STREAM = "lockstep: no setpoint (simulated time stands) until AUTO.LAND is answered"
+    HOLD_STREAM = "lockstep: no setpoint (simulated time stands) until AUTO.LAND is sent"
     START_LANDING = "descend to the mission's ground height and ask PX4 for AUTO.LAND"
     RESET_CONTROLLER = "reset the controller's integrators and observer"
     ABORT = "end the sequence before takeoff (no landing: the vehicle never flew)"
