@@ -68,7 +68,8 @@ async def test_auto_land_is_accepted_in_lockstep_with_telemetry_latency(latency_
     assert "AUTO.LAND accepted" in ev, r.events
     # the command took effect at the decision's quantum; its ACK came one latency later
     waited_ms = round((ev["AUTO.LAND accepted"] - ev["land"]) * 1e3)  # whole ms (quanta)
-    assert latency_ms <= waited_ms <= latency_ms + 2 * TICK * 1e3, waited_ms
+    # the ACK leaves in the quantum (4 ms) in which its latency has passed: 20, 52, 100 ms
+    assert waited_ms == math.ceil(latency_ms / 4) * 4, waited_ms
     assert _sent(f, mavlink2.MAV_CMD_DO_SET_MODE) == 2  # offboard, land: no re-send needed
     assert math.degrees(tilt[0]) < 10.0  # PX4 landed it level
     assert f.sim.truth.position_ned_m[2] == pytest.approx(0.0, abs=0.05)
