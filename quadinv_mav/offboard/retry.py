@@ -7,10 +7,11 @@ Arming and mode changes (``offboard/px4.py``) go through :func:`command_until`:
   the one before (at most ``command_resend_max_s``), until ``command_deadline_s`` of the
   flight clock has passed since the first send: a lossy link gets as many tries as fit, not a
   fixed count;
-* the first answer decides: a COMMAND_ACK (ACCEPTED: done; TEMPORARILY_REJECTED or
-  IN_PROGRESS: wait on; any other result: refused at once), or a HEARTBEAT of the target that
-  shows the wanted state (armed, the custom mode): the command took effect although every ACK
-  was lost;
+* the first answer decides: a COMMAND_ACK (ACCEPTED: done; IN_PROGRESS: wait on; any other
+  result, TEMPORARILY_REJECTED included, which is how PX4 refuses an arming or a mode: refused
+  at once, a refusal is an answer and re-sending would only delay its error), or a HEARTBEAT
+  of the target that shows the wanted state (armed, the custom mode): the command took effect
+  although every ACK was lost;
 * the waits are on the flight clock. In lockstep, simulated time moves only while our
   setpoints grant it, so the control loop keeps streaming while a command waits for its
   answer (a delayed ACK, ``SIM_FI_LAT_MS``, comes in simulated time); ``on_sent`` runs right
@@ -45,7 +46,6 @@ log = logging.getLogger(__name__)
 
 BACKOFF = 1.5
 """Each wait for an answer is this many times the one before (up to the largest)."""
-_WAIT_ON = (mavlink2.MAV_RESULT_IN_PROGRESS, mavlink2.MAV_RESULT_TEMPORARILY_REJECTED)
 
 HeartbeatDone = Callable[[Any], bool]
 """Whether a HEARTBEAT of the target shows that the command took effect."""
@@ -147,10 +147,9 @@ async def command_until(link: MavLink, target: Target, clock: WallClock | Lockst
                     log.info("%s: decided by the autopilot's heartbeat after %d send(s) "
                              "(the ACKs were lost)", command_name(command), sends)
                     return CommandOutcome(None, sends, clock.now() - t0)
-                if msg.result not in _WAIT_ON:
+                if msg.result != mavlink2.MAV_RESULT_IN_PROGRESS:
                     return CommandOutcome(msg, sends, clock.now() - t0)
-                if msg.result == mavlink2.MAV_RESULT_IN_PROGRESS:
-                    until = max(until, clock.now() + wait_s)  # being done: wait, not re-send
+                until = max(until, clock.now() + wait_s)  # being done: wait, not re-send
     finally:
         fut.cancel()
     raise LinkError(
