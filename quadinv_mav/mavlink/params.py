@@ -37,11 +37,14 @@ def _param_value_of(name: str) -> tuple[bytes, Callable[[Any], bool]]:
 
 
 async def _request(link: MavLink, msg: Any, match: Callable[[Any], bool], timeout_s: float,
-                   retries: int) -> Any | None:
-    """Send ``msg`` up to ``retries`` times; the first reply matching, or None."""
-    for _ in range(retries):
+                   retries: int, on_sent: Callable[[], None] | None = None) -> Any | None:
+    """Send ``msg`` up to ``retries`` times; the first reply matching, or None. ``on_sent``
+    runs right after the first send."""
+    for i in range(retries):
         fut = link.expect(match)
         link.send(msg)
+        if i == 0 and on_sent is not None:
+            on_sent()
         try:
             async with asyncio.timeout(timeout_s):
                 return await fut
@@ -69,18 +72,31 @@ def encode_param_value(value: float | int, param_type: int) -> float:
     return float(value)
 
 
-async def set_param(link: MavLink, target: Target, name: str, value: float | int, *,
-                    timeout_s: float = 0.5, retries: int = 3) -> float | int | None:
-    """PARAM_SET by name (type taken from a PARAM_VALUE read first); the echoed value or None."""
+async def read_param_type(link: MavLink, target: Target, name: str, *, timeout_s: float = 0.5,
+                          retries: int = 3) -> int | None:
+    """The parameter's MAV_PARAM_TYPE, or None when the autopilot does not answer."""
     wanted, match = _param_value_of(name)
-    current = await _request(
+    reply = await _request(
         link, link.mav.param_request_read_encode(target.sysid, target.compid, wanted, -1),
         match, timeout_s, retries)
-    if current is None:
-        return None
-    ptype = int(current.param_type)
+    return None if reply is None else int(reply.param_type)
+
+
+async def set_param(link: MavLink, target: Target, name: str, value: float | int, *,
+                    timeout_s: float = 0.5, retries: int = 3, param_type: int | None = None,
+                    on_sent: Callable[[], None] | None = None) -> float | int | None:
+    """PARAM_SET by name; the echoed value or None. The type is taken from a PARAM_VALUE read
+    first unless ``param_type`` is given (then the PARAM_SET is the first thing sent, and
+    ``on_sent`` runs right after it: a lockstep stream held for it can flow again)."""
+    wanted, match = _param_value_of(name)
+    if param_type is None:
+        param_type = await read_param_type(link, target, name, timeout_s=timeout_s,
+                                           retries=retries)
+        if param_type is None:
+            return None
+    ptype = param_type
     reply = await _request(
         link, link.mav.param_set_encode(target.sysid, target.compid, wanted,
                                         encode_param_value(value, ptype), ptype),
-        match, timeout_s, retries)
+        match, timeout_s, retries, on_sent)
     return None if reply is None else decode_param_value(reply)

@@ -38,7 +38,7 @@ from quadinv_mav.mavlink.dialect import mavlink2
 from quadinv_mav.mavlink.discovery import Target, discover
 from quadinv_mav.mavlink.intervals import StreamRate
 from quadinv_mav.mavlink.link import MavLink
-from quadinv_mav.mavlink.params import set_param
+from quadinv_mav.mavlink.params import read_param_type, set_param
 from quadinv_mav.offboard import px4
 from quadinv_mav.offboard import sequence as sq
 from quadinv_mav.offboard.clock import LockstepClock, WallClock
@@ -321,6 +321,11 @@ class Flight:
         dist = self.cfg.mission.disturbance
         got = await set_param(self.link, target, "SIM_DIST_CASE", 0)
         self.autopilot.disturbance_case = 3 if dist == "paper_case3" and got is not None else 0
+        if self.autopilot.disturbance_case:
+            # known now, so that at the mission's start the PARAM_SET is the first thing sent
+            # and the stream held for it flows again while its answer comes (lockstep latency)
+            self.autopilot.disturbance_type = await read_param_type(self.link, target,
+                                                                    "SIM_DIST_CASE")
         if got is None and dist == "paper_case3":
             log.warning("mission disturbance %s: the autopilot has no SIM_DIST_CASE (not the "
                         "bundled emulator); flying without it", dist)
@@ -372,10 +377,17 @@ class Flight:
     async def _start_disturbance(self) -> None:
         target, case = self.autopilot.target, self.autopilot.disturbance_case
         assert target is not None
+        held = [True]
+
+        def release() -> None:
+            if held[0]:
+                held[0] = False
+                self.stream.release()
         try:
-            got = await set_param(self.link, target, "SIM_DIST_CASE", case)
+            got = await set_param(self.link, target, "SIM_DIST_CASE", case,
+                                  param_type=self.autopilot.disturbance_type, on_sent=release)
         finally:
-            self.stream.release()
+            release()
         if got is None or int(got) != case:
             self._post(sq.ControllerFault(f"SIM_DIST_CASE: set {case}, got {got}"))
         else:
@@ -460,6 +472,8 @@ class _Autopilot:
     rates: list[StreamRate] = field(default_factory=list)
     preflight: list[Finding] = field(default_factory=list)
     disturbance_case: int = 0
+    disturbance_type: int | None = None
+    """MAV_PARAM_TYPE of SIM_DIST_CASE (read at the preflight step)."""
     land_hold: bool = False
     """Lockstep: the stream is held until AUTO.LAND is sent."""
     asked: set[str] = field(default_factory=set)

@@ -178,3 +178,21 @@ def test_the_command_deadline_is_set_from_the_cli_and_checked() -> None:
                               "--command-deadline", "0.1"])
     with pytest.raises(ConfigError, match=r"--command-deadline: 0\.1 s must be in 0\.5\.\.120"):
         flight_config(args)
+
+
+async def test_the_disturbance_is_switched_on_at_the_missions_start_with_telemetry_latency(
+        ) -> None:
+    """paper_case3: the stream is held at the mission's first tick until SIM_DIST_CASE's
+    PARAM_SET is sent (so the emulator applies it at that quantum), then flows while the
+    delayed echo comes (before: held until the echo, which never came; the flight landed on
+    "SIM_DIST_CASE: set 3, got None")."""
+    f = await fly_lockstep("paper", mission("paper_case3"), params=OffboardParams(
+        tick_timeout_s=1.0), extra_px4_params=(("SIM_FI_LAT_MS", 12.0),))
+    r, ev = f.result, _events(f)
+    assert f.sim.params["SIM_DIST_CASE"] == 3
+    assert r.mission_completed and r.landed and r.disarmed and not r.failsafe, r.failsafe
+    # the PARAM_SET goes out right after the mission's first setpoint, so the emulator
+    # applies it at the mission's second quantum (4 ms, as without latency), and its echo
+    # comes 12 ms later
+    assert round((ev["emulator disturbance case 3 on"] - ev["phase mission"]) * 1e3) == 16
+    assert all(e <= 0.01 for e in r.rms_pos_err_m), r.rms_pos_err_m
