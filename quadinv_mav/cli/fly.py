@@ -98,18 +98,15 @@ def _gains_file(args: argparse.Namespace, vehicle_name: str) -> Path:
     return gains_path("paper")
 
 
-def _replace_checked(params: OffboardParams, name: str, flag: str, value: float
-                     ) -> OffboardParams:
-    """``params`` with ``name`` = ``value`` from a command-line flag, checked against the
-    parameter's range (a clear error naming the flag)."""
-    import dataclasses
-
+def _in_range(name: str, flag: str, value: float) -> float:
+    """``value`` of a command-line flag for the OffboardParams field ``name``, checked against
+    the field's range (a clear error naming the flag)."""
     from quadinv_mav.config.spec import ConfigError, param_info
     info = param_info(OffboardParams, name)
     assert info is not None and info.min is not None and info.max is not None
     if not info.min <= value <= info.max:
         raise ConfigError(f"{flag}: {value:g} {info.unit} must be in {info.min:g}..{info.max:g}")
-    return dataclasses.replace(params, **{name: float(value)})
+    return float(value)
 
 
 def flight_config(args: argparse.Namespace) -> FlightConfig:
@@ -128,7 +125,9 @@ def flight_config(args: argparse.Namespace) -> FlightConfig:
         params = dataclasses.replace(params, rate_hz=float(args.rate))
     deadline = getattr(args, "command_deadline", None)
     if deadline is not None:
-        params = _replace_checked(params, "command_deadline_s", "--command-deadline", deadline)
+        import dataclasses
+        params = dataclasses.replace(params, command_deadline_s=_in_range(
+            "command_deadline_s", "--command-deadline", deadline))
     target_sysid = getattr(args, "target_sysid", None)
     if target_sysid is not None and not 1 <= target_sysid <= 255:
         raise QuadinvError(f"--target-sysid: {target_sysid} must be a MAVLink system id, 1..255")
