@@ -235,7 +235,7 @@ class Action(enum.Enum):
     MARK_COMPLETED = ("the mission is completed (when its own trajectory was flown, not a "
                       "remote command's)")
     REQUEST_PX4_HOLD = "ask PX4 for Hold (AUTO.LOITER)"
-    HOLD_STREAM = "lockstep: no setpoint (simulated time stands) until AUTO.LAND is answered"
+    HOLD_STREAM = "lockstep: no setpoint (simulated time stands) until AUTO.LAND is sent"
     START_LANDING = "descend at the land speed and ask PX4 for AUTO.LAND"
     DESCEND = "fly our descent at the land speed from here (until touchdown)"
     WAIT_DISARM = "on the ground: wait for PX4's disarm, disarm ourselves if it does not"
