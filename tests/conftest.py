@@ -35,10 +35,15 @@ def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
     if not cap:
         return
     # a mutant's run stops at its first failure (-x): plain tests first, property tests next,
-    # slow ones last, so most mutants are killed within a fraction of a second
+    # then the ones on real sockets (``io``: the emulator's lockstep flights), slow ones last,
+    # so most mutants are killed within a fraction of a second
     def cost(item: pytest.Item) -> int:
+        if item.get_closest_marker("slow"):
+            return 3
+        if item.get_closest_marker("io"):
+            return 2
         own = getattr(getattr(item, "obj", None), "_hypothesis_internal_use_settings", None)
-        return 2 if item.get_closest_marker("slow") else (1 if own is not None else 0)
+        return 1 if own is not None else 0
 
     items.sort(key=cost)
     for item in items:
