@@ -10,6 +10,8 @@ from sim_bridge.failsafe import (
     Action,
     Cause,
     Clear,
+    FailsafeState,
+    Flags,
     Takeover,
     from_battery_warning,
     from_gf_action,
@@ -19,6 +21,7 @@ from sim_bridge.failsafe import (
     mode_from_action,
 )
 from sim_bridge.modes import Mode
+from sim_bridge.params import ParamStore
 
 A, C, T = Action, Clear, Takeover
 
@@ -101,3 +104,303 @@ def test_each_exception_bit_ignores_the_failsafe_in_its_modes_only(mode: Mode, b
 ])
 def test_each_action_flies_px4s_mode(action: Action, mode: Mode) -> None:
     assert mode_from_action(action, Mode.OFFBOARD) is mode
+
+
+# --- FailsafeState, pass by pass ---------------------------------------------------------------
+
+Q = 0.004  # one lockstep quantum (s)
+OK = Flags()
+DL_LOST = Flags(gcs_connection_lost=True)
+RC_LOST = Flags(manual_control_lost=True)
+
+
+def _fs(**params: float) -> FailsafeState:
+    return FailsafeState(ParamStore(params).live_values)
+
+
+def _armed(f: FailsafeState, mode: Mode = Mode.POSCTL, t: float = 0.0,
+           flags: Flags = OK) -> None:
+    """Armed at ``t`` in ``mode`` with ``flags`` (updateArmingState sees them at arming)."""
+    assert f.update(t, True, mode, False, flags) is mode
+    f.notifications.clear()
+
+
+def _run(f: FailsafeState, t0: float, t1: float, mode: Mode, flags: Flags) -> Mode:
+    """Passes every quantum from ``t0`` to ``t1`` (both included); the last intended mode."""
+    n = round((t1 - t0) / Q)
+    for k in range(n + 1):
+        mode = f.update(round(t0 + k * Q, 6), True, mode, False, flags)
+    return mode
+
+
+@pytest.mark.parametrize(("hold_s", "said"), [(5.0, 5), (2.4, 2), (2.6, 3)])
+def test_a_delayed_return_holds_for_com_fail_act_t_and_says_so_rounded(hold_s: float,
+                                                                       said: int) -> None:
+    f = _fs(NAV_DLL_ACT=2, COM_FAIL_ACT_T=hold_s)
+    _armed(f)
+    f.update(1.0, True, Mode.POSCTL, False, DL_LOST)
+    assert (f.selected, f.delayed, f.selected_caller) == (Action.HOLD, Action.RTL, "dl")
+    assert f.nav_mode(Mode.POSCTL) is Mode.HOLD
+    assert f.notifications == [(f"Failsafe activated: entering Hold for {said} seconds", 2)]
+    _run(f, 1.0 + Q, 1.0 + hold_s - Q, Mode.POSCTL, DL_LOST)
+    assert f.selected is Action.HOLD
+    _run(f, 1.0 + hold_s, 1.0 + hold_s + Q, Mode.POSCTL, DL_LOST)
+    assert (f.selected, f.delayed) == (Action.RTL, Action.NONE)
+    assert f.nav_mode(Mode.POSCTL) is Mode.RTL
+    assert f.notifications[-1] == ("Failsafe activated", 2)
+
+
+def test_no_hold_delay_at_a_com_fail_act_t_of_0_1_s_or_less() -> None:
+    f = _fs(NAV_DLL_ACT=2, COM_FAIL_ACT_T=0.1)
+    _armed(f)
+    f.update(1.0, True, Mode.POSCTL, False, DL_LOST)
+    assert (f.selected, f.delayed) == (Action.RTL, Action.NONE)
+    assert f.notifications == [("Failsafe activated", 2)]
+
+
+def test_a_second_failsafe_soon_after_holds_for_less_the_delay_recovers_at_a_quarter_rate(
+        ) -> None:
+    # framework.cpp updateStartDelay: the start delay shrinks by the time spent delaying and
+    # grows back at dt / 4 up to COM_FAIL_ACT_T
+    f = _fs(NAV_DLL_ACT=2, COM_FAIL_ACT_T=5.0)
+    _armed(f)
+    _run(f, Q, 1.0, Mode.POSCTL, OK)
+    _run(f, 1.004, 3.0, Mode.POSCTL, DL_LOST)  # 2 s of the 5 s hold
+    assert (f.selected, f.delayed) == (Action.HOLD, Action.RTL)
+    # the user switches to Altitude (a takeover: Warn) with the link back: the return is gone
+    assert _run(f, 3.004, 3.008, Mode.ALTCTL, OK) is Mode.ALTCTL
+    assert (f.selected, f.actions) == (Action.NONE, {})
+    f.notifications.clear()
+    _run(f, 3.012, 3.012, Mode.ALTCTL, DL_LOST)
+    assert f.notifications == [("Failsafe activated: entering Hold for 3 seconds", 2)]
+    # again, then 4 s with the link up: 3 s + 4 s / 4 = 4 s
+    _run(f, 3.016, 3.02, Mode.POSCTL, OK)
+    assert (f.selected, f.actions) == (Action.NONE, {})
+    _run(f, 3.024, 7.02, Mode.POSCTL, OK)
+    f.notifications.clear()
+    _run(f, 7.024, 7.024, Mode.POSCTL, DL_LOST)
+    assert f.notifications == [("Failsafe activated: entering Hold for 4 seconds", 2)]
+
+
+@pytest.mark.parametrize(("warning", "text", "severity"), [
+    (1, "Low battery level, return advised", 4),
+    (2, "Critical battery level, land now", 2),
+    (3, "Emergency battery level, land immediately", 0),
+])
+def test_a_battery_warning_is_announced_at_its_level(warning: int, text: str,
+                                                     severity: int) -> None:
+    f = _fs(COM_LOW_BAT_ACT=0)
+    _armed(f)
+    f.update(1.0, True, Mode.POSCTL, False, Flags(battery_warning=warning))
+    assert f.selected is Action.WARN
+    assert f.notifications == [(text, severity)]
+    assert f.nav_mode(Mode.POSCTL) is Mode.POSCTL
+
+
+def test_each_worse_battery_level_is_announced_again() -> None:
+    f = _fs(COM_LOW_BAT_ACT=0)
+    _armed(f)
+    for k, w in enumerate((1, 1, 2, 2, 3)):
+        f.update(1.0 + k * Q, True, Mode.POSCTL, False, Flags(battery_warning=w))
+    assert f.notifications == [("Low battery level, return advised", 4),
+                               ("Critical battery level, land now", 2),
+                               ("Emergency battery level, land immediately", 0)]
+
+
+def test_a_battery_warning_already_there_at_arming_takes_no_action() -> None:
+    f = _fs(COM_LOW_BAT_ACT=2, COM_FAIL_ACT_T=0.0)
+    _armed(f, flags=Flags(battery_warning=2))
+    f.update(1.0, True, Mode.POSCTL, False, Flags(battery_warning=2))
+    assert f.selected is Action.WARN  # the warning, not the landing
+    f.update(1.004, True, Mode.POSCTL, False, Flags(battery_warning=3))
+    assert f.selected is Action.LAND  # emergency is worse than at arming
+    assert f.nav_mode(Mode.POSCTL) is Mode.LAND
+
+
+def test_terminate_stays_selected_after_its_condition_clears() -> None:
+    f = _fs(NAV_DLL_ACT=5)
+    _armed(f)
+    f.update(1.0, True, Mode.POSCTL, False, DL_LOST)
+    assert f.selected is Action.TERMINATE
+    f.update(1.004, True, Mode.ALTCTL, True, OK)
+    assert f.selected is Action.TERMINATE
+
+
+def test_disarmed_selects_nothing_and_arming_again_clears_the_return() -> None:
+    f = _fs(NAV_DLL_ACT=2, COM_FAIL_ACT_T=0.0)
+    _armed(f)
+    f.update(1.0, True, Mode.POSCTL, False, DL_LOST)
+    assert f.selected is Action.RTL
+    f.update(1.004, False, Mode.POSCTL, False, DL_LOST)
+    assert f.selected is Action.NONE
+    assert f.actions["dl"].state_failure is False  # ignored disarmed: no longer failing
+    f.update(1.008, True, Mode.POSCTL, False, OK)
+    assert (f.selected, f.actions) == (Action.NONE, {})
+
+
+@pytest.mark.parametrize("mode", [Mode.LAND, Mode.RTL])
+def test_no_return_on_top_of_a_landing_or_a_return(mode: Mode) -> None:
+    f = _fs(NAV_DLL_ACT=2, COM_FAIL_ACT_T=0.0, COM_DLL_EXCEPT=0)
+    _armed(f, mode=mode)
+    f.update(1.0, True, mode, False, DL_LOST)
+    assert f.selected is (Action.WARN if mode is Mode.RTL else Action.NONE)
+    assert f.nav_mode(mode) is mode
+
+
+def test_rc_loss_is_ignored_with_com_rc_in_mode_4_and_when_lost_at_arming() -> None:
+    f = _fs(NAV_RCL_ACT=3, COM_RC_IN_MODE=4, COM_FAIL_ACT_T=0.0)
+    _armed(f)
+    f.update(1.0, True, Mode.POSCTL, False, RC_LOST)
+    assert f.selected is Action.NONE
+    f = _fs(NAV_RCL_ACT=3, COM_FAIL_ACT_T=0.0)
+    _armed(f, flags=RC_LOST)  # no manual control when armed: no RC-loss failsafe
+    f.update(1.0, True, Mode.POSCTL, False, RC_LOST)
+    assert f.selected is Action.NONE
+    # once manual control was there, its loss counts
+    f.update(1.004, True, Mode.POSCTL, False, OK)
+    f.update(1.008, True, Mode.POSCTL, False, RC_LOST)
+    assert (f.selected, f.selected_caller) == (Action.LAND, "rc")
+    assert f.nav_mode(Mode.POSCTL) is Mode.LAND
+
+
+def test_rc_loss_lost_at_arming_is_forgotten_when_disarmed_with_rc() -> None:
+    f = _fs(NAV_RCL_ACT=3, COM_FAIL_ACT_T=0.0)
+    f.update(0.0, False, Mode.POSCTL, False, RC_LOST)
+    assert f.manual_control_lost_at_arming
+    f.update(0.004, False, Mode.POSCTL, False, OK)
+    assert not f.manual_control_lost_at_arming
+    f.update(0.008, True, Mode.POSCTL, False, OK)
+    f.update(0.012, True, Mode.POSCTL, False, RC_LOST)
+    assert f.selected is Action.LAND
+
+
+@pytest.mark.parametrize(("act", "action"), [(1, Action.HOLD), (2, Action.RTL),
+                                             (3, Action.LAND), (6, Action.DISARM)])
+def test_rc_loss_takes_nav_rcl_act_with_its_cause(act: int, action: Action) -> None:
+    f = _fs(NAV_RCL_ACT=act, COM_FAIL_ACT_T=0.0)
+    _armed(f)
+    f.update(1.0, True, Mode.POSCTL, False, RC_LOST)
+    assert (f.selected, f.selected_caller) == (action, "rc")
+    assert f.actions["rc"].cause is Cause.MANUAL_CONTROL_LOSS
+
+
+def test_data_link_loss_is_ignored_when_landing_disarmed_or_disabled() -> None:
+    f = _fs(NAV_DLL_ACT=0)
+    _armed(f)
+    f.update(1.0, True, Mode.POSCTL, False, DL_LOST)
+    assert f.selected is Action.NONE
+    f = _fs(NAV_DLL_ACT=3, COM_FAIL_ACT_T=0.0)
+    _armed(f, mode=Mode.LAND)
+    f.update(1.0, True, Mode.LAND, False, DL_LOST)
+    assert f.selected is Action.NONE and "dl" not in f.actions
+    f = _fs(NAV_DLL_ACT=3, COM_FAIL_ACT_T=0.0)
+    _armed(f)
+    f.update(1.0, True, Mode.POSCTL, False, DL_LOST)
+    assert f.selected is Action.LAND
+    assert f.actions["dl"].cause is Cause.GCS_CONNECTION_LOSS
+
+
+@pytest.mark.parametrize(("bit", "mode"), [(1, Mode.MISSION), (2, Mode.HOLD), (4, Mode.OFFBOARD)])
+def test_com_dll_and_rcl_except_bits_ignore_the_loss_in_their_mode(bit: int, mode: Mode) -> None:
+    flags = Flags(gcs_connection_lost=True, offboard_lost=False)
+    f = _fs(NAV_DLL_ACT=3, COM_FAIL_ACT_T=0.0, COM_DLL_EXCEPT=bit)
+    _armed(f, mode=mode, flags=Flags(offboard_lost=False))
+    f.update(1.0, True, mode, False, flags)
+    assert f.selected is Action.NONE
+    f = _fs(NAV_DLL_ACT=3, COM_FAIL_ACT_T=0.0, COM_DLL_EXCEPT=7 & ~bit)
+    _armed(f, mode=mode, flags=Flags(offboard_lost=False))
+    f.update(1.0, True, mode, False, flags)
+    assert f.selected is Action.LAND
+
+
+@pytest.mark.parametrize(("gf", "action", "mode"), [
+    (1, Action.WARN, Mode.POSCTL), (2, Action.HOLD, Mode.HOLD), (3, Action.RTL, Mode.RTL),
+    (5, Action.LAND, Mode.LAND), (4, Action.TERMINATE, Mode.POSCTL)])
+def test_a_geofence_breach_takes_gf_action(gf: int, action: Action, mode: Mode) -> None:
+    f = _fs(GF_ACTION=gf, COM_FAIL_ACT_T=0.0)
+    _armed(f)
+    f.update(1.0, True, Mode.POSCTL, False, Flags(geofence_breached=True))
+    assert (f.selected, f.selected_caller) == (action, "gf")
+    assert f.nav_mode(Mode.POSCTL) is mode
+
+
+def test_a_warning_only_geofence_clears_with_its_condition() -> None:
+    f = _fs(GF_ACTION=1)
+    _armed(f)
+    f.update(1.0, True, Mode.POSCTL, False, Flags(geofence_breached=True))
+    assert "gf" in f.actions
+    f.update(1.004, True, Mode.POSCTL, False, OK)
+    assert "gf" not in f.actions and f.selected is Action.NONE
+
+
+def test_a_return_stays_after_its_condition_clears_until_a_mode_change() -> None:
+    f = _fs(NAV_DLL_ACT=2, COM_FAIL_ACT_T=0.0)
+    _armed(f)
+    f.update(1.0, True, Mode.POSCTL, False, DL_LOST)
+    f.update(1.004, True, Mode.POSCTL, False, OK)
+    assert f.selected is Action.RTL and f.actions["dl"].state_failure is False
+    assert f.update(1.008, True, Mode.ALTCTL, True, OK) is Mode.ALTCTL
+    assert f.selected is Action.NONE and "dl" not in f.actions
+
+
+@pytest.mark.parametrize(("act", "action", "mode"), [
+    (4, Action.LAND, Mode.LAND), (5, Action.HOLD, Mode.HOLD), (7, Action.DISARM, Mode.OFFBOARD)])
+def test_offboard_loss_in_offboard_falls_back_to_com_obl_rc_act(act: int, action: Action,
+                                                                mode: Mode) -> None:
+    f = _fs(COM_OBL_RC_ACT=act, NAV_RCL_ACT=0)
+    _armed(f, mode=Mode.OFFBOARD, flags=Flags(offboard_lost=False))
+    f.update(1.0, True, Mode.OFFBOARD, False, Flags(offboard_lost=False))
+    assert f.selected is Action.NONE
+    f.update(1.004, True, Mode.OFFBOARD, False, Flags(offboard_lost=True))
+    assert (f.selected, f.delayed, f.selected_caller) == (action, Action.NONE, "fallback")
+    assert f.nav_mode(Mode.OFFBOARD) is mode
+    f.update(1.008, True, Mode.OFFBOARD, False, Flags(offboard_lost=False))
+    assert f.selected is (Action.DISARM if action is Action.DISARM else Action.NONE) or \
+        f.selected is Action.NONE
+
+
+@pytest.mark.parametrize(("rcl", "action"), [(0, Action.HOLD), (1, Action.HOLD),
+                                             (2, Action.RTL), (3, Action.LAND)])
+def test_a_position_fallback_without_manual_control_takes_nav_rcl_act(rcl: int,
+                                                                      action: Action) -> None:
+    # checkModeFallback: no RC for Position / Altitude / Stabilized; NAV_RCL_ACT 0: Hold
+    f = _fs(COM_OBL_RC_ACT=0, NAV_RCL_ACT=rcl, COM_FAIL_ACT_T=0.0)
+    lost = Flags(offboard_lost=True, manual_control_lost=True)
+    _armed(f, mode=Mode.OFFBOARD, flags=Flags(offboard_lost=False, manual_control_lost=True))
+    f.update(1.0, True, Mode.OFFBOARD, False, lost)
+    assert (f.selected, f.selected_caller) == (action, "fallback")
+    # with manual control the fallback is Position itself
+    f = _fs(COM_OBL_RC_ACT=0, NAV_RCL_ACT=rcl, COM_FAIL_ACT_T=0.0)
+    _armed(f, mode=Mode.OFFBOARD, flags=Flags(offboard_lost=False))
+    f.update(1.0, True, Mode.OFFBOARD, False, Flags(offboard_lost=True))
+    assert f.selected is Action.FALLBACK_POSCTL
+    assert f.nav_mode(Mode.OFFBOARD) is Mode.POSCTL
+
+
+def test_offboard_loss_outside_offboard_is_nothing() -> None:
+    f = _fs(COM_OBL_RC_ACT=4)
+    _armed(f)
+    f.update(1.0, True, Mode.POSCTL, False, Flags(offboard_lost=True))
+    assert f.selected is Action.NONE and f.actions == {}
+
+
+def test_a_mode_switch_during_the_hold_delay_is_a_user_takeover_that_lasts() -> None:
+    f = _fs(NAV_DLL_ACT=2, COM_FAIL_ACT_T=5.0)
+    _armed(f)
+    f.update(1.0, True, Mode.POSCTL, False, DL_LOST)
+    assert (f.selected, f.delayed) == (Action.HOLD, Action.RTL)
+    # the user switches to Altitude: a takeover (Warn), the return is not flown
+    assert f.update(1.004, True, Mode.ALTCTL, True, DL_LOST) is Mode.ALTCTL
+    assert (f.selected, f.delayed, f.user_takeover_active) == (Action.WARN, Action.NONE, True)
+    mode = _run(f, 1.008, 8.0, Mode.ALTCTL, DL_LOST)
+    assert (mode, f.selected, f.user_takeover_active) == (Mode.ALTCTL, Action.WARN, True)
+    assert f.nav_mode(Mode.ALTCTL) is Mode.ALTCTL
+
+
+def test_no_takeover_of_a_disarm_or_terminate() -> None:
+    f = _fs(NAV_DLL_ACT=6)
+    _armed(f)
+    f.update(1.0, True, Mode.POSCTL, False, DL_LOST)
+    assert f.selected is Action.DISARM
+    f.update(1.004, True, Mode.ALTCTL, True, DL_LOST)
+    assert f.selected is Action.DISARM and not f.user_takeover_active
