@@ -12,6 +12,7 @@ from types import SimpleNamespace
 import pytest
 
 from sim_bridge.commander import SEV_CRITICAL, SEV_INFO, Commander, Event
+from sim_bridge.failsafe import Action
 from sim_bridge.modes import Mode
 from sim_bridge.params import ParamStore
 
@@ -314,3 +315,23 @@ def test_a_mode_switch_during_a_hold_failsafe_is_a_user_takeover_announced_once(
     assert c.set_mode(10.2, Mode.ALTCTL) == (True, "")
     assert (c.mode, c.user_mode, c.failsafe) == (Mode.ALTCTL, Mode.ALTCTL, None)
     assert _texts(c) == [("mode", "Mode: Altitude", SEV_INFO)]
+
+
+def test_a_switch_under_a_warning_is_flown_at_once_before_the_failsafe_it_starts() -> None:
+    # a warning-only geofence (GF_ACTION 1) while the data link is lost in Hold, where
+    # COM_DLL_EXCEPT 2 ignores it; switching to Position flies Position, then the data-link
+    # failsafe holds (COM_FAIL_ACT_T) before its return
+    c = _commander(GF_ACTION=1, GF_MAX_HOR_DIST=5.0, NAV_DLL_ACT=2, COM_DLL_EXCEPT=2,
+                   NAV_RCL_ACT=0)
+    c.last_gcs_heartbeat_s = 0.0
+    _flying(c, 0.5)
+    c.body = _at(6.0, 0.0, -2.0)
+    c.update(11.0, on_ground=False, thrust_low=False)
+    assert (c.mode, c.fs.selected, c.failsafe) == (Mode.HOLD, Action.WARN, None)
+    c.events.clear()
+    assert c.set_mode(11.004, Mode.POSCTL) == (True, "")
+    assert [(k, t) for k, t, _ in _texts(c)] == [
+        ("mode", "Mode: Position"),
+        ("failsafe", "Failsafe activated: entering Hold for 5 seconds"),
+        ("mode", "Mode: Hold")]
+    assert (c.user_mode, c.failsafe) == (Mode.POSCTL, "Data link lost")

@@ -404,3 +404,27 @@ def test_no_takeover_of_a_disarm_or_terminate() -> None:
     assert f.selected is Action.DISARM
     f.update(1.004, True, Mode.ALTCTL, True, DL_LOST)
     assert f.selected is Action.DISARM and not f.user_takeover_active
+
+
+def test_a_half_second_com_fail_act_t_still_holds_before_the_return() -> None:
+    # checkFailsafe delays for COM_FAIL_ACT_T > 0.1 s: 0.5 s holds (announced rounded: 1 s)
+    f = _fs(NAV_DLL_ACT=2, COM_FAIL_ACT_T=0.5)
+    _armed(f)
+    f.update(1.0, True, Mode.POSCTL, False, DL_LOST)
+    assert (f.selected, f.delayed) == (Action.HOLD, Action.RTL)
+    assert f.notifications == [("Failsafe activated: entering Hold for 1 seconds", 2)]
+    _run(f, 1.004, 1.496, Mode.POSCTL, DL_LOST)
+    assert f.selected is Action.HOLD
+    _run(f, 1.5, 1.504, Mode.POSCTL, DL_LOST)
+    assert f.selected is Action.RTL
+
+
+def test_a_warning_starts_no_hold_delay_an_offboard_loss_after_it_lands_at_once() -> None:
+    # checkFailsafe starts the delay for a non-warning action only; the offboard fallback
+    # (takeover Always) is delayed only by a delay already running
+    f = _fs(COM_FAIL_ACT_T=5.0, GF_ACTION=1, COM_OBL_RC_ACT=4, NAV_RCL_ACT=0)
+    _armed(f, mode=Mode.OFFBOARD, flags=Flags(offboard_lost=False))
+    _run(f, Q, 2.0, Mode.OFFBOARD, Flags(offboard_lost=False, geofence_breached=True))
+    assert f.selected is Action.WARN
+    _run(f, 2.004, 2.004, Mode.OFFBOARD, Flags(offboard_lost=True, geofence_breached=True))
+    assert (f.selected, f.delayed, f.selected_caller) == (Action.LAND, Action.NONE, "fallback")
