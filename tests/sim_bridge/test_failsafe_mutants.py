@@ -428,3 +428,17 @@ def test_a_warning_starts_no_hold_delay_an_offboard_loss_after_it_lands_at_once(
     assert f.selected is Action.WARN
     _run(f, 2.004, 2.004, Mode.OFFBOARD, Flags(offboard_lost=True, geofence_breached=True))
     assert (f.selected, f.delayed, f.selected_caller) == (Action.LAND, Action.NONE, "fallback")
+
+
+def test_a_new_hold_failsafe_ends_the_users_takeover() -> None:
+    # checkFailsafe: an action of Hold or worse resets user_takeover_active
+    f = _fs(NAV_DLL_ACT=2, COM_FAIL_ACT_T=5.0, GF_ACTION=2)
+    _armed(f)
+    f.update(1.0, True, Mode.POSCTL, False, DL_LOST)
+    f.update(1.004, True, Mode.ALTCTL, True, DL_LOST)  # the user takes over
+    assert (f.selected, f.user_takeover_active) == (Action.WARN, True)
+    f.update(1.008, True, Mode.ALTCTL, False, Flags(gcs_connection_lost=True,
+                                                    geofence_breached=True))
+    # the data link's return is selected again, in its hold delay: Hold
+    assert (f.selected, f.delayed, f.user_takeover_active) == (Action.HOLD, Action.RTL, False)
+    assert f.nav_mode(Mode.ALTCTL) is Mode.HOLD
