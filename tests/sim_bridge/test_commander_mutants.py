@@ -335,3 +335,41 @@ def test_a_switch_under_a_warning_is_flown_at_once_before_the_failsafe_it_starts
         ("failsafe", "Failsafe activated: entering Hold for 5 seconds"),
         ("mode", "Mode: Hold")]
     assert (c.user_mode, c.failsafe) == (Mode.POSCTL, "Data link lost")
+
+
+def test_the_battery_drains_while_armed_and_is_full_again_disarmed() -> None:
+    # SIM_BAT_DRAIN 10 s: 8.6 s armed leaves 14 %, below BAT_LOW_THR 15 %: a low warning
+    c = _commander(SIM_BAT_DRAIN=10.0, SIM_BAT_MIN_PCT=0.0, COM_LOW_BAT_ACT=0, NAV_RCL_ACT=0)
+    _flying(c, 0.0)
+    for k in range(1, 87):
+        c.update(0.1 * k, on_ground=False, thrust_low=False)
+    assert c.battery.remaining == pytest.approx(0.14, abs=1e-9)
+    assert c.battery.warning == 1
+    assert ("failsafe", "Low battery level, return advised", 4) in _texts(c)
+    assert c.disarm(8.7, force=True) == (True, "")
+    c.update(8.8, on_ground=False, thrust_low=False)
+    assert (c.battery.remaining, c.battery.warning) == (1.0, 0)
+
+
+def test_reselecting_the_users_mode_during_a_failsafe_takes_over() -> None:
+    # the data link is lost in Position: Hold (NAV_DLL_ACT 1, COM_FAIL_ACT_T 0: takeover by a
+    # mode switch); asking for Position again is a switch (user_intended_mode updated)
+    c = _commander(NAV_DLL_ACT=1, COM_FAIL_ACT_T=0.0, NAV_RCL_ACT=0)
+    assert c.set_mode(0.0, Mode.POSCTL)[0]
+    c.last_gcs_heartbeat_s = 0.0
+    _flying(c, 0.5)
+    c.update(10.004, on_ground=False, thrust_low=False)
+    assert (c.mode, c.user_mode) == (Mode.HOLD, Mode.POSCTL)
+    assert c.set_mode(10.1, Mode.POSCTL) == (True, "")
+    assert (c.mode, c.user_mode, c.failsafe) == (Mode.POSCTL, Mode.POSCTL, None)
+
+
+def test_asking_for_the_mode_the_failsafe_flies_makes_it_the_users() -> None:
+    c = _commander(NAV_DLL_ACT=1, COM_FAIL_ACT_T=0.0, NAV_RCL_ACT=0)
+    assert c.set_mode(0.0, Mode.POSCTL)[0]
+    c.last_gcs_heartbeat_s = 0.0
+    _flying(c, 0.5)
+    c.update(10.004, on_ground=False, thrust_low=False)
+    assert (c.mode, c.user_mode) == (Mode.HOLD, Mode.POSCTL)
+    assert c.set_mode(10.1, Mode.HOLD) == (True, "")
+    assert (c.mode, c.user_mode, c.failsafe) == (Mode.HOLD, Mode.HOLD, None)
