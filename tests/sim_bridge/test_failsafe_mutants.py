@@ -442,3 +442,13 @@ def test_a_new_hold_failsafe_ends_the_users_takeover() -> None:
     # the data link's return is selected again, in its hold delay: Hold
     assert (f.selected, f.delayed, f.user_takeover_active) == (Action.HOLD, Action.RTL, False)
     assert f.nav_mode(Mode.ALTCTL) is Mode.HOLD
+
+
+@pytest.mark.parametrize(("bit", "mode"), [(1, Mode.MISSION), (2, Mode.HOLD), (4, Mode.OFFBOARD)])
+def test_com_rcl_except_bits_ignore_rc_loss_in_their_mode(bit: int, mode: Mode) -> None:
+    flags = Flags(manual_control_lost=True, offboard_lost=False)
+    for exceptions, action in ((bit, Action.NONE), (7 & ~bit, Action.LAND)):
+        f = _fs(NAV_RCL_ACT=3, COM_FAIL_ACT_T=0.0, COM_RCL_EXCEPT=exceptions)
+        _armed(f, mode=mode, flags=Flags(offboard_lost=False))
+        f.update(1.0, True, mode, False, flags)
+        assert f.selected is action, exceptions
