@@ -264,9 +264,21 @@ def test_a_geofence_breach_is_announced_at_most_every_3_s() -> None:
     c = _commander(GF_MAX_HOR_DIST=5.0)
     c.armed = True
     c.body = _at(6.0, 0.0, -2.0)
-    for t in (1.0, 2.0, 4.0, 4.004, 7.0, 7.008):
+    # announced at 1.0, then more than 3 s later: at 4.004 (not at 4.0), at 7.008
+    for t, n in ((1.0, 1), (2.0, 1), (4.0, 1), (4.004, 2), (7.0, 2), (7.004, 2), (7.008, 3)):
         assert c.geofence_breached(t)
-    assert len(c.events) == 3  # at 1.0, 4.004 (> 3 s later) and 7.008
+        assert len(c.events) == n, t
+
+
+def test_a_one_metre_geofence_is_on() -> None:
+    c = _commander(GF_MAX_HOR_DIST=1.0, GF_MAX_VER_DIST=1.0)
+    c.armed = True
+    c.body = _at(1.5, 0.0, -0.5)
+    assert c.geofence_breached(1.0)
+    c.body = _at(0.0, 0.5, -1.5)
+    assert c.geofence_breached(5.0)
+    assert [t for _, t, _ in _texts(c)] == ["Maximum distance from home reached (1.00000)",
+                                            "Maximum altitude above home reached (1.00000)"]
 
 
 @pytest.mark.parametrize(("params", "cause", "mode"), [
@@ -373,3 +385,39 @@ def test_asking_for_the_mode_the_failsafe_flies_makes_it_the_users() -> None:
     assert (c.mode, c.user_mode) == (Mode.HOLD, Mode.POSCTL)
     assert c.set_mode(10.1, Mode.HOLD) == (True, "")
     assert (c.mode, c.user_mode, c.failsafe) == (Mode.HOLD, Mode.HOLD, None)
+
+
+def test_a_new_commander_is_disarmed_landed_in_hold_without_a_failsafe() -> None:
+    c = _commander()
+    assert (c.mode, c.user_mode, c.armed, c.landed, c.took_off) == (
+        Mode.HOLD, Mode.HOLD, False, True, False)
+    assert (c.failsafe, c.mission_valid, c.arm_time_s, c.events) == (None, False, 0.0, [])
+    assert (c.last_setpoint_s, c.last_manual_control_s, c.last_gcs_heartbeat_s) == (
+        -math.inf, -math.inf, -math.inf)
+
+
+def test_a_data_link_return_holds_com_fail_act_t_then_returns_and_stays() -> None:
+    c = _commander(NAV_DLL_ACT=2, COM_FAIL_ACT_T=2.0, NAV_RCL_ACT=0)
+    assert c.set_mode(0.0, Mode.POSCTL)[0]
+    c.last_gcs_heartbeat_s = 0.0
+    _flying(c, 0.5)
+    t = 0.5
+    while t < 10.0:
+        t = round(t + 0.004, 6)
+        c.update(t, on_ground=False, thrust_low=False)
+    c.update(10.004, on_ground=False, thrust_low=False)  # lost: more than 10 s
+    assert (c.mode, c.failsafe) == (Mode.HOLD, "Data link lost")
+    assert ("failsafe", "Failsafe activated: entering Hold for 2 seconds", 2) in _texts(c)
+    t = 10.004
+    while t < 11.996:
+        t = round(t + 0.004, 6)
+        c.update(t, on_ground=False, thrust_low=False)
+        assert c.mode is Mode.HOLD, t
+    c.update(12.0, on_ground=False, thrust_low=False)
+    t = 12.004  # the 2 s are over (within a quantum of rounding)
+    c.update(t, on_ground=False, thrust_low=False)
+    assert c.mode is Mode.RTL
+    for _ in range(250):  # the return is flown on, 1 s later
+        t = round(t + 0.004, 6)
+        c.update(t, on_ground=False, thrust_low=False)
+    assert (c.mode, c.user_mode, c.failsafe) == (Mode.RTL, Mode.POSCTL, "Data link lost")
