@@ -452,3 +452,95 @@ def test_com_rcl_except_bits_ignore_rc_loss_in_their_mode(bit: int, mode: Mode) 
         _armed(f, mode=mode, flags=Flags(offboard_lost=False))
         f.update(1.0, True, mode, False, flags)
         assert f.selected is action, exceptions
+
+
+@pytest.mark.parametrize(("warning", "caller", "action"), [
+    (1, "bat1", Action.WARN), (2, "bat2", Action.LAND), (3, "bat3", Action.LAND)])
+def test_each_battery_level_is_its_own_check(warning: int, caller: str, action: Action) -> None:
+    f = _fs(COM_LOW_BAT_ACT=2, COM_FAIL_ACT_T=0.0)
+    _armed(f)
+    f.update(1.0, True, Mode.POSCTL, False, Flags(battery_warning=warning))
+    assert (f.selected, f.selected_caller, list(f.actions)) == (action, caller, [caller])
+
+
+def test_a_failsafe_failing_at_the_arming_pass_holds_then_returns() -> None:
+    f = _fs(NAV_DLL_ACT=2, COM_FAIL_ACT_T=2.0)
+    assert f.update(0.0, True, Mode.POSCTL, False, DL_LOST) is Mode.POSCTL
+    assert (f.selected, f.delayed, f.user_takeover_active) == (Action.HOLD, Action.RTL, False)
+    _run(f, Q, 1.996, Mode.POSCTL, DL_LOST)
+    assert f.selected is Action.HOLD
+    _run(f, 2.0, 2.004, Mode.POSCTL, DL_LOST)
+    assert (f.selected, f.user_takeover_active) == (Action.RTL, False)
+
+
+def test_the_first_pass_counts_no_time_for_the_start_delay() -> None:
+    # failing from the very first pass: 1 s of hold, then a takeover; the next loss holds
+    # 5 - 1 = 4 s (the first pass adds no time: there is no pass before it)
+    f = _fs(NAV_DLL_ACT=2, COM_FAIL_ACT_T=5.0)
+    _run(f, 0.0, 1.0, Mode.POSCTL, DL_LOST)
+    _run(f, 1.004, 1.008, Mode.ALTCTL, OK)
+    assert (f.selected, f.actions) == (Action.NONE, {})
+    f.notifications.clear()
+    _run(f, 1.012, 1.012, Mode.ALTCTL, DL_LOST)
+    assert f.notifications == [("Failsafe activated: entering Hold for 4 seconds", 2)]
+
+
+def test_a_failsafe_after_a_takeover_restarts_the_hold_delay() -> None:
+    # clearDelayIfNeeded: a takeover clears the running delay, so a new failsafe (a Return
+    # geofence, GF_ACTION 3) starts a full one (the start delay is back at 5 s meanwhile)
+    f = _fs(NAV_DLL_ACT=2, COM_FAIL_ACT_T=5.0, GF_ACTION=3)
+    _armed(f)
+    f.update(Q, True, Mode.POSCTL, False, DL_LOST)
+    _run(f, 2 * Q, 2 * Q, Mode.ALTCTL, DL_LOST)  # the user takes over at once
+    assert (f.selected, f.user_takeover_active) == (Action.WARN, True)
+    _run(f, 3 * Q, 3.0, Mode.ALTCTL, DL_LOST)
+    f.notifications.clear()
+    _run(f, 3.004, 3.004, Mode.ALTCTL, Flags(gcs_connection_lost=True, geofence_breached=True))
+    assert f.notifications == [("Failsafe activated: entering Hold for 5 seconds", 2)]
+
+
+def test_after_a_full_hold_a_new_failsafe_right_away_holds_no_time() -> None:
+    # the start delay is used up by the 5 s hold (updateStartDelay, down to 0)
+    f = _fs(NAV_DLL_ACT=2, COM_FAIL_ACT_T=5.0)
+    _armed(f)
+    _run(f, Q, 5.2, Mode.POSCTL, DL_LOST)
+    assert f.selected is Action.RTL
+    _run(f, 5.204, 5.208, Mode.ALTCTL, OK)  # switched away, link back
+    assert (f.selected, f.actions) == (Action.NONE, {})
+    f.notifications.clear()
+    _run(f, 5.212, 5.212, Mode.ALTCTL, DL_LOST)
+    assert f.notifications == [("Failsafe activated: entering Hold for 0 seconds", 2)]
+
+
+def test_the_start_delay_recovers_at_a_quarter_of_the_time_passed() -> None:
+    # COM_FAIL_ACT_T 25 s used up, then 40 s without a failsafe: 10 s back (not 8, not 20)
+    f = _fs(NAV_DLL_ACT=2, COM_FAIL_ACT_T=25.0)
+    _armed(f)
+    t = 0.0
+    for _ in range(260):  # 26 s of data-link loss in 0.1 s passes: the 25 s hold, then Return
+        t = round(t + 0.1, 6)
+        f.update(t, True, Mode.POSCTL, False, DL_LOST)
+    assert f.selected is Action.RTL
+    for mode in (Mode.ALTCTL, Mode.ALTCTL):  # switched away, link back
+        t = round(t + 0.1, 6)
+        f.update(t, True, mode, False, OK)
+    t0 = t
+    while t < t0 + 40.0 - 1e-9:
+        t = round(t + 0.1, 6)
+        f.update(t, True, Mode.ALTCTL, False, OK)
+    f.notifications.clear()
+    f.update(round(t + 0.1, 6), True, Mode.ALTCTL, False, DL_LOST)
+    assert f.notifications == [("Failsafe activated: entering Hold for 10 seconds", 2)]
+
+
+def test_arming_in_offboard_without_setpoints_falls_back_at_once() -> None:
+    # the offboard fallback is checked disarmed too; arming (forced past the pre-arm check)
+    # is no user takeover: the fallback's Land is flown from the arming pass on
+    f = _fs(COM_OBL_RC_ACT=4, NAV_RCL_ACT=0)
+    lost = Flags(offboard_lost=True)
+    f.update(0.0, False, Mode.OFFBOARD, False, lost)
+    assert f.selected is Action.NONE and "fallback" in f.actions
+    f.update(0.004, True, Mode.OFFBOARD, False, lost)
+    assert (f.selected, f.user_takeover_active) == (Action.LAND, False)
+    _run(f, 0.008, 1.0, Mode.OFFBOARD, lost)
+    assert f.nav_mode(Mode.OFFBOARD) is Mode.LAND
