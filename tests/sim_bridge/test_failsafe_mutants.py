@@ -544,3 +544,52 @@ def test_arming_in_offboard_without_setpoints_falls_back_at_once() -> None:
     assert (f.selected, f.user_takeover_active) == (Action.LAND, False)
     _run(f, 0.008, 1.0, Mode.OFFBOARD, lost)
     assert f.nav_mode(Mode.OFFBOARD) is Mode.LAND
+
+
+def test_no_caller_is_selected_once_the_failsafe_is_gone() -> None:
+    f = _fs(GF_ACTION=3, COM_FAIL_ACT_T=0.0)
+    _armed(f)
+    f.update(1.0, True, Mode.POSCTL, False, Flags(geofence_breached=True))
+    assert f.selected_caller == "gf"
+    f.update(1.004, True, Mode.ALTCTL, True, OK)  # a takeover: Warn
+    f.update(1.008, True, Mode.ALTCTL, False, OK)
+    assert (f.selected, f.selected_caller, f.actions) == (Action.NONE, "", {})
+
+
+def test_a_disabled_rc_loss_action_does_not_hide_a_later_failsafe() -> None:
+    # NAV_RCL_ACT 0: the RC-loss check holds an action of None, checked first; the geofence's
+    # Return that comes after it is still selected
+    f = _fs(NAV_RCL_ACT=0, GF_ACTION=3, COM_FAIL_ACT_T=0.0)
+    _armed(f)
+    f.update(1.0, True, Mode.POSCTL, False, RC_LOST)
+    assert f.actions["rc"].action is Action.NONE and f.selected is Action.NONE
+    f.update(1.004, True, Mode.POSCTL, False, Flags(manual_control_lost=True,
+                                                    geofence_breached=True))
+    assert (f.selected, f.selected_caller) == (Action.RTL, "gf")
+
+
+def test_of_two_equal_actions_the_first_check_is_the_cause() -> None:
+    # getSelectedAction takes a later action only when it is worse (strictly)
+    f = _fs(NAV_DLL_ACT=2, GF_ACTION=3, COM_FAIL_ACT_T=0.0)
+    _armed(f)
+    both = Flags(gcs_connection_lost=True, geofence_breached=True)
+    f.update(1.0, True, Mode.POSCTL, False, both)
+    assert (f.selected, f.selected_caller) == (Action.RTL, "dl")
+
+
+@pytest.mark.parametrize("hold_s", [0.0, 5.0])
+def test_an_rc_loss_return_while_landing_stays_a_landing(hold_s: float) -> None:
+    f = _fs(NAV_RCL_ACT=2, COM_FAIL_ACT_T=hold_s)
+    _armed(f, mode=Mode.LAND)
+    f.update(1.0, True, Mode.LAND, False, RC_LOST)
+    assert (f.selected, f.delayed) == (Action.WARN, Action.NONE)
+    assert f.nav_mode(Mode.LAND) is Mode.LAND
+
+
+@pytest.mark.parametrize(("rcl", "action"), [(3, Action.LAND), (2, Action.WARN)])
+def test_while_returning_an_rc_loss_land_is_flown_a_return_is_not(rcl: int,
+                                                                   action: Action) -> None:
+    f = _fs(NAV_RCL_ACT=rcl, COM_FAIL_ACT_T=0.0)
+    _armed(f, mode=Mode.RTL)
+    f.update(1.0, True, Mode.RTL, False, RC_LOST)
+    assert (f.selected, f.delayed) == (action, Action.NONE)
