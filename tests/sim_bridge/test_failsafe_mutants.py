@@ -593,3 +593,10 @@ def test_while_returning_an_rc_loss_land_is_flown_a_return_is_not(rcl: int,
     _armed(f, mode=Mode.RTL)
     f.update(1.0, True, Mode.RTL, False, RC_LOST)
     assert (f.selected, f.delayed) == (action, Action.NONE)
+
+
+def test_a_new_failsafe_framework_selects_nothing() -> None:
+    f = _fs()
+    assert (f.selected, f.delayed, f.selected_caller, f.user_takeover_active) == (
+        Action.NONE, Action.NONE, "", False)
+    assert (f.actions, f.notifications, f.manual_control_lost_at_arming) == ({}, [], False)
