@@ -184,7 +184,7 @@ DEFINITIONS: tuple[ParamDef, ...] = (
     _i("SIM_EST_MODE", 0, 0, 1, "reported estimate: 0 the truth, 1 PX4-like EKF2 output"),
     _f("SIM_EST_DELAY_MS", 25.0, 0.0, 500.0, "estimate: state delay", "ms"),
     _f("SIM_EST_RATE_HZ", 125.0, 1.0, 1000.0, "estimate: output rate", "Hz"),
-    _f("SIM_EST_VH_STD", 0.25, 0.0, 10.0, "estimate: horizontal velocity error (std)", "m/s"),
+    _f("SIM_EST_VH_STD", 0.30, 0.0, 10.0, "estimate: horizontal velocity error (std)", "m/s"),
     _f("SIM_EST_VV_STD", 0.05, 0.0, 10.0, "estimate: vertical velocity error (std)", "m/s"),
     _f("SIM_EST_V_TAU", 2.0, 0.01, 600.0, "estimate: velocity error correlation time", "s"),
     _f("SIM_EST_P_TAU", 5.0, 0.01, 600.0, "estimate: position error correction time", "s"),

@@ -36,7 +36,8 @@ async def test_px4_estimate_gives_the_real_sitl_tracking_error_within_a_factor_o
     # (SIM_EST_Z_DRIFT) and the autopilot's landing detector disarms the vehicle during the land
     # segment, as on the real SITL (issue "Fly the vehicle you have", step 0)
     assert r.landed and r.disarmed
-    # measured (262e759+, 2026-12-18, SIM_FI_SEED 1..3): line 0.164-0.199 m, circle 0.138-0.201 m
+    # measured (merged tree, SIM_EST_VH_STD 0.30, 2026-12-18, SIM_FI_SEED 1..3): line
+    # 0.158-0.223 m, circle 0.134-0.241 m
     assert real_rms_m / 2 <= _rms3d(r.rms_pos_err_m) <= real_rms_m * 2, r.rms_pos_err_m
 
 
