@@ -372,14 +372,21 @@ class InProcessFlight(SimTimeRequests):
         if self.seq.state is not sq.State.LANDED:  # else our descent touched down
             held = self._land_hold
             self._held += held
+            released = [False]
+
+            def release() -> None:  # Flight: the held stream flows once AUTO.LAND is sent
+                if not released[0]:
+                    released[0] = True
+                    self._held -= held
+                    self._land_hold = False
+
             try:
-                self._set_mode("land")
+                self._set_mode("land", on_sent=release)
                 self.seq.post(sq.Px4LandAccepted())
             except QuadinvError as exc:
                 log.warning("AUTO.LAND not taken (%s): descending in offboard", exc)
             finally:
-                self._held -= held
-                self._land_hold = False
+                release()
         t_ground: float | None = None
         while self.clock.now() < deadline:
             if not tr.armed and tr.heartbeat_seen:

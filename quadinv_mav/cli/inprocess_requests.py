@@ -62,9 +62,12 @@ class SimTimeRequests:
         return float(self.link.autopilot.time_us) * 1e-6
 
     def _request(self, msgid: int, values: list[Any], match: Callable[[Any], bool],
-                 resend_s: float, tries: int) -> Any | None:
+                 resend_s: float, tries: int,
+                 on_sent: Callable[[], None] | None = None) -> Any | None:
         """Send, then advance simulated time until a reply matches; re-sent every
-        ``resend_s`` of simulated time, ``tries`` times; None without a reply."""
+        ``resend_s`` of simulated time, ``tries`` times; None without a reply. ``on_sent``:
+        called once the first send is out (a held stream released there flows while the
+        reply comes, as px4.set_mode's ``on_sent`` over UDP)."""
         if self._loop_first and not self._held:
             self._advance()
         for attempt in range(tries):
@@ -77,6 +80,9 @@ class SimTimeRequests:
                     vals[3] = attempt  # confirmation
                 self.link.send(msgid, vals)
                 self._deliver()
+                if on_sent is not None:
+                    on_sent()
+                    on_sent = None
                 t_end = self._sim_s() + resend_s
                 while True:
                     if box:
@@ -94,7 +100,8 @@ class SimTimeRequests:
                 self._waiting.remove(entry)
         return None
 
-    def _command(self, command: int, *params: float) -> Any:
+    def _command(self, command: int, *params: float,
+                 on_sent: Callable[[], None] | None = None) -> Any:
         """mavlink/commands.py command_long: the COMMAND_ACK, or LinkError."""
         assert self.target is not None
         p = [float(x) for x in params] + [0.0] * (7 - len(params))
@@ -104,7 +111,7 @@ class SimTimeRequests:
             return m.get_type() == "COMMAND_ACK" and m.command == command
 
         ack = self._request(_COMMAND_LONG, [tgt.sysid, tgt.compid, command, 0, *p], is_ack,
-                            COMMAND_RESEND_S, COMMAND_TRIES)
+                            COMMAND_RESEND_S, COMMAND_TRIES, on_sent)
         if ack is None:
             raise LinkError(f"command {command}: no COMMAND_ACK after {COMMAND_TRIES} tries")
         return ack
@@ -139,9 +146,9 @@ class SimTimeRequests:
                               PARAM_RESEND_S, PARAM_TRIES)
         return None if reply is None else decode_param_value(reply)
 
-    def _set_mode(self, mode: str) -> Any:
+    def _set_mode(self, mode: str, on_sent: Callable[[], None] | None = None) -> Any:
         main, sub = px4.MODES[mode]
-        ack = self._command(_SET_MODE, _CUSTOM_MODE, main, sub)
+        ack = self._command(_SET_MODE, _CUSTOM_MODE, main, sub, on_sent=on_sent)
         if ack.result != ACCEPTED:
             raise FlightError(f"switch to {mode} refused: result {ack.result}"
                               f"{px4.autopilot_said(self.tracker)}")

@@ -217,7 +217,8 @@ def test_manual_control_is_lost_only_after_more_than_com_rc_loss_t(loss_t: float
 @pytest.mark.parametrize("loss_t", [5, 20])
 def test_the_data_link_is_lost_only_after_more_than_com_dl_loss_t(loss_t: int) -> None:
     c = _commander(COM_DL_LOSS_T=loss_t)
-    assert not c.gcs_connection_lost(1000.0)  # no GCS ever: nothing to lose
+    # no GCS since boot: lost (Commander::dataLinkCheck marks every link lost until found)
+    assert c.gcs_connection_lost(1000.0)
     c.last_gcs_heartbeat_s = 1.0
     assert not c.gcs_connection_lost(1.0 + loss_t)
     assert c.gcs_connection_lost(1.0 + loss_t + 0.004)
