@@ -53,3 +53,37 @@ def test_shipped_mission_is_flown_within_tolerance_and_ends_on_the_ground(name, 
     end_ned = frames.nwu_to_ned(tr.end_nwu_m)
     assert end_ned[2] == pytest.approx(LAND_BEYOND_M, abs=1e-9)
     assert abs(s[2]) < 0.02 and math.hypot(s[3], s[4]) < 0.02
+
+
+def _worst_circle_error_m(veh, seconds=12.0, rate_hz=250.0):
+    """Worst 3D error after the 3 s speed ramp of the circle, flown on the model."""
+    gp = gains_path("sih_quadx")
+    ctl = DynamicInversionController(veh, load_gains(gp), load_limits(gp))
+    model = PaperQuadrotor(veh)
+    tr = load_mission(mission_path("circle")).trajectory((0.0, 0.0, 0.0), 0.0)
+    s = (*tr.start_nwu_m, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    h = 1.0 / rate_hz
+    worst = 0.0
+    for i in range(int(seconds * rate_hz)):
+        t = i * h
+        ref = tr.reference_at(t)
+        out = ctl.update(t, state_of(s), ref)
+        model.set_command(out.thrust_n, out.tau_nm, h)
+        for k in range(2):
+            s = model.rk4_step(t + k * h / 2, s, h / 2)
+        if s[2] < 0.0:
+            s = (s[0], s[1], 0.0, s[3], s[4], max(s[5], 0.0), *s[6:])
+        if t > 3.0:
+            worst = max(worst, math.dist(s[:3], ref.pos_nwu_m))
+    return worst
+
+
+def test_the_closed_loop_does_not_depend_on_the_mass_when_thrust_and_drag_scale_with_it():
+    """Thrust and drag in proportion to the mass give the same accelerations, so the same
+    flight. Kills the mutant `um = u_prev / inv_m` (controller update 150), which survived
+    every test because the SIH quadx weighs 1 kg, where u / m and u * m agree."""
+    import dataclasses
+
+    light = dataclasses.replace(SIH, mass_kg=0.5, linear_drag_n_s_m=SIH.linear_drag_n_s_m * 0.5)
+    # measured (2026-12-18): 14.032989 mm on both, 1.4e-9 m apart; the mutant: 383 mm on 0.5 kg
+    assert _worst_circle_error_m(light) == pytest.approx(_worst_circle_error_m(SIH), abs=1e-6)
