@@ -21,15 +21,19 @@ SIH = load_vehicle(vehicle_path("sih_quadx"))
 PAST_GROUND_M = 0.1
 
 
-def fly(mission_name, rate_hz=250.0):
+def fly(mission_name, rate_hz=250.0, veh=SIH, seconds=None, from_s=0.0):
+    """(worst 3D error while the reference is in the air and after ``from_s``, final state,
+    trajectory) of ``mission_name`` flown on the model of ``veh`` (for ``seconds``, default
+    to the touchdown)."""
     gp = gains_path("sih_quadx")
-    ctl = DynamicInversionController(SIH, load_gains(gp), load_limits(gp))
-    model = PaperQuadrotor(SIH)
+    ctl = DynamicInversionController(veh, load_gains(gp), load_limits(gp))
+    model = PaperQuadrotor(veh)
     tr = load_mission(mission_path(mission_name)).trajectory((0.0, 0.0, 0.0), 0.0)
     s = (*tr.start_nwu_m, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
     h = 1.0 / rate_hz
     worst = 0.0
-    for i in range(int((tr.duration_s + 2.0) * rate_hz)):
+    n = int((tr.duration_s + 2.0 if seconds is None else seconds) * rate_hz)
+    for i in range(n):
         t = i * h
         ref = tr.reference_at(t)
         if ref.pos_nwu_m[2] < -PAST_GROUND_M:
@@ -40,7 +44,7 @@ def fly(mission_name, rate_hz=250.0):
             s = model.rk4_step(t + k * h / 2, s, h / 2)
         if s[2] < 0.0:  # the ground (the model has none): stand on it
             s = (s[0], s[1], 0.0, s[3], s[4], max(s[5], 0.0), *s[6:])
-        if ref.pos_nwu_m[2] >= 0.0:  # the tracking error while the reference is in the air
+        if ref.pos_nwu_m[2] >= 0.0 and t > from_s:  # the error while the reference is in the air
             worst = max(worst, math.dist(s[:3], ref.pos_nwu_m))
     return worst, s, tr
 
@@ -55,27 +59,9 @@ def test_shipped_mission_is_flown_within_tolerance_and_ends_on_the_ground(name, 
     assert abs(s[2]) < 0.02 and math.hypot(s[3], s[4]) < 0.02
 
 
-def _worst_circle_error_m(veh, seconds=12.0, rate_hz=250.0):
-    """Worst 3D error after the 3 s speed ramp of the circle, flown on the model."""
-    gp = gains_path("sih_quadx")
-    ctl = DynamicInversionController(veh, load_gains(gp), load_limits(gp))
-    model = PaperQuadrotor(veh)
-    tr = load_mission(mission_path("circle")).trajectory((0.0, 0.0, 0.0), 0.0)
-    s = (*tr.start_nwu_m, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
-    h = 1.0 / rate_hz
-    worst = 0.0
-    for i in range(int(seconds * rate_hz)):
-        t = i * h
-        ref = tr.reference_at(t)
-        out = ctl.update(t, state_of(s), ref)
-        model.set_command(out.thrust_n, out.tau_nm, h)
-        for k in range(2):
-            s = model.rk4_step(t + k * h / 2, s, h / 2)
-        if s[2] < 0.0:
-            s = (s[0], s[1], 0.0, s[3], s[4], max(s[5], 0.0), *s[6:])
-        if t > 3.0:
-            worst = max(worst, math.dist(s[:3], ref.pos_nwu_m))
-    return worst
+def _worst_circle_error_m(veh):
+    """Worst 3D error of the circle on the model after its 3 s speed ramp, over 12 s."""
+    return fly("circle", veh=veh, seconds=12.0, from_s=3.0)[0]
 
 
 def test_the_closed_loop_does_not_depend_on_the_mass_when_thrust_and_drag_scale_with_it():
